@@ -1,0 +1,158 @@
+"""Cantilever Euler-Bernoulli beam FEM of thesis §5.5.1 / Table 5.1.
+
+Defaults: l = 1 m, w = h = 0.01 m, 40 elements, E = 200 GPa, rho = 8000 kg/m^3; two DOFs
+(deflection w, rotation theta) per node; node 0 clamped, so n = 2 * n_elements (80).
+Design variables x are element heights, optionally grouped: with ``n_design`` = n_x <
+n_elements, element e takes the height x[(e * n_x) // n_elements].
+
+M(x), K(x) come from the cubic Hermite element matrices
+  K_e = E I / L^3 k_hat(L), I = w h^3 / 12;   M_e = rho A L / 420 m_hat(L), A = w h,
+so dK_e/dh = (E w h^2 / 4) / L^3 k_hat and dM_e/dh = rho w L / 420 m_hat, delivered as
+:class:`~tsaero.eigen.lowrank.ElementSensitivity` for the contraction of eq. (5.18).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .lowrank import ElementSensitivity
+
+
+def _k_hat(L: float) -> np.ndarray:
+    return np.array(
+        [[12.0, 6 * L, -12.0, 6 * L],
+         [6 * L, 4 * L**2, -6 * L, 2 * L**2],
+         [-12.0, -6 * L, 12.0, -6 * L],
+         [6 * L, 2 * L**2, -6 * L, 4 * L**2]]
+    )
+
+
+def _m_hat(L: float) -> np.ndarray:
+    return np.array(
+        [[156.0, 22 * L, 54.0, -13 * L],
+         [22 * L, 4 * L**2, 13 * L, -3 * L**2],
+         [54.0, 13 * L, 156.0, -22 * L],
+         [-13 * L, -3 * L**2, -22 * L, 4 * L**2]]
+    )
+
+
+@dataclass(frozen=True)
+class CantileverBeam:
+    """Clamped-free Euler-Bernoulli beam (Table 5.1) with element heights as design variables."""
+
+    length: float = 1.0
+    width: float = 0.01
+    height: float = 0.01
+    n_elements: int = 40
+    E: float = 200e9
+    rho: float = 8000.0
+    n_design: int | None = None
+
+    def __post_init__(self):
+        for name in ("length", "width", "height", "E", "rho"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number in (0, inf), got {v!r}")
+        if not (isinstance(self.n_elements, (int, np.integer)) and self.n_elements >= 1):
+            raise ValueError(f"n_elements must be an integer >= 1, got {self.n_elements!r}")
+        if self.n_design is not None and not (
+            isinstance(self.n_design, (int, np.integer)) and 1 <= self.n_design <= self.n_elements
+        ):
+            raise ValueError(
+                f"n_design must be an integer in [1, n_elements={self.n_elements}], got {self.n_design!r}"
+            )
+
+    # -- sizes and maps ------------------------------------------------------------------
+    @property
+    def n_dof(self) -> int:
+        return 2 * self.n_elements
+
+    @property
+    def n_x(self) -> int:
+        return self.n_elements if self.n_design is None else int(self.n_design)
+
+    @property
+    def element_length(self) -> float:
+        return self.length / self.n_elements
+
+    def element_var(self) -> np.ndarray:
+        """Design-variable index of each element."""
+        e = np.arange(self.n_elements)
+        return (e * self.n_x) // self.n_elements
+
+    def element_dofs(self) -> np.ndarray:
+        """(n_elements, 4) global DOFs [w_a, theta_a, w_b, theta_b]; -1 = clamped."""
+        e = np.arange(self.n_elements)
+        dofs = np.stack([2 * e - 2, 2 * e - 1, 2 * e, 2 * e + 1], axis=1)
+        dofs[dofs < 0] = -1  # node 0 is clamped
+        return dofs
+
+    def x0(self) -> np.ndarray:
+        return np.full(self.n_x, self.height)
+
+    def _check_x(self, x) -> np.ndarray:
+        x = self.x0() if x is None else np.asarray(x, dtype=float)
+        if x.shape != (self.n_x,):
+            raise ValueError(f"x (element heights) must have shape ({self.n_x},), got {x.shape}")
+        if not np.all(np.isfinite(x) & (x > 0)):
+            raise ValueError("x (element heights) must be finite and in (0, inf)")
+        return x
+
+    # -- assembly ------------------------------------------------------------------------
+    def element_matrices(self, x=None) -> tuple[np.ndarray, np.ndarray]:
+        x = self._check_x(x)
+        h = x[self.element_var()]
+        L = self.element_length
+        ke = self.E * self.width * h**3 / 12.0 / L**3
+        me = self.rho * self.width * h * L / 420.0
+        return me[:, None, None] * _m_hat(L), ke[:, None, None] * _k_hat(L)
+
+    def _assemble(self, Ae: np.ndarray, sparse: bool):
+        dofs = self.element_dofs()
+        rows = np.repeat(dofs, 4, axis=1).reshape(-1, 4, 4)
+        cols = np.tile(dofs, (1, 4)).reshape(-1, 4, 4)
+        keep = (rows >= 0) & (cols >= 0)
+        n = self.n_dof
+        A = sp.csr_matrix((Ae[keep], (rows[keep], cols[keep])), shape=(n, n))
+        A = 0.5 * (A + A.T)  # exact symmetry against round-off in the sum
+        return A if sparse else A.toarray()
+
+    def matrices(self, x=None, sparse: bool = False):
+        """(M, K) at heights x: dense arrays, or CSR matrices with ``sparse=True``."""
+        Me, Ke = self.element_matrices(x)
+        return self._assemble(Me, sparse), self._assemble(Ke, sparse)
+
+    def sensitivities(self, x=None) -> tuple[ElementSensitivity, ElementSensitivity]:
+        """(dM/dx, dK/dx) as element contributions."""
+        x = self._check_x(x)
+        var = self.element_var()
+        h = x[var]
+        L = self.element_length
+        dme = self.rho * self.width * L / 420.0 * np.ones_like(h)
+        dke = self.E * self.width * h**2 / 4.0 / L**3
+        dofs = self.element_dofs()
+        dM = ElementSensitivity(var, dofs, dme[:, None, None] * _m_hat(L), self.n_x, self.n_dof)
+        dK = ElementSensitivity(var, dofs, dke[:, None, None] * _k_hat(L), self.n_x, self.n_dof)
+        return dM, dK
+
+    def matrices_jax(self, x):
+        """Dense (M, K) as JAX arrays, differentiable in x (for :func:`jax_generalized_eigh`)."""
+        import jax.numpy as jnp
+
+        x = jnp.asarray(x)
+        h = x[self.element_var()]
+        L = self.element_length
+        ke = self.E * self.width * h**3 / 12.0 / L**3
+        me = self.rho * self.width * h * L / 420.0
+        Ke = ke[:, None, None] * jnp.asarray(_k_hat(L))
+        Me = me[:, None, None] * jnp.asarray(_m_hat(L))
+        dofs = self.element_dofs()
+        n = self.n_dof
+        idx = np.where(dofs < 0, n, dofs)  # scatter clamped DOFs into a dropped row/col
+        r = np.repeat(idx, 4, axis=1).reshape(-1, 4, 4)
+        c = np.tile(idx, (1, 4)).reshape(-1, 4, 4)
+        Mf = jnp.zeros((n + 1, n + 1)).at[r, c].add(Me)[:n, :n]
+        Kf = jnp.zeros((n + 1, n + 1)).at[r, c].add(Ke)[:n, :n]
+        return 0.5 * (Mf + Mf.T), 0.5 * (Kf + Kf.T)

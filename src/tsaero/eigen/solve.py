@@ -1,0 +1,270 @@
+"""Generalized eigensolver for M phi = K phi lambda, Phi^T M Phi = I (thesis eq. (5.1), (5.4)).
+
+lambda = 1/omega^2 (eq. (5.2)), so the r *largest* lambda are the r lowest natural
+frequencies.  Dense arrays go to ``scipy.linalg.eigh``; scipy.sparse matrices to a
+shift-invert Lanczos (``scipy.sparse.linalg.eigsh`` with sigma = 0) whose inverse
+operator is the factorization of K kept in a :class:`FactorCache`, so the same
+factorization serves the improved modal method (eq. (5.31)) afterwards (§5.4.2).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import _checks as chk
+
+
+class _DenseSPD:
+    """Cholesky factor of a dense SPD matrix; ValueError names the matrix if it is not SPD."""
+
+    def __init__(self, name: str, A: np.ndarray):
+        try:
+            self._c = sla.cho_factor(A, lower=True, check_finite=False)
+        except np.linalg.LinAlgError:
+            raise ValueError(
+                f"{name} must be symmetric positive definite: its Cholesky factorization failed "
+                "(eigenvalues of "
+                f"{name} must lie in (0, inf))"
+            ) from None
+
+    def solve(self, B):
+        return sla.cho_solve(self._c, B, check_finite=False)
+
+
+class _SparseSPD:
+    """Sparse LU with diagonal pivoting (an LDL^T in disguise): the signs of U's diagonal
+    give the inertia, so a non-positive pivot proves that A is not positive definite."""
+
+    def __init__(self, name: str, A):
+        A = sp.csc_matrix(A, dtype=float)
+        try:
+            self._lu = spla.splu(
+                A,
+                permc_spec="MMD_AT_PLUS_A",
+                diag_pivot_thresh=0.0,
+                options=dict(SymmetricMode=True),
+            )
+        except RuntimeError as exc:  # exactly singular
+            raise ValueError(
+                f"{name} must be symmetric positive definite: it is singular ({exc})"
+            ) from None
+        lu = self._lu
+        d = lu.U.diagonal()
+        if np.array_equal(lu.perm_r, lu.perm_c):
+            if not np.all(d > 0):
+                raise ValueError(
+                    f"{name} must be symmetric positive definite: {int(np.sum(d <= 0))} "
+                    "non-positive pivot(s) in its symmetric LDL^T factorization "
+                    "(eigenvalues must lie in (0, inf))"
+                )
+        self.nnz = int(lu.L.nnz + lu.U.nnz)
+
+    def solve(self, B):
+        B = np.asarray(B, dtype=float)
+        return self._lu.solve(B)
+
+
+class _Bordered:
+    """LU of the bordered matrix of eqs. (5.16) and (B.10),
+
+        J = [[M - lambda K, -K phi], [2 phi^T M, 0]],
+
+    stored in the equilibrated form J' = R^{-1} J C^{-1} = [[M - lambda K, -lambda K phi],
+    [phi^T M, 0]] with R = diag(1, .., 1, 2), C = diag(1, .., 1, 1/lambda) (unknown
+    lambda_dot/lambda instead of lambda_dot).  ``solve`` gives J^{-1} b (direct method,
+    eq. (B.10)); ``solve_T`` gives J^{-T} g (adjoint, eq. (5.16)).  One factorization serves
+    both directions and any number of right-hand sides (§5.4.2).
+    """
+
+    def __init__(self, M, K, lam_i: float, phi_i: np.ndarray):
+        self.lam = float(lam_i)
+        Kphi = K @ phi_i
+        Mphi = M @ phi_i
+        col = -self.lam * Kphi
+        row = Mphi  # phi^T M (M symmetric)
+        if sp.issparse(M) or sp.issparse(K):
+            A = sp.csc_matrix(M) - self.lam * sp.csc_matrix(K)
+            J = sp.bmat(
+                [[A, sp.csc_matrix(col[:, None])], [sp.csc_matrix(row[None, :]), None]],
+                format="csc",
+            )
+            try:
+                lu = spla.splu(J)
+            except RuntimeError as exc:
+                raise ValueError(
+                    f"the bordered adjoint matrix of eq. (5.16) for lambda = {self.lam:.6e} is "
+                    f"singular ({exc}); lam must hold distinct (simple) eigenvalues"
+                ) from None
+            self._solve = lambda b, trans: lu.solve(b, trans="T" if trans else "N")
+        else:
+            n = A_n = np.asarray(M).shape[0]
+            J = np.empty((A_n + 1, A_n + 1))
+            J[:n, :n] = np.asarray(M) - self.lam * np.asarray(K)
+            J[:n, n] = col
+            J[n, :n] = row
+            J[n, n] = 0.0
+            lu = sla.lu_factor(J, check_finite=False)
+            if np.min(np.abs(np.diag(lu[0]))) <= 1e-15 * np.max(np.abs(np.diag(lu[0]))):
+                raise ValueError(
+                    f"the bordered adjoint matrix of eq. (5.16) for lambda = {self.lam:.6e} is "
+                    "numerically singular; lam must hold distinct (simple) eigenvalues"
+                )
+            self._solve = lambda b, trans: sla.lu_solve(lu, b, trans=1 if trans else 0,
+                                                        check_finite=False)
+
+    def solve(self, b_phi: np.ndarray, b_lam: float) -> tuple[np.ndarray, float]:
+        """x = J^{-1} [b_phi; b_lam]  ->  (phi_dot, lambda_dot)  (eq. (B.10))."""
+        rhs = np.append(b_phi, 0.5 * b_lam)
+        y = self._solve(rhs, False)
+        return y[:-1], y[-1] * self.lam
+
+    def solve_T(self, g_phi: np.ndarray, g_lam: float) -> tuple[np.ndarray, float]:
+        """psi = J^{-T} [g_phi; g_lam]  ->  (psi_R1, psi_R2)  (eq. (5.16))."""
+        rhs = np.append(g_phi, g_lam * self.lam)
+        y = self._solve(rhs, True)
+        return y[:-1], 0.5 * y[-1]
+
+
+class FactorCache:
+    """Factorizations of one (M, K) pair, built lazily and reused (§5.4.2, Recommendation 2).
+
+    * ``K_solve(B)``: K^{-1} B from one Cholesky (dense) or sparse LDL^T-style LU of K; it
+      serves the shift-invert Lanczos of :func:`generalized_eigh` and eq. (5.31) of the
+      improved modal method for all r eigenpairs.
+    * ``bordered(lam_i, phi_i)``: LU of the bordered matrix of eq. (5.16)/(B.10) for one
+      eigenpair, kept for later calls (forward direct method and reverse adjoint reuse it).
+
+    Build it once per (M, K) and pass it as ``cache=`` to :func:`generalized_eigh`,
+    :func:`tsaero.eigen.eigh_vjp` and :func:`tsaero.eigen.eigh_jvp`.
+    """
+
+    def __init__(self, M, K, *, validate: bool = True):
+        if validate:
+            self.n = chk.check_pair(M, K)
+        else:
+            self.n = M.shape[0]
+        self.sparse = sp.issparse(M) or sp.issparse(K)
+        if self.sparse:
+            self.M = sp.csr_matrix(M, dtype=float)
+            self.K = sp.csr_matrix(K, dtype=float)
+        else:
+            self.M = np.asarray(M, dtype=float)
+            self.K = np.asarray(K, dtype=float)
+        self._src = (M, K)
+        self._K = None
+        self._M_checked = False
+        self._bordered: dict[float, _Bordered] = {}
+        self.stats = {"K_factorizations": 0, "bordered_factorizations": 0, "K_solves": 0}
+
+    def matches(self, M, K) -> bool:
+        return M is self._src[0] and K is self._src[1]
+
+    # -- K -----------------------------------------------------------------------------
+    @property
+    def K_factor(self):
+        if self._K is None:
+            cls = _SparseSPD if self.sparse else _DenseSPD
+            self._K = cls("K", self.K)
+            self.stats["K_factorizations"] += 1
+        return self._K
+
+    def K_solve(self, B):
+        self.stats["K_solves"] += 1 if np.ndim(B) == 1 else np.shape(B)[1]
+        return self.K_factor.solve(B)
+
+    def check_M_spd(self) -> None:
+        if not self._M_checked:
+            (_SparseSPD if self.sparse else _DenseSPD)("M", self.M)
+            self._M_checked = True
+
+    # -- bordered ----------------------------------------------------------------------
+    def bordered(self, lam_i: float, phi_i: np.ndarray) -> _Bordered:
+        key = float(lam_i)
+        b = self._bordered.get(key)
+        if b is None:
+            b = _Bordered(self.M, self.K, key, phi_i)
+            self._bordered[key] = b
+            self.stats["bordered_factorizations"] += 1
+        return b
+
+
+def get_cache(M, K, cache: FactorCache | None) -> FactorCache:
+    if cache is None:
+        return FactorCache(M, K)
+    if not isinstance(cache, FactorCache):
+        raise ValueError(f"cache must be a FactorCache or None, got {type(cache).__name__}")
+    if not cache.matches(M, K):
+        raise ValueError("cache was built for a different (M, K) pair; build a new FactorCache(M, K)")
+    return cache
+
+
+def fix_signs(Phi: np.ndarray) -> np.ndarray:
+    """Sign convention: the largest-magnitude component of each eigenvector is positive
+    (first one on ties).  Returns a new array."""
+    Phi = np.array(Phi, dtype=float, copy=True)
+    idx = np.argmax(np.abs(Phi), axis=0)
+    s = np.sign(Phi[idx, np.arange(Phi.shape[1])])
+    s[s == 0] = 1.0
+    return Phi * s
+
+
+def align_signs(Phi: np.ndarray, Phi_ref: np.ndarray) -> np.ndarray:
+    """Flip columns of Phi so that each has a non-negative dot product with Phi_ref
+    (used when comparing perturbed solutions, e.g. in finite-difference checks)."""
+    s = np.sign(np.sum(Phi * Phi_ref, axis=0))
+    s[s == 0] = 1.0
+    return Phi * s
+
+
+def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
+                     gap_rtol: float = chk.GAP_RTOL):
+    """The r eigenpairs of M phi = K phi lambda (eq. (5.1)) with the largest lambda = 1/omega^2.
+
+    Parameters
+    ----------
+    M, K : (n, n) symmetric positive definite mass and stiffness matrices, dense NumPy
+        arrays or scipy.sparse matrices (then a shift-invert Lanczos is used).
+    r : number of eigenpairs, 1 <= r <= n.
+    cache : optional :class:`FactorCache` built from the same (M, K); its factorization
+        of K is (re)used by the sparse Lanczos and later by the derivative formulae.
+    gap_rtol : eigenvalues closer than gap_rtol * max|lambda| are "repeated" -> ValueError.
+
+    Returns
+    -------
+    lam : (r,) eigenvalues lambda_1 > ... > lambda_r > 0 (descending).
+    Phi : (n, r) eigenvectors, Phi^T M Phi = I, largest-magnitude component of each column
+        positive (:func:`fix_signs`).
+    """
+    cache = get_cache(M, K, cache)
+    n = cache.n
+    r = chk.check_r(r, n)
+    k = min(r + 1, n)  # one extra pair to check that lambda_r is separated from lambda_{r+1}
+    cache.K_factor  # proves K SPD (ValueError otherwise)
+    cache.check_M_spd()
+    if cache.sparse and k < n - 1 and n > 2:
+        OPinv = spla.LinearOperator((n, n), matvec=cache.K_factor.solve, dtype=float)
+        w, V = spla.eigsh(cache.K, k=k, M=cache.M, sigma=0.0, which="LM", OPinv=OPinv)
+    else:
+        Md = cache.M.toarray() if cache.sparse else cache.M
+        Kd = cache.K.toarray() if cache.sparse else cache.K
+        # Eigenvectors from K phi = M phi omega^2 (accurate for all modes), eigenvalues from
+        # the Rayleigh quotient below: 1/omega^2 straight from eigh(K, M) would carry an
+        # absolute error ~eps*omega_n^2, i.e. ~1e-8 relative on omega_1^2 for the beam.
+        w, V = sla.eigh(Kd, Md, subset_by_index=[0, k - 1], check_finite=False)
+    if not np.all(w > 0):
+        raise ValueError("K must be positive definite: got omega^2 <= 0, allowed range (0, inf)")
+    MV = cache.M @ V
+    KV = cache.K @ V
+    lam_all = np.sum(V * MV, axis=0) / np.sum(V * KV, axis=0)  # Rayleigh quotient, eq. (5.1)
+    order = np.argsort(-lam_all)
+    lam_all, V = lam_all[order], V[:, order]
+    if not np.all(lam_all > 0):
+        raise ValueError("M must be positive definite: got lambda <= 0, allowed range (0, inf)")
+    chk.check_distinct(lam_all, rtol=gap_rtol)
+    lam = lam_all[:r]
+    Phi = V[:, :r]
+    MPhi = cache.M @ Phi
+    Phi = Phi / np.sqrt(np.sum(Phi * MPhi, axis=0))
+    return lam, fix_signs(Phi)
