@@ -218,6 +218,24 @@ def align_signs(Phi: np.ndarray, Phi_ref: np.ndarray) -> np.ndarray:
     return Phi * s
 
 
+def _refine(cache: FactorCache, V: np.ndarray) -> np.ndarray:
+    """One block inverse iteration X = K^{-1} M V plus Rayleigh-Ritz on span(X).
+
+    Dense eigh(K, M) leaves ~eps*omega_n^2/gap errors (~1e-10 on the beam's first mode),
+    which finite-difference checks would see as noise; one step with the factorization of
+    K already held by the cache brings the low modes to the accuracy of the Lanczos path.
+    The Ritz Gram matrix X^T K X is formed as X^T (M V) (K X = M V) to avoid cancellation.
+    """
+    MV = cache.M @ V
+    X = cache.K_solve(MV)
+    A = X.T @ (cache.M @ X)
+    B = X.T @ MV
+    A = 0.5 * (A + A.T)
+    B = 0.5 * (B + B.T)
+    mu, C = sla.eigh(A, B, check_finite=False)
+    return X @ C[:, ::-1]
+
+
 def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
                      gap_rtol: float = chk.GAP_RTOL):
     """The r eigenpairs of M phi = K phi lambda (eq. (5.1)) with the largest lambda = 1/omega^2.
@@ -253,6 +271,8 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
         # the Rayleigh quotient below: 1/omega^2 straight from eigh(K, M) would carry an
         # absolute error ~eps*omega_n^2, i.e. ~1e-8 relative on omega_1^2 for the beam.
         w, V = sla.eigh(Kd, Md, subset_by_index=[0, k - 1], check_finite=False)
+        if k < n:
+            V = _refine(cache, V)
     if not np.all(w > 0):
         raise ValueError("K must be positive definite: got omega^2 <= 0, allowed range (0, inf)")
     MV = cache.M @ V
