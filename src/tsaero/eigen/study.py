@@ -352,6 +352,9 @@ def run_beam_study(out_dir, modes: int = 10, seed: str = "eigvec:1", rng_seed: i
         raise ValueError(f"modes must be an integer in [1, n={n}], got {modes!r}")
     if not (isinstance(r_max, (int, np.integer)) and 1 <= r_max <= n - 1):
         raise ValueError(f"r_max must be an integer in [1, n-1={n - 1}], got {r_max!r}")
+    kind, idx = parse_seed(seed)
+    if idx is not None and idx > modes:
+        raise ValueError(f"seed index i in {seed!r} must lie in [1, modes={modes}]")
     os.makedirs(out_dir, exist_ok=True)
     rng = np.random.default_rng(rng_seed)
     M, K = beam.matrices()
