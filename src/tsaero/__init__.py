@@ -6,4 +6,24 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+
+def _enable_compilation_cache():
+    """Keep XLA's compiled residuals on disk: the first solve on a grid compiles for ~10 s, later runs load it.
+
+    Set TSAERO_JAX_CACHE to a folder to move the cache, or to 0 to switch it off.
+    """
+    import os
+
+    where = os.environ.get("TSAERO_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "tsaero", "jax"))
+    if where == "0":
+        return
+    try:
+        jax.config.update("jax_compilation_cache_dir", where)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    except Exception:  # an older JAX without the persistent cache: compile every time
+        pass
+
+
+_enable_compilation_cache()
+
 __version__ = "0.1.0"

@@ -1,0 +1,284 @@
+"""Cell-centred finite-volume Euler residual on a moving structured O-grid (thesis §2.3, eqs. 2.29, 2.35–2.42).
+
+Spatial scheme: Roe's approximate Riemann solver with Harten's entropy fix, second order by MUSCL reconstruction of
+the primitive variables with van Albada's smooth limiter. Chosen over JST scalar dissipation because every piece
+is differentiable (van Albada has no max/min switch, the entropy fix is C¹), which Newton's method needs to reach
+quadratic convergence, and because the upwind flux resolves the shock in fewer cells on the coarse grids.
+
+ALE: fluxes use the velocity relative to the face (eqs. 2.35–2.37); the face velocity is the mean of its two
+nodes' velocities, which come from spectral differentiation of the node coordinates over the instances
+(eq. 2.39). The semi-discrete form per cell is d(A q)/dt + R(q) = 0 with R the sum of outward fluxes.
+
+Boundaries: slip wall (j = 0) with the wall's own velocity — the wall flux is pressure only, with the wall pressure
+extrapolated linearly from the first two cells; characteristic (Riemann-invariant) far field (j = nj).
+
+Layout: a state is (4, ni, nj) (variables first so each operation runs on contiguous planes); the grid is nodes
+(ni, nj+1, 2), i periodic around the airfoil.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax.numpy as jnp
+
+from .gas import GAMMA, freestream_primitive, primitive
+
+LIMITER_EPS = 1e-8
+
+
+@dataclass(frozen=True)
+class FlowConditions:
+    """Static flow settings (hashable, so they never trigger retracing)."""
+
+    mach: float
+    alpha_inf: float = 0.0  # free-stream angle (rad)
+    gamma: float = GAMMA
+    order: int = 2  # 1: piecewise constant; 2: MUSCL / van Albada
+    entropy_fix: float = 0.05  # Harten's δ as a fraction of the Roe-averaged sound speed
+
+    def __post_init__(self):
+        if not (0.0 < self.mach < 1.0):
+            raise ValueError(f"mach must be in (0, 1) for this subsonic far field, got {self.mach}")
+        if self.order not in (1, 2):
+            raise ValueError(f"order must be 1 or 2, got {self.order}")
+
+
+class FaceGeometry(NamedTuple):
+    """Face normals (length-weighted, pointing +i / +j) and normal grid speeds vg·n, for one instance."""
+
+    ni_normal: jnp.ndarray  # (2, ni, nj): i-face k between cell k−1 and k
+    nj_normal: jnp.ndarray  # (2, ni, nj+1): j-face k between cell k−1 and k; k = 0 wall, k = nj far field
+    ni_vg: jnp.ndarray  # (ni, nj)
+    nj_vg: jnp.ndarray  # (ni, nj+1)
+    area: jnp.ndarray  # (ni, nj)
+
+
+def face_geometry(nodes, node_velocity) -> FaceGeometry:
+    """Face normals, face grid speeds and cell areas of one instance from its nodes and node velocities."""
+    x = nodes
+    xr = jnp.roll(x, -1, axis=0)
+    di = x[:, 1:] - x[:, :-1]  # i-face edge (i, j) → (i, j+1)
+    dj = xr - x  # j-face edge (i, j) → (i+1, j)
+    ni_normal = jnp.stack([di[..., 1], -di[..., 0]])
+    nj_normal = jnp.stack([-dj[..., 1], dj[..., 0]])
+    v = node_velocity
+    vi = 0.5 * (v[:, 1:] + v[:, :-1])
+    vj = 0.5 * (jnp.roll(v, -1, axis=0) + v)
+    ni_vg = vi[..., 0] * ni_normal[0] + vi[..., 1] * ni_normal[1]
+    nj_vg = vj[..., 0] * nj_normal[0] + vj[..., 1] * nj_normal[1]
+    d1 = xr[:, 1:] - x[:, :-1]
+    d2 = x[:, 1:] - xr[:, :-1]
+    area = 0.5 * (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0])
+    return FaceGeometry(ni_normal, nj_normal, ni_vg, nj_vg, area)
+
+
+def gcl_area_rate(geom: FaceGeometry):
+    """dA/dt of every cell as the sum of the areas swept by its edges, eq. (2.42): GCL holds by construction."""
+    return jnp.roll(geom.ni_vg, -1, axis=0) - geom.ni_vg + geom.nj_vg[:, 1:] - geom.nj_vg[:, :-1]
+
+
+def _van_albada(a, b):
+    return (a * (b * b + LIMITER_EPS) + b * (a * a + LIMITER_EPS)) / (a * a + b * b + 2.0 * LIMITER_EPS)
+
+
+def _abs_entropy_fixed(lam, delta):
+    """Harten's entropy fix: |λ| away from 0, a parabola (C¹ joined) within δ of it."""
+    a = jnp.abs(lam)
+    return jnp.where(a < delta, 0.5 * (lam * lam + delta * delta) / delta, a)
+
+
+def roe_flux(WL, WR, normal, vgn, cond: FlowConditions):
+    """Roe flux through faces with length-weighted normal `normal` (2, ...) moving at normal speed vgn (·|n|)."""
+    g = cond.gamma
+    rl, ul, vl, pl = WL
+    rr, ur, vr, pr = WR
+    nx, ny = normal[0], normal[1]
+    length = jnp.sqrt(nx * nx + ny * ny)
+    nx, ny = nx / length, ny / length
+    vg = vgn / length
+
+    unl = ul * nx + vl * ny
+    unr = ur * nx + vr * ny
+    El = pl / (g - 1.0) + 0.5 * rl * (ul * ul + vl * vl)
+    Er = pr / (g - 1.0) + 0.5 * rr * (ur * ur + vr * vr)
+    Hl = (El + pl) / rl
+    Hr = (Er + pr) / rr
+    ql_rel = unl - vg
+    qr_rel = unr - vg
+    fl = (rl * ql_rel, rl * ul * ql_rel + pl * nx, rl * vl * ql_rel + pl * ny, El * ql_rel + pl * unl)
+    fr = (rr * qr_rel, rr * ur * qr_rel + pr * nx, rr * vr * qr_rel + pr * ny, Er * qr_rel + pr * unr)
+
+    sl, sr = jnp.sqrt(rl), jnp.sqrt(rr)
+    wsum = sl + sr
+    rho = sl * sr
+    u = (sl * ul + sr * ur) / wsum
+    v = (sl * vl + sr * vr) / wsum
+    H = (sl * Hl + sr * Hr) / wsum
+    c2 = (g - 1.0) * (H - 0.5 * (u * u + v * v))
+    c = jnp.sqrt(c2)
+    un = u * nx + v * ny
+    urel = un - vg
+
+    dp = pr - pl
+    dr = rr - rl
+    du = ur - ul
+    dv = vr - vl
+    dun = unr - unl
+    delta = cond.entropy_fix * c
+    l1 = _abs_entropy_fixed(urel - c, delta)
+    l2 = _abs_entropy_fixed(urel, delta)
+    l3 = _abs_entropy_fixed(urel + c, delta)
+    a1 = l1 * (dp - rho * c * dun) / (2.0 * c2)
+    a2 = l2 * (dr - dp / c2)
+    a3 = l3 * (dp + rho * c * dun) / (2.0 * c2)
+    a4 = l2 * rho
+    dut = du - dun * nx
+    dvt = dv - dun * ny
+    d0 = a1 + a2 + a3
+    d1 = a1 * (u - c * nx) + a2 * u + a3 * (u + c * nx) + a4 * dut
+    d2 = a1 * (v - c * ny) + a2 * v + a3 * (v + c * ny) + a4 * dvt
+    d3 = (
+        a1 * (H - c * un)
+        + a2 * 0.5 * (u * u + v * v)
+        + a3 * (H + c * un)
+        + a4 * (u * du + v * dv - un * dun)
+    )
+    return jnp.stack(
+        [
+            0.5 * (fl[0] + fr[0] - d0) * length,
+            0.5 * (fl[1] + fr[1] - d1) * length,
+            0.5 * (fl[2] + fr[2] - d2) * length,
+            0.5 * (fl[3] + fr[3] - d3) * length,
+        ]
+    )
+
+
+def farfield_state(W_in, normal, vgn, cond: FlowConditions):
+    """Boundary state from the Riemann invariants normal to the far-field face (outward normal)."""
+    g = cond.gamma
+    r, u, v, p = W_in
+    rinf, uinf, vinf, pinf = freestream_primitive(cond.mach, cond.alpha_inf, g)
+    nx, ny = normal[0], normal[1]
+    length = jnp.sqrt(nx * nx + ny * ny)
+    nx, ny = nx / length, ny / length
+    vg = vgn / length
+    c_in = jnp.sqrt(g * p / r)
+    c_inf = jnp.sqrt(g * pinf / rinf)
+    un_in = u * nx + v * ny - vg
+    un_inf = uinf * nx + vinf * ny - vg
+    r_plus = un_in + 2.0 * c_in / (g - 1.0)
+    r_minus = un_inf - 2.0 * c_inf / (g - 1.0)
+    un_b = 0.5 * (r_plus + r_minus)
+    c_b = 0.25 * (g - 1.0) * (r_plus - r_minus)
+    outflow = un_b > 0.0
+    s_b = jnp.where(outflow, p / r**g, pinf / rinf**g)
+    ut_x = jnp.where(outflow, u - (u * nx + v * ny) * nx, uinf - (uinf * nx + vinf * ny) * nx)
+    ut_y = jnp.where(outflow, v - (u * nx + v * ny) * ny, vinf - (uinf * nx + vinf * ny) * ny)
+    rho_b = (c_b * c_b / (g * s_b)) ** (1.0 / (g - 1.0))
+    p_b = rho_b * c_b * c_b / g
+    return rho_b, ut_x + (un_b + vg) * nx, ut_y + (un_b + vg) * ny, p_b
+
+
+def _slopes(W, axis):
+    """van Albada-limited slopes of each primitive along `axis` from padded arrays (one ghost each side)."""
+    dm = jnp.diff(W, axis=axis)
+    n = W.shape[axis]
+    left = jnp.take(dm, jnp.arange(0, n - 2), axis=axis)
+    right = jnp.take(dm, jnp.arange(1, n - 1), axis=axis)
+    return _van_albada(left, right)
+
+
+def wall_pressure(W, geom: FaceGeometry):
+    """Pressure at the wall face, linear extrapolation from the first two cells along the grid line."""
+    p0, p1 = W[3][:, 0], W[3][:, 1]
+    length = jnp.sqrt(geom.nj_normal[0][:, 0] ** 2 + geom.nj_normal[1][:, 0] ** 2)
+    h0 = geom.area[:, 0] / length
+    h1 = geom.area[:, 1] / length
+    return p0 - (p1 - p0) * h0 / (h0 + h1)
+
+
+def spatial_residual(q, geom: FaceGeometry, cond: FlowConditions):
+    """R(q): the sum of outward fluxes of every cell, (4, ni, nj), for one instance."""
+    W = jnp.stack(primitive(q, cond.gamma))  # (4, ni, nj)
+    ni, nj = W.shape[1], W.shape[2]
+
+    # ---- i direction (periodic) ----
+    if cond.order == 2:
+        Wp = jnp.concatenate([W[:, -1:], W, W[:, :1]], axis=1)
+        si = _slopes(Wp, axis=1)  # (4, ni, nj)
+        WL = W + 0.5 * si  # left state of face k+1 from cell k
+        WR = W - 0.5 * si  # right state of face k from cell k
+        WLi = jnp.roll(WL, 1, axis=1)  # face k: left is cell k−1
+        WRi = WR
+    else:
+        WLi = jnp.roll(W, 1, axis=1)
+        WRi = W
+    Fi = roe_flux(WLi, WRi, geom.ni_normal, geom.ni_vg, cond)  # (4, ni, nj) at face k (between k−1, k)
+
+    # ---- j direction: interior faces 1 … nj−1 ----
+    n_far = geom.nj_normal[:, :, -1]
+    Wb = jnp.stack(farfield_state(W[:, :, -1], n_far, geom.nj_vg[:, -1], cond))  # (4, ni)
+    if cond.order == 2:
+        ghost_wall = 2.0 * W[:, :, :1] - W[:, :, 1:2]
+        Wp = jnp.concatenate([ghost_wall, W, Wb[:, :, None]], axis=2)
+        sj = _slopes(Wp, axis=2)
+        WLj = (W + 0.5 * sj)[:, :, :-1]
+        WRj = (W - 0.5 * sj)[:, :, 1:]
+    else:
+        WLj = W[:, :, :-1]
+        WRj = W[:, :, 1:]
+    Fj_int = roe_flux(WLj, WRj, geom.nj_normal[:, :, 1:-1], geom.nj_vg[:, 1:-1], cond)  # (4, ni, nj−1)
+
+    # ---- wall (face 0): pressure only, moving with the wall ----
+    pw = wall_pressure(W, geom)
+    n_w = geom.nj_normal[:, :, 0]
+    Fw = jnp.stack([jnp.zeros_like(pw), pw * n_w[0], pw * n_w[1], pw * geom.nj_vg[:, 0]])  # (4, ni)
+
+    # ---- far field (face nj) ----
+    Ff = roe_flux(W[:, :, -1], Wb, n_far, geom.nj_vg[:, -1], cond)  # (4, ni)
+
+    Fj = jnp.concatenate([Fw[:, :, None], Fj_int, Ff[:, :, None]], axis=2)  # (4, ni, nj+1)
+    return (jnp.roll(Fi, -1, axis=1) - Fi) + (Fj[:, :, 1:] - Fj[:, :, :-1])
+
+
+def spectral_radius_sum(q, geom: FaceGeometry, cond: FlowConditions):
+    """Σ over the two grid directions of (|U_rel| + c)|S̄| per cell, for local pseudo-time steps."""
+    r, u, v, p = primitive(q, cond.gamma)
+    c = jnp.sqrt(cond.gamma * p / r)
+    si = 0.5 * (geom.ni_normal + jnp.roll(geom.ni_normal, -1, axis=1))
+    sj = 0.5 * (geom.nj_normal[:, :, 1:] + geom.nj_normal[:, :, :-1])
+    vgi = 0.5 * (geom.ni_vg + jnp.roll(geom.ni_vg, -1, axis=0))
+    vgj = 0.5 * (geom.nj_vg[:, 1:] + geom.nj_vg[:, :-1])
+    lam_i = jnp.abs(u * si[0] + v * si[1] - vgi) + c * jnp.sqrt(si[0] ** 2 + si[1] ** 2)
+    lam_j = jnp.abs(u * sj[0] + v * sj[1] - vgj) + c * jnp.sqrt(sj[0] ** 2 + sj[1] ** 2)
+    return lam_i + lam_j
+
+
+def surface_loads(q, geom: FaceGeometry, nodes, cond: FlowConditions, moment_ref):
+    """(Cl, Cd, Cm) of one instance from the wall pressure; Cm about `moment_ref` (2,), nose-up positive.
+
+    Coefficients use q∞ = ½ρ∞U∞² = ½M² and the chord (= 1); lift and drag are normal and parallel to the free
+    stream.
+    """
+    W = jnp.stack(primitive(q, cond.gamma))
+    pw = wall_pressure(W, geom) - 1.0 / cond.gamma
+    n_w = geom.nj_normal[:, :, 0]  # points from the body into the fluid
+    fx = -pw * n_w[0]
+    fy = -pw * n_w[1]
+    mid = 0.5 * (nodes[:, 0] + jnp.roll(nodes[:, 0], -1, axis=0))
+    rx = mid[:, 0] - moment_ref[0]
+    ry = mid[:, 1] - moment_ref[1]
+    Fx, Fy = fx.sum(), fy.sum()
+    Mz = (rx * fy - ry * fx).sum()
+    qinf = 0.5 * cond.mach**2
+    ca, sa = jnp.cos(cond.alpha_inf), jnp.sin(cond.alpha_inf)
+    cl = (-Fx * sa + Fy * ca) / qinf
+    cd = (Fx * ca + Fy * sa) / qinf
+    cm = -Mz / qinf
+    return jnp.stack([cl, cd, cm])
+
+
+def pressure_coefficient(q, geom: FaceGeometry, cond: FlowConditions):
+    W = jnp.stack(primitive(q, cond.gamma))
+    return (wall_pressure(W, geom) - 1.0 / cond.gamma) / (0.5 * cond.mach**2)

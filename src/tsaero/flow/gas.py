@@ -1,0 +1,32 @@
+"""Perfect-gas relations, nondimensionalised by the free stream: ρ∞ = 1, a∞ = 1 (so p∞ = 1/γ, U∞ = M), chord = 1."""
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+GAMMA = 1.4
+
+
+def primitive(q, gamma=GAMMA):
+    """(ρ, ρu, ρv, ρE) stacked on axis 0 → (ρ, u, v, p)."""
+    rho, mx, my, E = q[0], q[1], q[2], q[3]
+    u = mx / rho
+    v = my / rho
+    p = (gamma - 1.0) * (E - 0.5 * rho * (u * u + v * v))
+    return rho, u, v, p
+
+
+def conservative(rho, u, v, p, gamma=GAMMA):
+    return jnp.stack([rho, rho * u, rho * v, p / (gamma - 1.0) + 0.5 * rho * (u * u + v * v)])
+
+
+def freestream_primitive(mach: float, alpha_inf: float, gamma=GAMMA):
+    """(ρ, u, v, p) of the free stream at Mach `mach` and flow angle `alpha_inf` (rad)."""
+    return 1.0, mach * np.cos(alpha_inf), mach * np.sin(alpha_inf), 1.0 / gamma
+
+
+def freestream_state(mach: float, alpha_inf: float, shape, gamma=GAMMA):
+    """Uniform conservative state of the given spatial shape, (4, *shape)."""
+    rho, u, v, p = freestream_primitive(mach, alpha_inf, gamma)
+    ones = jnp.ones(shape)
+    return conservative(rho * ones, u * ones, v * ones, p * ones, gamma)

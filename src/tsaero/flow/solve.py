@@ -1,0 +1,83 @@
+"""Solve the time-spectral (or steady, n = 1) flow problem for a given motion.
+
+`FlowSystem` adapts a `TimeSpectralFlow` and a `Motion` to the flat-vector protocol of the generic
+pseudo-transient Newton–Krylov solver: jitted residual, jitted Jacobian-vector products, local pseudo time steps, and the block-diagonal
+first-order preconditioner assembled by colouring.
+"""
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..solvers.jacobian import StructuredJacobian
+from ..solvers.ptc import PseudoTransientNewtonKrylov
+from .problem import Motion, TimeSpectralFlow
+
+
+class FlowSystem:
+    def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str = "nested_dissection",
+                 max_relative_change: float = 0.2):
+        self.flow = flow
+        self.motion = motion
+        self.shape = flow.shape
+        self.ordering = ordering
+        self._residual = jax.jit(flow.residual)
+        # A plain jitted jvp: it costs ~2× a residual here, and compiles in half the time `jax.linearize` does.
+        self._jvp = jax.jit(lambda q, v, m: jax.jvp(lambda x: flow.residual(x, m), (q,), (v,))[1])
+        self._scale = jax.jit(flow.pseudo_time_scale)
+        self._admissible = jax.jit(lambda q: _admissible(q, flow.cond.gamma))
+        self._step_limit = jax.jit(lambda q, dq: _step_limit(q, dq, flow.cond.gamma, max_relative_change))
+        self.jacobian = StructuredJacobian(flow.local_residual, self.shape)
+
+    def _q(self, u):
+        return jnp.asarray(u).reshape(self.shape)
+
+    def residual(self, u):
+        return np.asarray(self._residual(self._q(u), self.motion)).reshape(-1)
+
+    def linearize(self, u):
+        q = self._q(u)
+        return lambda v: np.asarray(self._jvp(q, self._q(v), self.motion)).reshape(-1)
+
+    def time_scale(self, u):
+        s = np.asarray(self._scale(self._q(u), self.motion))  # (n, ni, nj)
+        return np.broadcast_to(s[:, None], self.shape).reshape(-1)
+
+    def preconditioner(self, u, diag):
+        return self.jacobian.factor(self._q(u), self.motion, diag=diag.reshape(self.shape[0], -1),
+                                    ordering=self.ordering)
+
+    def step_limit(self, u, du):
+        return float(self._step_limit(self._q(u), self._q(du)))
+
+    def admissible(self, u):
+        return bool(self._admissible(self._q(u)))
+
+
+def _admissible(q, gamma):
+    rho = q[:, 0]
+    p = (gamma - 1.0) * (q[:, 3] - 0.5 * (q[:, 1] ** 2 + q[:, 2] ** 2) / rho)
+    return jnp.all(rho > 0) & jnp.all(p > 0) & jnp.all(jnp.isfinite(q))
+
+
+def _step_limit(q, dq, gamma, max_change):
+    """Largest λ ≤ 1 keeping the linearized relative change of ρ and p in every cell within `max_change`."""
+    rho = q[:, 0]
+    u, v = q[:, 1] / rho, q[:, 2] / rho
+    p = (gamma - 1.0) * (q[:, 3] - 0.5 * rho * (u * u + v * v))
+    dp = (gamma - 1.0) * (dq[:, 3] - u * dq[:, 1] - v * dq[:, 2] + 0.5 * (u * u + v * v) * dq[:, 0])
+    worst = jnp.maximum(jnp.max(jnp.abs(dq[:, 0]) / rho), jnp.max(jnp.abs(dp) / p))
+    return jnp.minimum(1.0, max_change / jnp.maximum(worst, 1e-300))
+
+
+def solve_flow(flow: TimeSpectralFlow, motion: Motion, q0=None, solver: PseudoTransientNewtonKrylov | None = None,
+               system: FlowSystem | None = None):
+    """Converge A_TS(ζ; motion) = 0 from q0 (free stream if None). Returns a `Solution` whose value is (n,4,ni,nj)."""
+    system = system or FlowSystem(flow, motion)
+    system.motion = motion
+    solver = solver or PseudoTransientNewtonKrylov()
+    u0 = np.asarray(flow.freestream() if q0 is None else q0).reshape(-1)
+    sol = solver.solve(system, u0)
+    sol.value = sol.value.reshape(flow.shape)
+    return sol

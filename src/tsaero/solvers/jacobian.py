@@ -1,0 +1,179 @@
+"""Sparse Jacobians of stencil-local residuals on structured grids, assembled by graph colouring.
+
+For a residual whose cell (i, j) depends only on the 5-point cross around it (i periodic, j bounded), two cells
+can share a colour when no row touches both, i.e. when they are not within L1 distance 2. The colouring
+c(i, j) = (i mod 3) + 3 (j mod 3) satisfies that with 9 colours; with 4 variables per cell this is 36 seed vectors,
+pushed through one vmapped `jax.jvp`, after which every Jacobian entry is read off its unique compressed column.
+All instances of a time-spectral state are assembled together: the seeds are the same for each instance, and the
+instance-local residual never couples them.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+OFFSETS = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))
+
+
+@lru_cache(maxsize=16)
+def nested_dissection_order(ni: int, nj: int, leaf: int = 64) -> np.ndarray:
+    """Cell ordering (flat i·nj + j) by nested dissection of the i-periodic ni×nj grid.
+
+    One column of cells cuts the ring into a strip; the strip is then halved recursively across its longer side,
+    each separator numbered after the two halves. On this machine it factorizes the first-order Jacobian of the
+    192×64 grid 4× faster than SuperLU's COLAMD with about half the fill (measured in benchmarks/flow_core.py).
+    """
+    out = []
+
+    def rec(i0, i1, j0, j1):
+        wi, wj = i1 - i0, j1 - j0
+        if wi <= 0 or wj <= 0:
+            return
+        if wi * wj <= leaf:
+            out.append((np.arange(i0, i1)[:, None] * nj + np.arange(j0, j1)[None, :]).ravel())
+            return
+        if wi >= wj:
+            m = (i0 + i1) // 2
+            rec(i0, m, j0, j1)
+            rec(m + 1, i1, j0, j1)
+            out.append(m * nj + np.arange(j0, j1))
+        else:
+            m = (j0 + j1) // 2
+            rec(i0, i1, j0, m)
+            rec(i0, i1, m + 1, j1)
+            out.append(np.arange(i0, i1) * nj + m)
+
+    rec(1, ni, 0, nj)
+    out.append(np.arange(nj))  # the column i = 0 that cut the ring
+    order = np.concatenate(out)
+    assert np.array_equal(np.sort(order), np.arange(ni * nj))
+    return order
+
+
+def _period(ni: int) -> int:
+    for p in (3, 4, 5, 6, 7):
+        if ni % p == 0:
+            return p
+    raise ValueError(f"grid: cells around the airfoil (ni={ni}) must be divisible by 3, 4, 5, 6 or 7 for colouring")
+
+
+@dataclass(frozen=True)
+class ColouringPattern:
+    nvar: int
+    ni: int
+    nj: int
+    seeds: np.ndarray  # (ncolour*nvar, nvar, ni, nj)
+    rows: np.ndarray
+    cols: np.ndarray
+    gather: np.ndarray  # flat index into the compressed output (ncolour*nvar, nvar, ni, nj) per entry
+
+    @property
+    def n_seeds(self) -> int:
+        return self.seeds.shape[0]
+
+
+def structured_colouring(nvar: int, ni: int, nj: int) -> ColouringPattern:
+    p = _period(ni)
+    I, J = np.meshgrid(np.arange(ni), np.arange(nj), indexing="ij")
+    colour = (I % p) + p * (J % 3)
+    ncol = 3 * p
+    seeds = np.zeros((ncol * nvar, nvar, ni, nj))
+    for c in range(ncol):
+        for v in range(nvar):
+            seeds[c * nvar + v, v][colour == c] = 1.0
+    rows, cols, gather = [], [], []
+    n_cells = ni * nj
+    for di, dj in OFFSETS:
+        Ic = (I + di) % ni
+        Jc = J + dj
+        ok = (Jc >= 0) & (Jc < nj)
+        ir, jr, ic, jc = I[ok], J[ok], Ic[ok], Jc[ok]
+        cc = colour[ic, jc]
+        for w in range(nvar):
+            for v in range(nvar):
+                rows.append(w * n_cells + ir * nj + jr)
+                cols.append(v * n_cells + ic * nj + jc)
+                gather.append(np.ravel_multi_index((cc * nvar + v, w, ir, jr), (ncol * nvar, nvar, ni, nj)))
+    return ColouringPattern(nvar, ni, nj, seeds, np.concatenate(rows), np.concatenate(cols), np.concatenate(gather))
+
+
+class StructuredJacobian:
+    """Assemble and factorize the per-instance Jacobians of a stencil-local residual f(q), q of shape (n, nvar, ni, nj).
+
+    ``factor(q, diag)`` builds J_k + diag(diag_k) for every instance k and factorizes it with SuperLU; the returned
+    callable applies the block-diagonal inverse to a flat vector. Timings of the last build are kept in `timings`.
+    """
+
+    def __init__(self, local_residual, shape):
+        self.shape = tuple(shape)
+        n, nvar, ni, nj = self.shape
+        self.pattern = structured_colouring(nvar, ni, nj)
+        seeds = jnp.asarray(np.broadcast_to(self.pattern.seeds[:, None], (self.pattern.n_seeds, n, nvar, ni, nj)))
+
+        def compressed(q, *args):
+            f = lambda x: local_residual(x, *args)  # noqa: E731
+            return jax.vmap(lambda s: jax.jvp(f, (q,), (s,))[1])(seeds)
+
+        self._compressed = jax.jit(compressed)
+        self.timings = {}
+
+    def matrices(self, q, *args, diag=None):
+        n, nvar, ni, nj = self.shape
+        t0 = time.perf_counter()
+        out = np.asarray(self._compressed(q, *args))  # (nseed, n, nvar, ni, nj)
+        t1 = time.perf_counter()
+        m = nvar * ni * nj
+        mats = []
+        for k in range(n):
+            vals = out[:, k].reshape(-1)[self.pattern.gather]
+            A = sp.csc_matrix((vals, (self.pattern.rows, self.pattern.cols)), shape=(m, m))
+            if diag is not None:
+                A = A + sp.diags(np.asarray(diag[k]).reshape(-1))
+            mats.append(A.tocsc())
+        self.timings.update(jvp_s=t1 - t0, assemble_s=time.perf_counter() - t1)
+        return mats
+
+    def factor(self, q, *args, diag=None, ordering="nested_dissection"):
+        """Factorize every instance's matrix; return v ↦ P⁻¹v on flat vectors.
+
+        ordering="nested_dissection" permutes symmetrically by `nested_dissection_order` (cell-major, the 4
+        variables of a cell together) and factorizes without further reordering, pivoting on the diagonal;
+        "colamd" leaves the ordering to SuperLU.
+        """
+        if ordering not in ("nested_dissection", "colamd"):
+            raise ValueError(f"ordering must be 'nested_dissection' or 'colamd', got {ordering!r}")
+        mats = self.matrices(q, *args, diag=diag)
+        n, nvar, ni, nj = self.shape
+        t0 = time.perf_counter()
+        if ordering == "colamd":
+            perm = None
+            lus = [spla.splu(A, permc_spec="COLAMD") for A in mats]
+        else:
+            cells = nested_dissection_order(ni, nj)
+            perm = (np.arange(nvar)[None, :] * (ni * nj) + cells[:, None]).reshape(-1)
+            lus = [
+                spla.splu(A[perm][:, perm].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                          options=dict(SymmetricMode=True))
+                for A in mats
+            ]
+        self.timings["factor_s"] = time.perf_counter() - t0
+        self.timings["fill"] = sum(lu.L.nnz + lu.U.nnz for lu in lus) / sum(A.nnz for A in mats)
+        m = nvar * ni * nj
+
+        def solve(v):
+            v = np.asarray(v).reshape(n, m)
+            if perm is None:
+                return np.concatenate([lus[k].solve(v[k]) for k in range(n)])
+            out = np.empty_like(v)
+            for k in range(n):
+                out[k, perm] = lus[k].solve(v[k, perm])
+            return out.reshape(-1)
+
+        return solve

@@ -1,0 +1,27 @@
+"""The result object every tsaero solve returns: the value, whether it converged, why not, and its history."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass
+class Solution:
+    value: Any
+    converged: bool
+    message: str
+    history: list = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+
+    def raise_if_failed(self):
+        if not self.converged:
+            raise SolverError(self.message, self.history)
+        return self
+
+
+class SolverError(RuntimeError):
+    """A solve that did not converge; carries its residual history."""
+
+    def __init__(self, message: str, history: list):
+        super().__init__(message)
+        self.history = history
