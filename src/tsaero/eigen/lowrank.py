@@ -177,7 +177,9 @@ class ElementSensitivity:
         return sp.csr_matrix((w[keep], (rows[keep], cols[keep])), shape=(self.n, self.n))
 
     def column(self, k: int):
-        """dA/dx_k as a sparse matrix."""
-        e = np.zeros(self.n_x)
-        e[k] = 1.0
-        return self.apply(e)
+        """dA/dx_k as a sparse matrix (only the contributions of variable k are touched)."""
+        if not 0 <= int(k) < self.n_x:
+            raise ValueError(f"k must lie in [0, n_x={self.n_x}), got {k}")
+        sel = np.flatnonzero(self.var == k)
+        sub = ElementSensitivity(np.zeros(sel.size, dtype=int), self.dofs[sel], self.dmat[sel], 1, self.n)
+        return sub.apply(np.ones(1))
