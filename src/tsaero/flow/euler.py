@@ -20,6 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 from .gas import GAMMA, freestream_primitive, primitive
@@ -36,6 +37,7 @@ class FlowConditions:
     gamma: float = GAMMA
     order: int = 2  # 1: piecewise constant; 2: MUSCL / van Albada
     entropy_fix: float = 0.05  # Harten's δ as a fraction of the Roe-averaged sound speed
+    vortex_correction: bool = False  # far-field free stream corrected by the lifting airfoil's point vortex
 
     def __post_init__(self):
         if not (0.0 < self.mach < 1.0):
@@ -52,6 +54,7 @@ class FaceGeometry(NamedTuple):
     ni_vg: jnp.ndarray  # (ni, nj)
     nj_vg: jnp.ndarray  # (ni, nj+1)
     area: jnp.ndarray  # (ni, nj)
+    far_mid: jnp.ndarray  # (2, ni): midpoints of the far-field faces
 
 
 def face_geometry(nodes, node_velocity) -> FaceGeometry:
@@ -70,7 +73,8 @@ def face_geometry(nodes, node_velocity) -> FaceGeometry:
     d1 = xr[:, 1:] - x[:, :-1]
     d2 = x[:, 1:] - xr[:, :-1]
     area = 0.5 * (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0])
-    return FaceGeometry(ni_normal, nj_normal, ni_vg, nj_vg, area)
+    far_mid = (0.5 * (x[:, -1] + xr[:, -1])).T
+    return FaceGeometry(ni_normal, nj_normal, ni_vg, nj_vg, area, far_mid)
 
 
 def gcl_area_rate(geom: FaceGeometry):
@@ -154,11 +158,35 @@ def roe_flux(WL, WR, normal, vgn, cond: FlowConditions):
     )
 
 
-def farfield_state(W_in, normal, vgn, cond: FlowConditions):
-    """Boundary state from the Riemann invariants normal to the far-field face (outward normal)."""
+def point_vortex_freestream(xy, cl, cond: FlowConditions, centre=(0.25, 0.0)):
+    """Free stream plus the compressible point vortex of circulation Γ = ½U∞c·Cl at `centre` (Usab & Murman).
+
+    A 10-chord far field truncates the lifting flow's 1/r velocity; adding the vortex's far field lets a bounded
+    domain see the circulation it carries. Pressure and density follow from constant total enthalpy and entropy.
+    """
+    g = cond.gamma
+    M, a = cond.mach, cond.alpha_inf
+    beta = (1.0 - M * M) ** 0.5
+    dx, dy = xy[0] - centre[0], xy[1] - centre[1]
+    r = jnp.sqrt(dx * dx + dy * dy)
+    theta = jnp.arctan2(dy, dx)
+    gamma_v = 0.5 * M * cl
+    k = gamma_v * beta / (2.0 * jnp.pi * r * (1.0 - (M * jnp.sin(theta - a)) ** 2))
+    u = M * jnp.cos(a) + k * jnp.sin(theta)
+    v = M * jnp.sin(a) - k * jnp.cos(theta)
+    c2 = 1.0 + 0.5 * (g - 1.0) * (M * M - u * u - v * v)
+    rho = c2 ** (1.0 / (g - 1.0))
+    return rho, u, v, rho * c2 / g
+
+
+def farfield_state(W_in, normal, vgn, cond: FlowConditions, W_ref=None):
+    """Boundary state from the Riemann invariants normal to the far-field face (outward normal).
+
+    W_ref is the outside state (ρ, u, v, p), the free stream unless given (e.g. with the point-vortex correction).
+    """
     g = cond.gamma
     r, u, v, p = W_in
-    rinf, uinf, vinf, pinf = freestream_primitive(cond.mach, cond.alpha_inf, g)
+    rinf, uinf, vinf, pinf = freestream_primitive(cond.mach, cond.alpha_inf, g) if W_ref is None else W_ref
     nx, ny = normal[0], normal[1]
     length = jnp.sqrt(nx * nx + ny * ny)
     nx, ny = nx / length, ny / length
@@ -198,8 +226,13 @@ def wall_pressure(W, geom: FaceGeometry):
     return p0 - (p1 - p0) * h0 / (h0 + h1)
 
 
-def spatial_residual(q, geom: FaceGeometry, cond: FlowConditions):
-    """R(q): the sum of outward fluxes of every cell, (4, ni, nj), for one instance."""
+def spatial_residual(q, geom: FaceGeometry, cond: FlowConditions, nodes=None, freeze_circulation=False):
+    """R(q): the sum of outward fluxes of every cell, (4, ni, nj), for one instance.
+
+    With the point-vortex far field, the circulation comes from this state's own lift (so every cell depends on the
+    wall pressure); `freeze_circulation` cuts that dependence out of the derivative, which keeps the Jacobian
+    stencil-local for the coloured preconditioner assembly.
+    """
     W = jnp.stack(primitive(q, cond.gamma))  # (4, ni, nj)
     ni, nj = W.shape[1], W.shape[2]
 
@@ -218,7 +251,13 @@ def spatial_residual(q, geom: FaceGeometry, cond: FlowConditions):
 
     # ---- j direction: interior faces 1 … nj−1 ----
     n_far = geom.nj_normal[:, :, -1]
-    Wb = jnp.stack(farfield_state(W[:, :, -1], n_far, geom.nj_vg[:, -1], cond))  # (4, ni)
+    W_ref = None
+    if cond.vortex_correction:
+        cl = surface_loads(q, geom, nodes, cond, jnp.array([0.25, 0.0]))[0]
+        if freeze_circulation:
+            cl = jax.lax.stop_gradient(cl)
+        W_ref = point_vortex_freestream(geom.far_mid, cl, cond)
+    Wb = jnp.stack(farfield_state(W[:, :, -1], n_far, geom.nj_vg[:, -1], cond, W_ref))  # (4, ni)
     if cond.order == 2:
         ghost_wall = 2.0 * W[:, :, :1] - W[:, :, 1:2]
         Wp = jnp.concatenate([ghost_wall, W, Wb[:, :, None]], axis=2)

@@ -10,6 +10,7 @@ the moving grid.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -91,8 +92,8 @@ class TimeSpectralFlow:
     def residual(self, q, motion: Motion, order: int | None = None):
         """A_TS(ζⁿ; ω, αⁿ, hⁿ), eq. (2.29): (n, 4, ni, nj)."""
         cond = self.cond if order is None else _with_order(self.cond, order)
-        _, geom, D = self.geometry(motion)
-        R = jax.vmap(lambda qq, gg: spatial_residual(qq, gg, cond))(q, geom)
+        nodes, geom, D = self.geometry(motion)
+        R = jax.vmap(lambda qq, gg, xx: spatial_residual(qq, gg, cond, xx))(q, geom, nodes)
         if self.n == 1:
             return R
         return self._time_term(q, geom, D) + R
@@ -108,8 +109,8 @@ class TimeSpectralFlow:
         It drops the off-diagonal D coupling between instances and keeps the diagonal q·Ȧ term.
         """
         cond = _with_order(self.cond, 1)
-        _, geom, D = self.geometry(motion)
-        R = jax.vmap(lambda qq, gg: spatial_residual(qq, gg, cond))(q, geom)
+        nodes, geom, D = self.geometry(motion)
+        R = jax.vmap(lambda qq, gg, xx: spatial_residual(qq, gg, cond, xx, freeze_circulation=True))(q, geom, nodes)
         if self.n == 1:
             return R
         area_rate = jax.vmap(gcl_area_rate)(geom) if self.gcl else apply_instances(D, geom.area)
@@ -147,4 +148,4 @@ class TimeSpectralFlow:
 def _with_order(cond: FlowConditions, order: int) -> FlowConditions:
     if cond.order == order:
         return cond
-    return FlowConditions(cond.mach, cond.alpha_inf, cond.gamma, order, cond.entropy_fix)
+    return dataclasses.replace(cond, order=order)

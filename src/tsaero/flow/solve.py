@@ -6,6 +6,8 @@ first-order preconditioner assembled by colouring.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -17,7 +19,11 @@ from .problem import Motion, TimeSpectralFlow
 
 class FlowSystem:
     def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str = "nested_dissection",
-                 max_relative_change: float = 0.2):
+                 max_relative_change: float = 0.2, time_coupling: str = "spectral"):
+        if time_coupling not in ("spectral", "block_jacobi"):
+            raise ValueError(f"time_coupling must be 'spectral' or 'block_jacobi', got {time_coupling!r}")
+        self.time_coupling = time_coupling
+        self._geometry = jax.jit(flow.geometry)
         self.flow = flow
         self.motion = motion
         self.shape = flow.shape
@@ -45,8 +51,12 @@ class FlowSystem:
         return np.broadcast_to(s[:, None], self.shape).reshape(-1)
 
     def preconditioner(self, u, diag):
-        return self.jacobian.factor(self._q(u), self.motion, diag=diag.reshape(self.shape[0], -1),
-                                    ordering=self.ordering)
+        diag = diag.reshape(self.shape[0], -1)
+        if self.flow.n > 1 and self.time_coupling == "spectral":
+            _, geom, D = self._geometry(self.motion)
+            return self.jacobian.factor_time_spectral(self._q(u), self.motion, diag=diag, area=np.asarray(geom.area),
+                                                      D=np.asarray(D), ordering=self.ordering)
+        return self.jacobian.factor(self._q(u), self.motion, diag=diag, ordering=self.ordering)
 
     def step_limit(self, u, du):
         return float(self._step_limit(self._q(u), self._q(du)))
@@ -81,3 +91,40 @@ def solve_flow(flow: TimeSpectralFlow, motion: Motion, q0=None, solver: PseudoTr
     sol = solver.solve(system, u0)
     sol.value = sol.value.reshape(flow.shape)
     return sol
+
+
+def prolong_cells(q):
+    """Inject a coarse-grid state onto the next finer nested grid: each coarse cell fills its 2×2 children."""
+    return jnp.repeat(jnp.repeat(jnp.asarray(q), 2, axis=-2), 2, axis=-1)
+
+
+LEVELS = ("tiny", "coarse", "medium", "fine")
+
+
+def solve_flow_sequenced(make_flow, level: str, motion: Motion, solver: PseudoTransientNewtonKrylov | None = None,
+                         start_level: str = "coarse", coarse_rtol: float = 1e-8, progress=None):
+    """Grid sequencing: solve from free stream on `start_level`, then prolong and converge on each finer level.
+
+    `make_flow(level)` builds the `TimeSpectralFlow` of a level. The coarse stages are converged to `coarse_rtol`
+    (Newton is cheap there); the returned `Solution` is the target level's, with every stage's history in
+    ``stats["stages"]``.
+    """
+    if level not in LEVELS or start_level not in LEVELS:
+        raise ValueError(f"mesh: level must be one of {', '.join(LEVELS)}, got {level!r} / {start_level!r}")
+    chain = LEVELS[LEVELS.index(min(start_level, level, key=LEVELS.index)) : LEVELS.index(level) + 1]
+    solver = solver or PseudoTransientNewtonKrylov()
+    q, stages, sol = None, [], None
+    for k, lvl in enumerate(chain):
+        flow = make_flow(lvl)
+        stage_solver = solver if lvl == level else dataclasses.replace(solver, rtol=coarse_rtol)
+        if progress is not None:
+            progress(f"level {lvl} ({flow.grid.ni}×{flow.grid.nj}, n={flow.n})")
+        sol = solve_flow(flow, motion, q0=None if q is None else prolong_cells(q), solver=stage_solver)
+        stages.append(dict(level=lvl, converged=sol.converged, steps=len(sol.history) - 1, message=sol.message,
+                           wall_time=sol.stats["wall_time"], history=sol.history))
+        if not sol.converged:
+            break
+        q = sol.value
+    sol.stats["stages"] = stages
+    sol.stats["wall_time_total"] = sum(s["wall_time"] for s in stages)
+    return sol, flow

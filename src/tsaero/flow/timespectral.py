@@ -36,3 +36,22 @@ def spectral_derivative_matrix(n: int, omega=1.0):
 def apply_instances(D, q):
     """(D ⊗ I) q for q with the instance index first: Σ_j D_ij q_j."""
     return jnp.tensordot(D, q, axes=(1, 0))
+
+
+def trigonometric_interpolation(values, omega: float, t):
+    """Evaluate the trigonometric interpolant through n equally spaced samples (instance axis first) at times t.
+
+    This is the periodic signal the time-spectral solution represents (eq. 2.38); it draws the loops between the
+    instances.
+    """
+    values = np.asarray(values)
+    n = values.shape[0]
+    c = np.fft.fft(values, axis=0) / n
+    k = np.fft.fftfreq(n, d=1.0 / n)
+    if n % 2 == 0:  # split the Nyquist term symmetrically so the interpolant is real
+        c[n // 2] *= 0.5
+        c = np.concatenate([c, c[n // 2 : n // 2 + 1]], axis=0)
+        k = np.concatenate([k, [n // 2]])
+        k[n // 2] = -n // 2
+    phase = np.exp(1j * np.outer(omega * np.asarray(t), k))
+    return np.real(np.tensordot(phase, c, axes=(1, 0)))

@@ -140,6 +140,53 @@ class StructuredJacobian:
         self.timings.update(jvp_s=t1 - t0, assemble_s=time.perf_counter() - t1)
         return mats
 
+    def factor_time_spectral(self, q, *args, diag=None, area=None, D=None, ordering="nested_dissection"):
+        """A preconditioner that keeps the time-spectral coupling: P = J̄ ⊗ I + (diag Ā) ⊗ D, solved in frequency.
+
+        D(ω) is circulant, so the discrete Fourier transform over the instances diagonalizes it (eigenvalues
+        ≈ iωk). With the instance Jacobians replaced by their mean J̄ (and the cell areas by their mean Ā), P splits
+        into one sparse system per harmonic, J̄ + λ_k diag(Ā), solved for k = 0 … ⌊n/2⌋ (the negative harmonics are
+        the complex conjugates). For small motions the instances differ little and P is close to the full
+        Jacobian; the block-Jacobi preconditioner instead drops D entirely, which stalls GMRES once the pseudo
+        time step is large (measured in benchmarks/flow_core.py).
+        """
+        mats = self.matrices(q, *args, diag=diag)
+        n, nvar, ni, nj = self.shape
+        m = nvar * ni * nj
+        t0 = time.perf_counter()
+        Jbar = sum(mats) / n
+        Abar = np.broadcast_to(np.asarray(area).mean(axis=0)[None], (nvar, ni, nj)).reshape(-1)
+        lam = np.fft.fft(np.asarray(D)[:, 0])  # eigenvalues of the circulant D, in numpy's FFT order
+        cells = nested_dissection_order(ni, nj)
+        perm = (np.arange(nvar)[None, :] * (ni * nj) + cells[:, None]).reshape(-1)
+        Jp = Jbar[perm][:, perm].tocsc()
+        Ap = Abar[perm]
+        n_half = n // 2 + 1
+        lus, real = [], []
+        for k in range(n_half):
+            is_real = abs(lam[k].imag) <= 1e-12 * max(1.0, abs(lam).max())
+            Ak = Jp + sp.diags((lam[k].real if is_real else lam[k]) * Ap)
+            lus.append(spla.splu(Ak.tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                                 options=dict(SymmetricMode=True)))
+            real.append(is_real)
+        self.timings["factor_s"] = time.perf_counter() - t0
+        self.timings["fill"] = sum(lu.L.nnz + lu.U.nnz for lu in lus) / (Jp.nnz * n_half)
+
+        def solve(v):
+            vh = np.fft.fft(np.asarray(v).reshape(n, m), axis=0)[:, perm]
+            out = np.empty((n, m), dtype=complex)
+            for k in range(n_half):
+                if real[k]:
+                    x = lus[k].solve(np.ascontiguousarray(vh[k].real)) + 1j * lus[k].solve(np.ascontiguousarray(vh[k].imag))
+                else:
+                    x = lus[k].solve(vh[k])
+                out[k, perm] = x
+                if 0 < k < n - k:
+                    out[n - k, perm] = np.conj(x)
+            return np.fft.ifft(out, axis=0).real.reshape(-1)
+
+        return solve
+
     def factor(self, q, *args, diag=None, ordering="nested_dissection"):
         """Factorize every instance's matrix; return v ↦ P⁻¹v on flat vectors.
 

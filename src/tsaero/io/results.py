@@ -1,0 +1,105 @@
+"""Writers for a run's results folder.
+
+A run writes into a temporary sibling folder and renames it into place at the end, so a failed or interrupted run
+never leaves a half-written folder that looks like a result.
+"""
+from __future__ import annotations
+
+import base64
+import csv
+import json
+import os
+import shutil
+import struct
+from pathlib import Path
+
+import numpy as np
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        return float(x) if np.isfinite(x) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    return x
+
+
+class ResultsFolder:
+    """Context manager: files go to `<out>.partial/` and move to `<out>/` only if the block finishes."""
+
+    def __init__(self, out):
+        self.out = Path(out)
+        self.tmp = self.out.with_name(self.out.name + ".partial")
+
+    def __enter__(self):
+        if self.tmp.exists():
+            shutil.rmtree(self.tmp)
+        self.tmp.mkdir(parents=True)
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+            return False
+        if self.out.exists():
+            shutil.rmtree(self.out)
+        os.replace(self.tmp, self.out)
+        return False
+
+    def path(self, name: str) -> Path:
+        return self.tmp / name
+
+    def json(self, name: str, data) -> Path:
+        p = self.path(name)
+        p.write_text(json.dumps(_jsonable(data), indent=2))
+        return p
+
+    def csv(self, name: str, header, rows) -> Path:
+        p = self.path(name)
+        with open(p, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(header)
+            for r in rows:
+                w.writerow([_jsonable(v) for v in r])
+        return p
+
+
+def write_vts(path, nodes, cell_data: dict):
+    """A VTK XML structured grid (.vts, ParaView opens it): nodes (ni, nj+1, 2) of an i-periodic O-grid and cell
+    arrays (ni, nj). The periodic seam is closed by repeating the first node column."""
+    nodes = np.asarray(nodes)
+    closed = np.concatenate([nodes, nodes[:1]], axis=0)  # (ni+1, nj+1, 2)
+    npi, npj = closed.shape[:2]
+    pts = np.zeros((npj, npi, 3))
+    pts[..., :2] = np.transpose(closed, (1, 0, 2))  # VTK order: i fastest
+    ext = f"0 {npi - 1} 0 {npj - 1} 0 0"
+
+    def b64(a):
+        raw = np.ascontiguousarray(a, dtype="<f8").tobytes()
+        return base64.b64encode(struct.pack("<Q", len(raw)) + raw).decode()
+
+    lines = [
+        '<?xml version="1.0"?>',
+        '<VTKFile type="StructuredGrid" version="1.0" byte_order="LittleEndian" header_type="UInt64">',
+        f'<StructuredGrid WholeExtent="{ext}"><Piece Extent="{ext}">',
+        '<Points><DataArray type="Float64" NumberOfComponents="3" format="binary">',
+        b64(pts.reshape(-1)),
+        "</DataArray></Points><CellData>",
+    ]
+    for name, arr in cell_data.items():
+        a = np.asarray(arr)
+        comps = 1 if a.ndim == 2 else a.shape[-1]
+        a = np.transpose(a, (1, 0) + tuple(range(2, a.ndim)))  # (nj, ni, ...), i fastest
+        lines.append(f'<DataArray type="Float64" Name="{name}" NumberOfComponents="{comps}" format="binary">')
+        lines.append(b64(a.reshape(-1)))
+        lines.append("</DataArray>")
+    lines.append("</CellData></Piece></StructuredGrid></VTKFile>")
+    Path(path).write_text("\n".join(lines))
