@@ -1,0 +1,151 @@
+"""Flow residual: conservation, free-stream preservation, derivatives, Jacobian assembly, and a converged solve."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tsaero.flow.euler import FlowConditions
+from tsaero.flow.problem import Motion, TimeSpectralFlow, sinusoidal_pitch, steady_motion
+from tsaero.flow.solve import FlowSystem, solve_flow
+from tsaero.mesh import make_ogrid
+from tsaero.solvers.jacobian import StructuredJacobian, nested_dissection_order
+from tsaero.solvers.ptc import PseudoTransientNewtonKrylov
+
+from helpers import central_difference
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    return make_ogrid("naca64a010", "tiny")
+
+
+def perturbed_state(flow, seed=0, size=0.02):
+    q = flow.freestream()
+    return q * (1.0 + size * jax.random.uniform(jax.random.PRNGKey(seed), q.shape, minval=-1, maxval=1))
+
+
+def pitch_plunge(n, omega=0.32):
+    t = 2 * np.pi / omega * np.arange(n) / n
+    return Motion(jnp.asarray(omega), jnp.asarray(0.02 * np.sin(omega * t)), jnp.asarray(0.01 * np.cos(omega * t)))
+
+
+def test_face_normals_close_every_cell(tiny):
+    flow = TimeSpectralFlow(tiny, FlowConditions(0.7), n=3)
+    _, geom, _ = flow.geometry(pitch_plunge(3))
+    ni_n, nj_n = np.asarray(geom.ni_normal), np.asarray(geom.nj_normal)
+    closure = np.roll(ni_n, -1, axis=2) - ni_n + nj_n[..., 1:] - nj_n[..., :-1]
+    assert np.abs(closure).max() < 1e-14
+    assert (np.asarray(geom.area) > 0).all()
+
+
+def test_gcl_preserves_free_stream_on_moving_grid(tiny):
+    motion = pitch_plunge(5)
+    gcl = TimeSpectralFlow(tiny, FlowConditions(0.7), n=5, gcl=True)
+    plain = TimeSpectralFlow(tiny, FlowConditions(0.7), n=5, gcl=False)
+    r_gcl = np.asarray(gcl.residual(gcl.freestream(), motion))[..., 2:]  # away from the wall, whose flux differs
+    r_plain = np.asarray(plain.residual(plain.freestream(), motion))[..., 2:]
+    assert np.abs(r_gcl).max() < 1e-13
+    assert np.abs(r_plain).max() > 1e-8  # without eq. (2.42) the deforming cells do see a source
+
+
+def test_interior_fluxes_cancel(tiny):
+    """Summed over all cells, only boundary fluxes remain: the wall has no mass flux, so the domain's mass
+    residual equals the far-field mass flux."""
+    from tsaero.flow.euler import face_geometry, farfield_state, roe_flux
+    from tsaero.flow.gas import primitive
+
+    cond = FlowConditions(0.7, 0.02)
+    flow = TimeSpectralFlow(tiny, cond, n=1)
+    q = perturbed_state(flow)
+    R = np.asarray(flow.residual(q, steady_motion()))[0]
+    nodes = jnp.asarray(tiny.nodes)
+    geom = face_geometry(nodes, jnp.zeros_like(nodes))
+    W = jnp.stack(primitive(q[0]))
+    n_far = geom.nj_normal[:, :, -1]
+    Wb = jnp.stack(farfield_state(W[:, :, -1], n_far, geom.nj_vg[:, -1], cond))
+    far_flux = np.asarray(roe_flux(W[:, :, -1], Wb, n_far, geom.nj_vg[:, -1], cond)).sum(axis=1)
+    np.testing.assert_allclose(R[0].sum(), far_flux[0], rtol=1e-10, atol=1e-15)
+
+
+@pytest.mark.parametrize("vortex", [False, True])
+def test_jvp_matches_central_differences_on_moving_grid(tiny, vortex):
+    flow = TimeSpectralFlow(tiny, FlowConditions(0.75, 0.01, vortex_correction=vortex), n=3)
+    motion = pitch_plunge(3)
+    q = perturbed_state(flow)
+    v = jax.random.normal(jax.random.PRNGKey(3), q.shape) * flow.freestream()
+    f = jax.jit(lambda x: flow.residual(x, motion))
+    jv = np.asarray(jax.jvp(f, (q,), (v,))[1])
+    fd = central_difference(f, q, v, eps=1e-6)
+    assert np.linalg.norm(jv - fd) / np.linalg.norm(jv) < 1e-6
+
+
+def test_jvp_through_the_motion_matches_finite_differences(tiny):
+    flow = TimeSpectralFlow(tiny, FlowConditions(0.75), n=3)
+    motion = pitch_plunge(3)
+    q = perturbed_state(flow)
+    dm = Motion(jnp.asarray(0.1), jnp.asarray([0.01, -0.02, 0.005]), jnp.asarray([0.003, 0.0, -0.004]))
+    g = lambda s: flow.residual(q, jax.tree_util.tree_map(lambda a, b: a + s * b, motion, dm))  # noqa: E731
+    jv = np.asarray(jax.jvp(g, (0.0,), (1.0,))[1])
+    fd = (np.asarray(g(1e-6)) - np.asarray(g(-1e-6))) / 2e-6
+    assert np.linalg.norm(jv - fd) / np.linalg.norm(jv) < 1e-6
+
+
+def test_dot_product_jvp_vjp(tiny):
+    flow = TimeSpectralFlow(tiny, FlowConditions(0.75, 0.01, vortex_correction=True), n=3)
+    motion = pitch_plunge(3)
+    q = perturbed_state(flow)
+    f = lambda x: flow.residual(x, motion)  # noqa: E731
+    v = jax.random.normal(jax.random.PRNGKey(4), q.shape)
+    w = jax.random.normal(jax.random.PRNGKey(5), q.shape)
+    Jv = jax.jvp(f, (q,), (v,))[1]
+    (JTw,) = jax.vjp(f, q)[1](w)
+    lhs, rhs = float(jnp.vdot(w, Jv)), float(jnp.vdot(JTw, v))
+    assert abs(lhs - rhs) / abs(lhs) < 1e-10
+
+
+def test_coloured_assembly_equals_jvp(tiny):
+    flow = TimeSpectralFlow(tiny, FlowConditions(0.75, 0.01, vortex_correction=True), n=3)
+    motion = pitch_plunge(3)
+    q = perturbed_state(flow)
+    mats = StructuredJacobian(flow.local_residual, flow.shape).matrices(q, motion)
+    v = jax.random.normal(jax.random.PRNGKey(6), q.shape)
+    ref = np.asarray(jax.jvp(lambda x: flow.local_residual(x, motion), (q,), (v,))[1]).reshape(3, -1)
+    got = np.stack([mats[k] @ np.asarray(v).reshape(3, -1)[k] for k in range(3)])
+    assert np.abs(got - ref).max() < 1e-13 * np.abs(ref).max()
+
+
+def test_nested_dissection_is_a_permutation():
+    order = nested_dissection_order(96, 32)
+    np.testing.assert_array_equal(np.sort(order), np.arange(96 * 32))
+
+
+@pytest.mark.parametrize("coupling", ["spectral", "block_jacobi"])
+def test_time_spectral_solve_converges_ten_orders(tiny, coupling):
+    cond = FlowConditions(0.75)
+    flow = TimeSpectralFlow(tiny, cond, n=3)
+    motion = sinusoidal_pitch(3, 0.3, np.radians(1.0))
+    system = FlowSystem(flow, motion, time_coupling=coupling)
+    sol = solve_flow(flow, motion, solver=PseudoTransientNewtonKrylov(rtol=1e-10), system=system)
+    assert sol.converged, sol.message
+    r = np.asarray(flow.residual(jnp.asarray(sol.value), motion))
+    assert np.linalg.norm(r) <= 1e-10 * sol.stats["initial_residual"] * 1.0001
+    # Newton's end game: the last residual ratios show faster-than-linear convergence.
+    res = [h["residual"] for h in sol.history]
+    assert res[-1] / res[-2] < 0.05
+    loads = np.asarray(flow.loads(jnp.asarray(sol.value), motion))
+    # A symmetric section pitching about zero mean: the lift follows the motion with equal and opposite peaks.
+    assert loads[:, 0].max() > 0 > loads[:, 0].min()
+
+
+def test_non_convergence_is_reported(tiny):
+    flow = TimeSpectralFlow(tiny, FlowConditions(0.75, 0.02), n=1)
+    sol = solve_flow(flow, steady_motion(), solver=PseudoTransientNewtonKrylov(max_steps=3))
+    assert not sol.converged
+    assert "not converged" in sol.message and len(sol.history) == 4
+
+
+@pytest.mark.parametrize("kwargs, field", [(dict(mach=0.0), "mach"), (dict(mach=1.2), "mach"),
+                                           (dict(mach=0.5, order=3), "order")])
+def test_bad_flow_conditions(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        FlowConditions(**kwargs)
