@@ -1,0 +1,302 @@
+"""Time-accurate Euler flow: BDF2 in physical time with dual (pseudo) time stepping, on the moving grid.
+
+The semi-discrete ALE equations of §2.3 per cell, d(A q)/dt + R(q) = 0 (the same spatial residual R, eqs.
+2.35–2.37, that the time-spectral residual eq. 2.29 uses), are discretized in physical time by the backward
+difference formula
+
+    (c₀ A^{m+1} q^{m+1} + c₁ A^m q^m + c₂ A^{m−1} q^{m−1}) / Δt + R(q^{m+1}; x^{m+1}, ẋ^{m+1}) = 0,
+
+BDF2: (c₀, c₁, c₂) = (3/2, −2, 1/2); the very first step (one level of history only) is BDF1, (1, −1, 0). The
+node velocities ẋ^{m+1} are the same BDF of the node positions, so grid and flow are advanced by one formula.
+
+With ``gcl=True`` the time term is written as A^{m+1}·(BDF of q) + q^{m+1}·Ȧ, with the area rate Ȧ the sum of the
+areas swept by the cell's edges at the face grid speeds (eq. 2.42) — the same choice the time-spectral residual
+makes for its GCL option — so a uniform flow stays exactly uniform on the moving grid.
+
+Each physical step is a nonlinear system in q^{m+1}, solved by the core's pseudo-transient Newton–Krylov
+(`tsaero.solvers.ptc`) with the colouring-assembled first-order Jacobian (plus c₀A/Δt) as preconditioner; its
+factorization can be reused over several physical steps (``reuse_preconditioner``).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..flow.euler import FlowConditions, face_geometry, gcl_area_rate, spatial_residual, spectral_radius_sum, surface_loads
+from ..flow.solve import _admissible, _step_limit
+from ..mesh.motion import blending_weight, deform_grid
+from ..mesh.ogrid import OGrid
+from ..solvers.jacobian import StructuredJacobian
+from ..solvers.ptc import PseudoTransientNewtonKrylov
+from ..solvers.solution import Solution
+
+BDF1 = (1.0, -1.0, 0.0)
+BDF2 = (1.5, -2.0, 0.5)
+
+
+def bdf_coefficients(order: int) -> tuple:
+    """(c₀, c₁, c₂) of d(·)/dt ≈ (c₀ y^{m+1} + c₁ y^m + c₂ y^{m−1})/Δt for BDF1 or BDF2."""
+    if order == 1:
+        return BDF1
+    if order == 2:
+        return BDF2
+    raise ValueError(f"order: BDF order must be 1 or 2, got {order!r}")
+
+
+def bdf_derivative(coef, dt, y_new, y_prev, y_prev2):
+    """(c₀ y^{m+1} + c₁ y^m + c₂ y^{m−1}) / Δt — the one BDF formula used for states, areas×states and nodes."""
+    return (coef[0] * y_new + coef[1] * y_prev + coef[2] * y_prev2) / dt
+
+
+def bdf_time_term(coef, dt, area_new, q_new, area_prev, q_prev, area_prev2, q_prev2, area_rate=None):
+    """The physical-time term of one cell equation.
+
+    Conservative: BDF of (A q). With ``area_rate`` (the GCL option): A^{m+1}·BDF(q) + q^{m+1}·Ȧ.
+    """
+    if area_rate is None:
+        return bdf_derivative(coef, dt, area_new * q_new, area_prev * q_prev, area_prev2 * q_prev2)
+    return area_new * bdf_derivative(coef, dt, q_new, q_prev, q_prev2) + q_new * area_rate
+
+
+def _cell_area(x):
+    xr = jnp.roll(x, -1, axis=0)
+    d1 = xr[:, 1:] - x[:, :-1]
+    d2 = x[:, 1:] - xr[:, :-1]
+    return 0.5 * (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0])
+
+
+@dataclass(frozen=True, eq=False)
+class TimeAccurateFlow:
+    """Static description of the time-accurate Euler problem on a rigidly pitching/plunging O-grid.
+
+    The grid motion uses the core's `deform_grid` (same blending as the time-spectral problem), so the
+    time-accurate and time-spectral solutions see the same moving grids. α nose-up (rad), plunge in chords, down.
+    """
+
+    grid: OGrid
+    cond: FlowConditions
+    pivot_x: float = 0.25
+    moment_ref: tuple = (0.25, 0.0)
+    gcl: bool = False
+    nodes0: np.ndarray = field(init=False, repr=False)
+    weight: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "nodes0", np.asarray(self.grid.nodes, dtype=float))
+        object.__setattr__(self, "weight", jnp.asarray(blending_weight(self.grid.nodes)))
+
+    @property
+    def shape(self):
+        return (4, self.grid.ni, self.grid.nj)
+
+    def nodes(self, alpha, plunge):
+        """Nodes for a vector of section positions: (k, ni, nj+1, 2)."""
+        return deform_grid(self.nodes0, self.weight, jnp.atleast_1d(alpha), jnp.atleast_1d(plunge), self.pivot_x)
+
+    def _levels(self, alpha3, plunge3, coef, dt):
+        x = self.nodes(alpha3, plunge3)  # levels m+1, m, m−1
+        vel = bdf_derivative(coef, dt, x[0], x[1], x[2])
+        return x, face_geometry(x[0], vel)
+
+    def step_residual(self, q, q_prev, alpha3, plunge3, coef, dt, order=None, freeze_circulation=False):
+        """R*(q^{m+1}) of one physical step, (4, ni, nj).
+
+        q_prev (2, 4, ni, nj): q^m, q^{m−1}; alpha3, plunge3 (3,): the section at m+1, m, m−1; coef (3,): BDF
+        coefficients; dt: the physical step (a traced scalar, so one compiled function serves every step).
+        """
+        cond = self.cond if order is None or order == self.cond.order else replace(self.cond, order=order)
+        x, geom = self._levels(alpha3, plunge3, coef, dt)
+        R = spatial_residual(q, geom, cond, x[0], freeze_circulation=freeze_circulation)
+        rate = gcl_area_rate(geom) if self.gcl else None
+        T = bdf_time_term(coef, dt, geom.area, q, _cell_area(x[1]), q_prev[0], _cell_area(x[2]), q_prev[1], rate)
+        return T + R
+
+    def local_residual(self, qn, q_prev, alpha3, plunge3, coef, dt):
+        """First-order, circulation-frozen step residual on a (1, 4, ni, nj) state: the preconditioner's source."""
+        return self.step_residual(qn[0], q_prev, alpha3, plunge3, coef, dt, order=1, freeze_circulation=True)[None]
+
+    def pseudo_time_scale(self, q, alpha3, plunge3, coef, dt):
+        _, geom = self._levels(alpha3, plunge3, coef, dt)
+        return spectral_radius_sum(q, geom, self.cond)
+
+    def loads(self, q, alpha, plunge, alpha_prev=None, plunge_prev=None):
+        """[Cl, Cd, Cm] at one position; Cm about the moment reference carried with the section."""
+        x = self.nodes(alpha, plunge)[0]
+        geom = face_geometry(x, jnp.zeros_like(x))  # wall pressure and normals do not depend on grid speed
+        mx, my = self.moment_ref
+        dx = mx - self.pivot_x
+        ref = jnp.stack([self.pivot_x + jnp.cos(alpha) * dx + jnp.sin(alpha) * my,
+                         -jnp.sin(alpha) * dx + jnp.cos(alpha) * my - plunge])
+        return surface_loads(q, geom, x, self.cond, ref)
+
+
+class _StepSystem:
+    """One physical step as the flat-vector problem of `PseudoTransientNewtonKrylov` (see tsaero.solvers.ptc)."""
+
+    def __init__(self, stepper: "DualTimeStepper"):
+        self.s = stepper
+        self.args = None
+        self.first_call = True
+
+    def _q(self, u):
+        return jnp.asarray(u).reshape(self.s.flow.shape)
+
+    def residual(self, u):
+        return np.asarray(self.s._res(self._q(u), *self.args)).reshape(-1)
+
+    def linearize(self, u):
+        q = self._q(u)
+        return lambda v: np.asarray(self.s._jvp(q, self._q(v), *self.args)).reshape(-1)
+
+    def time_scale(self, u):
+        return np.broadcast_to(np.asarray(self.s._scale(self._q(u), *self.args[1:]))[None], self.s.flow.shape).reshape(-1)
+
+    def preconditioner(self, u, diag):
+        s = self.s
+        if self.first_call and s._pc is not None and s._pc_age < s.reuse_preconditioner:
+            self.first_call = False
+            return s._pc
+        self.first_call = False
+        t0 = time.perf_counter()
+        s._pc = s.jacobian.factor(self._q(u)[None], *self.args, diag=diag.reshape(1, -1))
+        s._pc_age = 0
+        s.stats["factorizations"] += 1
+        s.stats["t_factor"] += time.perf_counter() - t0
+        return s._pc
+
+    def step_limit(self, u, du):
+        return float(self.s._limit(self._q(u)[None], self._q(du)[None]))
+
+    def admissible(self, u):
+        return bool(self.s._adm(self._q(u)[None]))
+
+
+@dataclass
+class StepRecord:
+    t: float
+    alpha: float
+    plunge: float
+    loads: np.ndarray
+    converged: bool
+    newton: int
+    residual0: float
+    residual: float
+    order: int
+
+
+class DualTimeStepper:
+    """March the time-accurate flow: BDF1 first step, BDF2 after; each step converged by pseudo time / Newton.
+
+    A step is converged when its residual ‖R*‖₂ has fallen by ``solver.rtol`` from its value at the initial guess
+    (the second-order extrapolation 2q^m − q^{m−1}, or q^m on the first step), or below ``solver.atol``. A step
+    that does not converge is recorded as such (`StepRecord.converged`) and the march goes on; `all_converged`
+    says whether every step did.
+    """
+
+    def __init__(self, flow: TimeAccurateFlow, dt: float, solver: PseudoTransientNewtonKrylov | None = None,
+                 reuse_preconditioner: int = 1, extrapolate: bool = True, max_relative_change: float = 0.2):
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt: physical time step must be > 0, got {dt!r}")
+        if not isinstance(reuse_preconditioner, (int, np.integer)) or reuse_preconditioner < 1:
+            raise ValueError(f"reuse_preconditioner must be an integer ≥ 1, got {reuse_preconditioner!r}")
+        self.flow = flow
+        self.dt = float(dt)
+        # Large pseudo time steps from the start: the physical term c₀A/Δt already makes the step system well
+        # conditioned; the factorization is kept for the whole step (refresh only on a rejected/capped step).
+        self.solver = solver or PseudoTransientNewtonKrylov(rtol=1e-6, cfl_initial=1e3, max_steps=30,
+                                                            refresh_every=10**6)
+        self.reuse_preconditioner = int(reuse_preconditioner)
+        self.extrapolate = extrapolate
+        self._res = jax.jit(flow.step_residual)
+        self._jvp = jax.jit(lambda q, v, *a: jax.jvp(lambda x: flow.step_residual(x, *a), (q,), (v,))[1])
+        self._scale = jax.jit(flow.pseudo_time_scale)
+        self._adm = jax.jit(lambda q: _admissible(q, flow.cond.gamma))
+        self._limit = jax.jit(lambda q, dq: _step_limit(q, dq, flow.cond.gamma, max_relative_change))
+        self._loads = jax.jit(flow.loads)
+        self.jacobian = StructuredJacobian(flow.local_residual, (1,) + flow.shape)
+        self._pc, self._pc_age = None, 0
+        self.stats = dict(factorizations=0, t_factor=0.0, newton=0, steps=0, wall_time=0.0)
+        self.q_hist, self.a_hist, self.h_hist = [], [], []
+        self.t = 0.0
+        self.records: list[StepRecord] = []
+
+    # ---- history ----
+    def start(self, q0, alpha0: float = 0.0, plunge0: float = 0.0, t0: float = 0.0):
+        """Initial condition: the flow q0 (4, ni, nj) around the section at (α₀, h₀), at rest before t0."""
+        q0 = jnp.asarray(q0)
+        if q0.shape != self.flow.shape:
+            raise ValueError(f"q0: expected shape {self.flow.shape}, got {q0.shape}")
+        self.q_hist, self.a_hist, self.h_hist = [q0], [float(alpha0)], [float(plunge0)]
+        self.t = float(t0)
+        self.records = []
+        return self
+
+    @property
+    def q(self):
+        return self.q_hist[-1]
+
+    @property
+    def order(self) -> int:
+        return 1 if len(self.q_hist) < 2 else 2
+
+    def _args(self, alpha_new, plunge_new):
+        order = self.order
+        coef = jnp.asarray(bdf_coefficients(order))
+        qm = self.q_hist[-1]
+        qm1 = self.q_hist[-2] if order == 2 else qm
+        am1 = self.a_hist[-2] if order == 2 else self.a_hist[-1]
+        hm1 = self.h_hist[-2] if order == 2 else self.h_hist[-1]
+        a3 = jnp.asarray([alpha_new, self.a_hist[-1], am1], dtype=float)
+        h3 = jnp.asarray([plunge_new, self.h_hist[-1], hm1], dtype=float)
+        return (jnp.stack([qm, qm1]), a3, h3, coef, jnp.asarray(self.dt))
+
+    def guess(self):
+        if self.extrapolate and len(self.q_hist) >= 2:
+            return 2.0 * self.q_hist[-1] - self.q_hist[-2]
+        return self.q_hist[-1]
+
+    # ---- one step ----
+    def solve_step(self, alpha_new: float, plunge_new: float = 0.0, q_guess=None) -> Solution:
+        """Converge R*(q^{m+1}) = 0 for the section at (α, h) at t + Δt, without advancing the history."""
+        t0 = time.perf_counter()
+        system = _StepSystem(self)
+        system.args = self._args(alpha_new, plunge_new)
+        u0 = np.asarray(self.guess() if q_guess is None else q_guess).reshape(-1)
+        if not system.admissible(u0):
+            u0 = np.asarray(self.q_hist[-1]).reshape(-1)
+        sol = self.solver.solve(system, u0)
+        sol.value = jnp.asarray(sol.value.reshape(self.flow.shape))
+        sol.stats["order"] = self.order
+        self.stats["newton"] += len(sol.history) - 1
+        self.stats["wall_time"] += time.perf_counter() - t0
+        return sol
+
+    def loads(self, q, alpha, plunge):
+        return np.asarray(self._loads(q, jnp.asarray(float(alpha)), jnp.asarray(float(plunge))))
+
+    def commit(self, sol: Solution, alpha_new: float, plunge_new: float) -> StepRecord:
+        """Accept a solved step: advance time and history; return its record (loads at t^{m+1})."""
+        order = self.order
+        self.q_hist = (self.q_hist + [sol.value])[-2:]
+        self.a_hist = (self.a_hist + [float(alpha_new)])[-2:]
+        self.h_hist = (self.h_hist + [float(plunge_new)])[-2:]
+        self.t += self.dt
+        self._pc_age += 1
+        self.stats["steps"] += 1
+        rec = StepRecord(self.t, float(alpha_new), float(plunge_new), self.loads(sol.value, alpha_new, plunge_new),
+                         bool(sol.converged), len(sol.history) - 1, float(sol.history[0]["residual"]),
+                         float(sol.history[-1]["residual"]), order)
+        self.records.append(rec)
+        return rec
+
+    def step(self, alpha_new: float, plunge_new: float = 0.0) -> StepRecord:
+        sol = self.solve_step(alpha_new, plunge_new)
+        return self.commit(sol, alpha_new, plunge_new)
+
+    @property
+    def all_converged(self) -> bool:
+        return all(r.converged for r in self.records)
