@@ -1,0 +1,250 @@
+"""Single points, warm starts and sweeps of the coupled system (thesis §3.2, §6.1.2–6.1.3).
+
+* `solve_point`: one flow-only solve with the starting motion (V_f, ω̄, uⁿ fixed) at the system's Mach number, then
+  the coupled Newton–Krylov solve from (V_f, ω̄, uⁿ, ζⁿ_inter): the warm start of §3.2 when the starting state is a
+  neighbour's solution, the cold start when it comes from `start.theodorsen_estimate` or the user's (V_f, ω̄).
+* `flutter_boundary`: small amplitude, Mach rising, each point warm-started from the last converged one.
+* `lco_curve`: continuation in the pitch amplitude |α₁| (not in V_f), so a subcritical response's unstable branch,
+  where V_f turns back, is followed like any other part of the curve.
+
+Sweeps write every point as it finishes into a checkpoint folder (`<out>.checkpoint/`: points.csv, one JSON and one
+.npz state per point); a rerun skips the converged points found there and continues from the last converged state.
+A non-converged point is recorded with converged = false and the sweep goes on from the last converged state.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..flow.solve import solve_flow
+from ..flow.timespectral import trigonometric_interpolation
+from ..io.results import _jsonable
+from ..solvers.ptc import PseudoTransientNewtonKrylov
+from ..solvers.solution import Solution
+from .newton import CoupledNewtonKrylov, CoupledProblem
+from .start import theodorsen_estimate
+from .system import AeroelasticState, AeroelasticSystem, build_system, initial_state
+
+
+def flow_only(system: AeroelasticSystem, q: AeroelasticState, rtol: float = 1e-6, progress=None):
+    """Converge A_TS(ζ; V_f, ω̄, uⁿ) = 0 with the structure frozen (the flow-only step of the warm start)."""
+    solver = PseudoTransientNewtonKrylov(rtol=rtol)
+    sol = solve_flow(system.flow, system.motion(q), q0=q.flow, solver=solver)
+    if progress:
+        progress(f"  flow-only solve at M = {system.mach:.3f}: {sol.message} ({sol.stats['wall_time']:.1f} s)")
+    return sol
+
+
+def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: CoupledNewtonKrylov | None = None,
+                flow_rtol: float = 1e-6, problem: CoupledProblem | None = None, progress=None):
+    """Flow-only solve from q0's motion, then the coupled solve. Returns (Solution, stats dict)."""
+    solver = solver or CoupledNewtonKrylov()
+    t0 = time.perf_counter()
+    fs = flow_only(system, q0, flow_rtol, progress)
+    t_flow = time.perf_counter() - t0
+    q = q0._replace(flow=jnp.asarray(fs.value)) if fs.converged or np.isfinite(fs.history[-1]["residual"]) else q0
+    problem = problem or CoupledProblem(system)
+    sol = solver.solve(problem, q)
+    sol.stats.update(flow_only_time=t_flow, flow_only_converged=fs.converged, flow_only_steps=len(fs.history) - 1,
+                     total_time=time.perf_counter() - t0)
+    return sol, sol.stats
+
+
+def rescale_amplitude(q: AeroelasticState, factor: float) -> AeroelasticState:
+    """Scale the motion about its mean (for continuation in amplitude): α ↦ ᾱ + f(α − ᾱ), the same for h."""
+    a, h = np.asarray(q.alpha), np.asarray(q.h)
+    return q._replace(alpha=jnp.asarray(a.mean() + factor * (a - a.mean())), h=jnp.asarray(h.mean() + factor * (h - h.mean())))
+
+
+def resample_instances(q: AeroelasticState, n_new: int) -> AeroelasticState:
+    """Trigonometric interpolation of a converged state onto n_new instances (a start for more harmonics)."""
+    n = q.alpha.shape[0]
+    if n_new == n:
+        return q
+    t = 2 * np.pi * np.arange(n_new) / n_new  # in units where ω = 1
+    f = lambda v: jnp.asarray(trigonometric_interpolation(np.asarray(v), 1.0, t))  # noqa: E731
+    return q._replace(h=f(q.h), alpha=f(q.alpha), flow=f(q.flow))
+
+
+def cold_start(system: AeroelasticSystem, vf=None, omega=None, plunge_ratio=None, progress=None):
+    """q0 from the user's (V_f, ω̄) or, where they are missing, the linear Theodorsen estimate (see `start`)."""
+    info = dict(method="user")
+    if vf is None or omega is None or plunge_ratio is None:
+        est = theodorsen_estimate(system.section, system.mach)
+        info = dict(est, plunge_ratio=[est["plunge_ratio"].real, est["plunge_ratio"].imag])
+        vf = est["vf"] if vf is None else vf
+        omega = est["omega"] if omega is None else omega
+        plunge_ratio = est["plunge_ratio"] if plunge_ratio is None else plunge_ratio
+        info["method"] = est["method"] + (" (V_f/ω̄ from the user)" if info.get("vf") != vf or info.get("omega") != omega else "")
+        if progress:
+            progress(f"  starting point: {info['method']}: V_f = {vf:.4f}, ω/ω_α = {omega:.4f}")
+    return initial_state(system, vf, omega, plunge_ratio), info
+
+
+def point_record(system: AeroelasticSystem, sol: Solution, extra=None) -> dict:
+    s = sol.value
+    loads = np.asarray(system.loads(s))
+    rec = dict(
+        mach=system.mach, amplitude_deg=float(np.degrees(system.amplitude)), instances=system.n,
+        vf=float(s.vf), omega_ratio=float(s.omega),
+        reduced_frequency=float(s.omega / (s.vf * np.sqrt(system.section.mu))),
+        plunge_amplitude=float(np.hypot(*[float(c) for c in _harm(s.h)])),
+        converged=bool(sol.converged), message=sol.message,
+        newton_steps=len(sol.history) - 1, gmres_total=int(sum(h["gmres"] for h in sol.history)),
+        orders=float(np.log10(sol.history[0]["residual"] / sol.history[-1]["residual"])),
+        wall_time_s=float(sol.stats.get("total_time", sol.stats["wall_time"])),
+        newton_time_s=float(sol.stats["wall_time"]), flow_only_time_s=float(sol.stats.get("flow_only_time", 0.0)),
+        cl=loads[:, 0].tolist(), cm=loads[:, 2].tolist(), alpha_deg=np.degrees(np.asarray(s.alpha)).tolist(),
+        h_over_b=np.asarray(s.h).tolist(),
+        history=[{k: v for k, v in h.items()} for h in sol.history],
+    )
+    rec.update(extra or {})
+    return rec
+
+
+def _harm(x):
+    from .motion import first_harmonic
+
+    return first_harmonic(jnp.asarray(x))
+
+
+def save_state(path, q: AeroelasticState):
+    np.savez(path, vf=np.asarray(q.vf), omega=np.asarray(q.omega), h=np.asarray(q.h), alpha=np.asarray(q.alpha),
+             flow=np.asarray(q.flow))
+
+
+def load_state(path) -> AeroelasticState:
+    d = np.load(path)
+    return AeroelasticState(*(jnp.asarray(d[k]) for k in ("vf", "omega", "h", "alpha", "flow")))
+
+
+CSV_FIELDS = ["key", "mach", "amplitude_deg", "instances", "vf", "omega_ratio", "reduced_frequency", "plunge_amplitude",
+              "converged", "newton_steps", "gmres_total", "orders", "wall_time_s"]
+
+
+class Checkpoint:
+    """Points of a sweep, written as each finishes; `done(key)` tells a rerun what it can skip."""
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.csv = self.folder / "points.csv"
+
+    def _name(self, key):
+        return "point_" + key.replace(".", "p").replace("/", "_")
+
+    def record(self, key):
+        p = self.folder / (self._name(key) + ".json")
+        return json.loads(p.read_text()) if p.exists() else None
+
+    def state(self, key):
+        p = self.folder / (self._name(key) + ".npz")
+        return load_state(p) if p.exists() else None
+
+    def write(self, key, rec: dict, q: AeroelasticState | None):
+        rec = dict(rec, key=key)
+        if q is not None and rec.get("converged"):
+            save_state(self.folder / (self._name(key) + ".npz"), q)
+        (self.folder / (self._name(key) + ".json")).write_text(json.dumps(_jsonable(rec), indent=1))
+        new = not self.csv.exists()
+        with open(self.csv, "a", newline="") as f:
+            w = csv.writer(f)
+            if new:
+                w.writerow(CSV_FIELDS)
+            w.writerow([_jsonable(rec.get(k)) for k in CSV_FIELDS])
+
+
+def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress,
+               problem_cache=None):
+    """Generic continuation: for each key build the system, start from the last converged state, solve, record."""
+    records, last_q, last_sys = [], None, None
+    for key in keys:
+        system = make_system(key)
+        rec = checkpoint.record(key) if checkpoint else None
+        if rec is not None and rec.get("converged"):
+            q = checkpoint.state(key)
+            if q is not None:
+                if progress:
+                    progress(f"[{key}] already done: V_f = {rec['vf']:.4f}, ω/ω_α = {rec['omega_ratio']:.4f} (resumed)")
+                records.append(rec)
+                last_q, last_sys = q, system
+                continue
+        if last_q is None:
+            q0, info = first_start(system)
+        else:
+            q0, info = next_start(last_q, last_sys, system), dict(method=f"continued from {last_sys.mach:.3f}/"
+                                                                          f"{np.degrees(last_sys.amplitude):.3f}°")
+        if progress:
+            progress(f"[{key}] M = {system.mach:.3f}, |α₁| = {np.degrees(system.amplitude):.3f}°, n = {system.n}: "
+                     f"start V_f = {float(q0.vf):.4f}, ω/ω_α = {float(q0.omega):.4f} ({info['method']})")
+        problem = problem_cache(system) if problem_cache else None
+        sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, problem=problem, progress=progress)
+        rec = point_record(system, sol, dict(start=info))
+        if progress:
+            progress(f"[{key}] {sol.message}; V_f = {rec['vf']:.4f}, ω/ω_α = {rec['omega_ratio']:.4f}, "
+                     f"{rec['wall_time_s']:.1f} s")
+        if checkpoint:
+            checkpoint.write(key, rec, sol.value)
+        records.append(dict(rec, key=key))
+        if sol.converged:
+            last_q, last_sys = sol.value, system
+    return records
+
+
+def flutter_boundary(section, machs, grid, n=3, amplitude_deg=0.1, solver=None, checkpoint_dir=None, vf=None,
+                     omega=None, flow_rtol=1e-6, progress=None):
+    """V_f(M) at a small prescribed amplitude, Mach ascending, warm-started point to point (§6.1.3)."""
+    machs = [float(m) for m in machs]
+    if any(b <= a for a, b in zip(machs, machs[1:])):
+        raise ValueError(f"mach: the Mach numbers of a flutter boundary must increase, got {machs}")
+    amp = np.radians(amplitude_deg)
+    systems = {}
+
+    def make(key):
+        if key not in systems:
+            systems[key] = build_system(section, float(key), grid, n, amp)
+        return systems[key]
+
+    keys = [f"{m:.4f}" for m in machs]
+    ck = Checkpoint(checkpoint_dir) if checkpoint_dir else None
+    return _run_sweep(keys, make, lambda s: cold_start(s, vf, omega, progress=progress),
+                      lambda q, old, new: q, solver or CoupledNewtonKrylov(), ck, flow_rtol, progress)
+
+
+def lco_curve(section, mach, amplitudes_deg, grid, n=3, solver=None, checkpoint_dir=None, vf=None, omega=None,
+              start_state=None, flow_rtol=1e-6, progress=None):
+    """V_f and ω̄ along |α₁| at one Mach number, by continuation in amplitude (§6.1.2)."""
+    amps = [float(a) for a in amplitudes_deg]
+    if any(a <= 0 for a in amps):
+        raise ValueError(f"amplitude-deg: amplitudes must be > 0, got {amps}")
+    grid_flow = {}
+    problems = {}
+
+    def make(key):
+        if key not in grid_flow:
+            grid_flow[key] = build_system(section, mach, grid, n, np.radians(float(key)))
+        return grid_flow[key]
+
+    def first(system):
+        if start_state is not None:
+            q = resample_instances(start_state, system.n)
+            from .motion import magnitude_phase
+
+            mag = float(magnitude_phase(q.alpha)[0])
+            return rescale_amplitude(q, system.amplitude / mag), dict(method="from a lower-harmonic solution")
+        return cold_start(system, vf, omega, progress=progress)
+
+    def nxt(q, old, new):
+        return rescale_amplitude(q, new.amplitude / old.amplitude)
+
+    # One CoupledProblem (and its compiled jvp) per sweep: the systems differ only in ε₀, which the jitted
+    # residual closes over, so each amplitude gets its own problem but the flow system's compile is shared via cache.
+    keys = [f"{a:.4f}" for a in amps]
+    ck = Checkpoint(checkpoint_dir) if checkpoint_dir else None
+    return _run_sweep(keys, make, first, nxt, solver or CoupledNewtonKrylov(), ck, flow_rtol, progress)

@@ -1,0 +1,176 @@
+"""Coupled time-spectral aeroelastic system (thesis ch. 3): residual pieces, derivatives, preconditioners, Newton."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tsaero  # noqa: F401
+from tsaero.aeroelastic.motion import first_harmonic, magnitude_phase, prescribed_motion_residual
+from tsaero.aeroelastic.newton import CoupledNewtonKrylov, CoupledProblem, StructurePreconditioner
+from tsaero.aeroelastic.system import AeroelasticState, Flattener, build_system, initial_state
+from tsaero.aeroelastic.typical_section import (TypicalSection, permutation_q, structural_residual,
+                                                ts_structural_matrix)
+from tsaero.mesh import make_ogrid
+
+ISOGAI = TypicalSection("isogai", a=-2.0, x_alpha=1.8, r_alpha2=3.48, omega_ratio=1.0, mu=60.0)
+
+
+@pytest.fixture(scope="module")
+def tiny_grid():
+    return make_ogrid("naca64a010", "tiny")
+
+
+@pytest.mark.parametrize("n", [3, 5, 7])
+@pytest.mark.parametrize("phase", [0.0, 0.3, -0.7])
+def test_prescribed_motion_of_a_sinusoid(n, phase):
+    A = 0.0123
+    phi = 2 * np.pi * np.arange(n) / n
+    x = A * np.sin(phi + phase) + 0.004  # a mean does not enter the first harmonic
+    if n >= 5:
+        x = x + 0.002 * np.cos(2 * phi)  # nor does a second harmonic
+    cc, cs = first_harmonic(jnp.asarray(x))
+    assert float(cc) == pytest.approx(A * np.sin(phase), abs=1e-15)
+    assert float(cs) == pytest.approx(A * np.cos(phase), abs=1e-15)
+    mag, th = magnitude_phase(jnp.asarray(x))
+    assert float(mag) == pytest.approx(A, rel=1e-13)
+    assert float(th) == pytest.approx(phase, abs=1e-13)
+    rm, rp = prescribed_motion_residual(jnp.asarray(x), 0.01, 0.1)
+    assert float(rm) == pytest.approx(A - 0.01, abs=1e-15)
+    assert float(rp) == pytest.approx(phase - 0.1, abs=1e-13)
+    # the derivative of the magnitude: d|x₁|/dA = 1 along the sinusoid
+    dm = jax.jvp(lambda y: magnitude_phase(y)[0], (jnp.asarray(x),), (jnp.asarray(np.sin(phi + phase)),))[1]
+    assert float(dm) == pytest.approx(1.0, rel=1e-12)
+
+
+def test_permutation_matches_appendix_a():
+    Q = permutation_q(3)
+    expected = np.zeros((6, 6))
+    for r, c in enumerate([0, 2, 4, 1, 3, 5]):
+        expected[r, c] = 1
+    np.testing.assert_array_equal(Q, expected)
+
+
+def test_structural_residual_matches_eq_2_13_and_free_vibration():
+    n, w = 5, 0.83
+    rng = np.random.default_rng(0)
+    u = rng.standard_normal((2, n))
+    cl, cm = rng.standard_normal(n), rng.standard_normal(n)
+    S = np.asarray(structural_residual(ISOGAI, 1.3, w, jnp.asarray(u), jnp.asarray(cl), jnp.asarray(cm)))
+    inst_major = u.T.reshape(-1)  # [h1, α1, h2, α2, …]
+    f = np.stack([-cl, 2 * cm]).T.reshape(-1)
+    S_ref = ts_structural_matrix(ISOGAI, n, w) @ inst_major - 1.3**2 / np.pi * f
+    np.testing.assert_allclose(S.T.reshape(-1), S_ref, atol=1e-12)
+    # an undamped natural mode, sampled at n = 3 instances, satisfies S_TS = 0 without loads
+    from scipy.linalg import eigh
+
+    lam, phi = eigh(ISOGAI.stiffness, ISOGAI.mass)
+    wn = np.sqrt(lam[0])
+    t = 2 * np.pi * np.arange(3) / 3
+    um = np.outer(phi[:, 0], np.sin(t))
+    S0 = structural_residual(ISOGAI, 1.0, wn, jnp.asarray(um), jnp.zeros(3), jnp.zeros(3))
+    assert np.abs(np.asarray(S0)).max() < 1e-12
+
+
+def test_bad_structural_input_names_the_field():
+    with pytest.raises(ValueError, match="mu"):
+        TypicalSection("bad", a=-2.0, x_alpha=1.8, r_alpha2=3.48, omega_ratio=1.0, mu=-60.0)
+    with pytest.raises(ValueError, match="r_alpha2"):
+        TypicalSection("bad", a=-2.0, x_alpha=1.8, r_alpha2=1.0, omega_ratio=1.0, mu=60.0)
+
+
+def test_system_rejects_bad_amplitude_and_even_instances(tiny_grid):
+    with pytest.raises(ValueError, match="amplitude"):
+        build_system(ISOGAI, 0.7, tiny_grid, 3, 0.0)
+    with pytest.raises(ValueError, match="instances"):
+        build_system(ISOGAI, 0.7, tiny_grid, 4, 0.01)
+
+
+def _perturbed_state(system, seed=1):
+    q0 = initial_state(system, 1.4, 1.3, plunge_ratio=-0.5 + 0.2j)
+    rng = np.random.default_rng(seed)
+    flow = q0.flow * (1 + 1e-3 * rng.standard_normal(q0.flow.shape))
+    return q0._replace(flow=flow)
+
+
+def test_coupled_jvp_matches_finite_differences(tiny_grid):
+    system = build_system(ISOGAI, 0.75, tiny_grid, 3, np.radians(0.5))
+    prob = CoupledProblem(system)
+    x = np.asarray(prob.fl.flatten(_perturbed_state(system)))
+    rng = np.random.default_rng(2)
+    v = rng.standard_normal(x.size)
+    v[prob.fl.n_struct:] *= 1e-2 * np.abs(x[prob.fl.n_struct:])  # a flow direction of a physical size
+    v[2:prob.fl.n_struct] *= 1e-2  # h/b and α of the size of the motion
+    v[:2] = [0.3, -0.2]  # V_f and ω̄ move the flow through k, and the structure through V_f²
+    jv = prob.jvp(x)(v)
+    errs = []
+    for eps in (1e-3, 1e-4, 1e-5):  # the central difference's O(eps²) error should fall 100× per decade
+        fd = (prob.residual(x + eps * v) - prob.residual(x - eps * v)) / (2 * eps)
+        errs.append(np.linalg.norm(jv - fd) / np.linalg.norm(jv))
+    assert min(errs) < 1e-6, errs
+    assert errs[1] < 0.02 * errs[0] and errs[2] < 0.02 * errs[1], errs
+    # each block separately: the V_f column reaches the flow residual (through the reduced frequency)
+    e = np.zeros_like(x)
+    e[0] = 1.0
+    col = prob.jvp(x)(e)
+    fd = (prob.residual(x + 1e-4 * e) - prob.residual(x - 1e-4 * e)) / 2e-4
+    ns = prob.fl.n_struct
+    assert np.linalg.norm(col[ns:]) > 0
+    assert np.linalg.norm(col - fd) < 1e-7 * np.linalg.norm(col)
+    assert np.linalg.norm(col[ns:] - fd[ns:]) < 1e-6 * np.linalg.norm(col[ns:])
+
+
+def test_flattener_round_trip():
+    fl = Flattener(3, (3, 4, 6, 2))
+    s = AeroelasticState(jnp.asarray(1.0), jnp.asarray(2.0), jnp.arange(3.0), jnp.arange(3.0) + 5,
+                         jnp.arange(144.0).reshape(3, 4, 6, 2))
+    back = fl.unflatten(fl.flatten(s))
+    for a, b in zip(s, back):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_structure_preconditioners(tiny_grid):
+    system = build_system(ISOGAI, 0.75, tiny_grid, 3, np.radians(0.5))
+    prob = CoupledProblem(system)
+    x = np.asarray(prob.fl.flatten(_perturbed_state(system)))
+    Ps = prob.structure_block(x)
+    assert Ps.shape == (8, 8)
+    np.testing.assert_array_equal(Ps[:2, :2], 0.0)  # eq. (3.10): the motion rows do not see V_f, ω̄
+    y = np.random.default_rng(3).standard_normal(8)
+    direct = StructurePreconditioner(Ps, "direct")(y)
+    np.testing.assert_allclose(Ps @ direct, y, atol=1e-10)
+    np.testing.assert_allclose(StructurePreconditioner(Ps, "schur")(y), direct, rtol=1e-9, atol=1e-12)
+    sps = StructurePreconditioner(Ps, "sps")(y)
+    assert not np.allclose(sps, direct)
+    np.testing.assert_allclose(Ps[2:, 2:] @ sps[2:], y[2:], atol=1e-10)  # the A block is inverted exactly
+    np.testing.assert_array_equal(StructurePreconditioner(Ps, "none")(y), y)
+    corr = StructurePreconditioner(Ps, "direct", correction=1e-4)
+    np.testing.assert_allclose(corr.matrix[:2, :2], 1e-4 * np.eye(2))
+    with pytest.raises(ValueError, match="precond"):
+        StructurePreconditioner(Ps, "ilu")
+
+
+ORDER = 1
+
+
+def test_newton_converges_quadratically_on_tiny_mesh(tiny_grid):
+    """Isogai at M = 0.7 from a nearby state: near-exact linear solves show r_{k+1} ≈ C r_k² at the end.
+
+    First-order flow: with the second-order scheme the van Albada limiter's ε = 1e-8 (flow/euler.py) has large
+    curvature where the flow is nearly uniform, and the tail is only superlinear (ratios 1e-2 … 1e-3 per step).
+    """
+    from tsaero.aeroelastic.sweeps import solve_point
+
+    system = build_system(ISOGAI, 0.7, tiny_grid, 3, np.radians(0.5), order=ORDER)
+    q0 = initial_state(system, 1.45, 1.38, plunge_ratio=-0.6 + 0.2j)
+    solver = CoupledNewtonKrylov(rtol=1e-11, forcing_initial=1e-8, forcing_max=1e-8, max_steps=25)  # near-exact steps
+    sol, _ = solve_point(system, q0, solver, flow_rtol=1e-6)
+    assert sol.converged, sol.message
+    r = np.array([h["residual"] for h in sol.history])
+    assert np.all(np.diff(r) < 0)
+    # quadratic: near the solution r_{k+1} ≈ C r_k² with a bounded C, so the digits gained double each step
+    tail = r[(r < 1e-2 * r[0]) & (r > 1e-12)]  # above the round-off floor (~5e-14 here)
+    assert tail.size >= 3, r
+    c = tail[1:] / tail[:-1] ** 2
+    assert c.max() < 10 * c.min() + 1e3, (r, c)
+    assert np.log(tail[-1] / r[0]) / np.log(tail[-2] / r[0]) > 1.6, r
+    assert 1.3 < float(sol.value.vf) < 1.7
