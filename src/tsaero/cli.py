@@ -10,7 +10,7 @@ import importlib
 import json
 import sys
 
-COMMAND_MODULES = ["tsaero.flow.cli", "tsaero.eigen.cli", "tsaero.timeaccurate.cli"]
+COMMAND_MODULES = ["tsaero.flow.cli", "tsaero.eigen.cli", "tsaero.timeaccurate.cli", "tsaero.aeroelastic.cli"]
 
 
 def build_parser() -> argparse.ArgumentParser:
