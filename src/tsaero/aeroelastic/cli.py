@@ -167,12 +167,18 @@ def plot_convergence(path, runs: dict, title):
     plt.close(fig)
 
 
+def curve_points(recs, key):
+    """The (V_f, key) pairs of the converged points only: a non-converged point never joins a curve."""
+    ok = [r for r in recs if r.get("converged")]
+    return np.array([r["vf"] for r in ok]), np.array([r[key] for r in ok])
+
+
 def plot_boundary(path, recs, reference, title):
     plt = _plt()
-    ok = [r for r in recs if r["converged"]]
+    vf, mach = curve_points(recs, "mach")
     fig, ax = plt.subplots(figsize=(6, 4.5))
-    if ok:
-        ax.plot([r["mach"] for r in ok], [r["vf"] for r in ok], "o-", label="tsaero (converged points)")
+    if vf.size:
+        ax.plot(mach, vf, "o-", label="tsaero (converged points)")
     bad = [r for r in recs if not r["converged"]]
     for r in bad:
         ax.axvline(r["mach"], color="r", alpha=0.2)
@@ -194,9 +200,9 @@ def plot_lco(path_alpha, path_omega, curves: dict, title):
     for path, key, ylabel in ((path_alpha, "amplitude_deg", "|α₁| (deg)"), (path_omega, "omega_ratio", "ω/ω_α")):
         fig, ax = plt.subplots(figsize=(6, 4.5))
         for H, recs in curves.items():
-            ok = [r for r in recs if r["converged"]]  # a non-converged point never joins a curve
-            if ok:
-                ax.plot([r["vf"] for r in ok], [r[key] for r in ok], "o-", ms=3, label=f"TS, {H} harmonic(s)")
+            x, y = curve_points(recs, key)
+            if x.size:
+                ax.plot(x, y, "o-", ms=3, label=f"TS, {H} harmonic(s)")
         ax.set_xlabel("V_f")
         ax.set_ylabel(ylabel)
         ax.grid(True, alpha=0.3)
