@@ -36,7 +36,9 @@ class PseudoTransientNewtonKrylov:
     forcing_min: float = 1e-4
     restart: int = 30
     krylov_maxiter: int = 90
-    refresh_every: int = 1  # preconditioner factorizations: every k steps (and whenever a step is rejected)
+    refresh_every: int = 3  # preconditioner factorizations: at least every k steps (and after a rejected step)
+    refresh_krylov_iterations: int = 30  # ... and after a step whose GMRES took more iterations than this
+    cfl_matters: float = 1e4  # ... and after CFL grew 10× since the factorization, while below this
     callback: object = None
 
     def __post_init__(self):
@@ -58,7 +60,7 @@ class PseudoTransientNewtonKrylov:
         eta = self.forcing_max
         history = [dict(step=0, residual=rnorm, cfl=cfl, krylov=0, time=0.0)]
         stats = dict(matvecs=0, factorizations=0, t_residual=0.0, t_krylov=0.0, t_precond=0.0, rejected=0)
-        precond, since_refresh = None, None
+        precond, since_refresh, cfl_built, last_krylov = None, None, cfl, 0
         prev_rnorm = rnorm
         message = None
         for step in range(1, self.max_steps + 1):
@@ -70,10 +72,17 @@ class PseudoTransientNewtonKrylov:
             scale = problem.time_scale(u)
             diag = scale / cfl
             tp = time.perf_counter()
-            if precond is None or since_refresh >= self.refresh_every:
+            # Refactorize on schedule, or early when the pseudo time step moved a lot since the factorization
+            # while it still shapes the matrix, or when GMRES needed many iterations last time.
+            stale = precond is not None and (
+                since_refresh >= self.refresh_every
+                or (cfl > 10.0 * cfl_built and cfl_built < self.cfl_matters)
+                or last_krylov > self.refresh_krylov_iterations
+            )
+            if precond is None or stale:
                 precond = problem.preconditioner(u, diag)
                 stats["factorizations"] += 1
-                since_refresh = 0
+                since_refresh, cfl_built = 0, cfl
             stats["t_precond"] += time.perf_counter() - tp
             since_refresh += 1
             jv = problem.linearize(u)
@@ -81,6 +90,7 @@ class PseudoTransientNewtonKrylov:
             kr = fgmres(lambda v: diag * v + jv(v), -r, precond, rtol=eta, restart=self.restart, maxiter=self.krylov_maxiter)
             stats["t_krylov"] += time.perf_counter() - tk
             stats["matvecs"] += kr.iterations
+            last_krylov = kr.iterations
             # The problem may cap the step (a physicality limit on relative changes); then backtrack only to keep
             # the state admissible and the residual from blowing up.
             lam_cap = float(problem.step_limit(u, kr.x)) if hasattr(problem, "step_limit") else 1.0
