@@ -220,7 +220,7 @@ def run_flutter_cmd(args) -> int:
     from ..mesh import make_ogrid
     from .cases import get_case
     from .newton import CoupledProblem
-    from .sweeps import cold_start, point_record, solve_point
+    from .sweeps import first_start, point_record, solve_point
     from .system import build_system
 
     case = get_case(args.case)
@@ -240,7 +240,7 @@ def run_flutter_cmd(args) -> int:
                    mach=args.mach, amplitude_deg=amp, instances=args.instances, reference=case.reference)
     if args.warm_start_from is not None:
         prev = build_system(case.section, args.warm_start_from, grid, args.instances, np.radians(amp))
-        q0, info = cold_start(prev, args.vf, args.omega_ratio, progress=_progress)
+        q0, info = first_start(prev, args.vf, args.omega_ratio, _solver(args, preconds[0]), _progress)
         _progress(f"warm-start point M = {args.warm_start_from}")
         sol_prev, _ = solve_point(prev, q0, _solver(args, preconds[0]), progress=_progress)
         summary["warm_start_point"] = point_record(prev, sol_prev, dict(start=info))
@@ -249,7 +249,7 @@ def run_flutter_cmd(args) -> int:
             _progress(raise_msg)
         start, info = sol_prev.value, dict(method=f"warm start from M = {args.warm_start_from} (§3.2)")
     else:
-        start, info = cold_start(target, args.vf, args.omega_ratio, progress=_progress)
+        start, info = first_start(target, args.vf, args.omega_ratio, _solver(args, preconds[0]), _progress)
     runs = {}
     problem = CoupledProblem(target)
     for pc in preconds:

@@ -213,8 +213,9 @@ def flutter_boundary(section, machs, grid, n=3, amplitude_deg=0.1, solver=None, 
 
     keys = [f"{m:.4f}" for m in machs]
     ck = Checkpoint(checkpoint_dir) if checkpoint_dir else None
-    return _run_sweep(keys, make, lambda s: cold_start(s, vf, omega, progress=progress),
-                      lambda q, old, new: q, solver or CoupledNewtonKrylov(), ck, flow_rtol, progress)
+    solver = solver or CoupledNewtonKrylov()
+    return _run_sweep(keys, make, lambda s: first_start(s, vf, omega, solver, progress),
+                      lambda q, old, new: q, solver, ck, flow_rtol, progress)
 
 
 def lco_curve(section, mach, amplitudes_deg, grid, n=3, solver=None, checkpoint_dir=None, vf=None, omega=None,
@@ -223,6 +224,7 @@ def lco_curve(section, mach, amplitudes_deg, grid, n=3, solver=None, checkpoint_
     amps = [float(a) for a in amplitudes_deg]
     if any(a <= 0 for a in amps):
         raise ValueError(f"amplitude-deg: amplitudes must be > 0, got {amps}")
+    solver = solver or CoupledNewtonKrylov()
     grid_flow = {}
     problems = {}
 
@@ -238,13 +240,60 @@ def lco_curve(section, mach, amplitudes_deg, grid, n=3, solver=None, checkpoint_
 
             mag = float(magnitude_phase(q.alpha)[0])
             return rescale_amplitude(q, system.amplitude / mag), dict(method="from a lower-harmonic solution")
-        return cold_start(system, vf, omega, progress=progress)
+        return first_start(system, vf, omega, solver, progress)
 
     def nxt(q, old, new):
         return rescale_amplitude(q, new.amplitude / old.amplitude)
 
-    # One CoupledProblem (and its compiled jvp) per sweep: the systems differ only in ε₀, which the jitted
-    # residual closes over, so each amplitude gets its own problem but the flow system's compile is shared via cache.
     keys = [f"{a:.4f}" for a in amps]
     ck = Checkpoint(checkpoint_dir) if checkpoint_dir else None
-    return _run_sweep(keys, make, first, nxt, solver or CoupledNewtonKrylov(), ck, flow_rtol, progress)
+    return _run_sweep(keys, make, first, nxt, solver, ck, flow_rtol, progress)
+
+
+def prolong_state(q: AeroelasticState) -> AeroelasticState:
+    """A converged coarse-grid state on the next finer nested grid (each cell fills its 2×2 children)."""
+    from ..flow.solve import prolong_cells
+
+    return q._replace(flow=prolong_cells(q.flow))
+
+
+def sequenced_cold_start(section, mach, level, n, amplitude_rad, vf=None, omega=None, solver=None, start_level="coarse",
+                         progress=None):
+    """Grid sequencing of the coupled solve for a first point on a fine mesh: solve it on `start_level` from the
+    cold start, prolong (V_f, ω̄, uⁿ, ζⁿ) level by level, and return the target level's (system, starting state).
+
+    The starting state still goes through `solve_point` (a flow-only solve, then the coupled solve) on the target.
+    """
+    from ..flow.solve import LEVELS
+    from ..mesh import make_ogrid
+
+    chain = LEVELS[LEVELS.index(start_level) : LEVELS.index(level) + 1]
+    q, info = None, None
+    for lvl in chain:
+        system = build_system(section, mach, make_ogrid(section.airfoil, lvl), n, amplitude_rad)
+        if q is None:
+            q, info = cold_start(system, vf, omega, progress=progress)
+        else:
+            q = prolong_state(q)
+        if lvl == level:
+            return system, q, dict(info, sequenced_from=list(chain[:-1]))
+        if progress:
+            progress(f"  grid sequencing: coupled solve on {lvl}")
+        sol, _ = solve_point(system, q, solver, progress=progress)
+        if not sol.converged:
+            raise RuntimeError(f"grid sequencing: the {lvl} level did not converge: {sol.message}")
+        q = sol.value
+    raise ValueError(f"mesh: {level!r} is coarser than the start level {start_level!r}")
+
+
+def first_start(system: AeroelasticSystem, vf=None, omega=None, solver=None, progress=None, sequence: bool = True):
+    """The start of a sweep's first point: the cold start (user's (V_f, ω̄) or the linear estimate), carried
+    through coupled solves on the coarser nested grids first (from "tiny") when `sequence` and the grid is finer.
+    The linear estimate alone can be far off (Isogai at M = 0.7: 2.08 against ≈1.34); on the tiny grid Newton
+    recovers from it in ~15 cheap steps, and every finer level then starts next to its solution."""
+    lvl = getattr(system.flow.grid, "level", "tiny")
+    if not sequence or lvl == "tiny":
+        return cold_start(system, vf, omega, progress=progress)
+    _, q, info = sequenced_cold_start(system.section, system.mach, lvl, system.n, system.amplitude, vf, omega,
+                                      solver, start_level="tiny", progress=progress)
+    return q, info

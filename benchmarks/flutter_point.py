@@ -1,0 +1,141 @@
+"""The M = 0.83 Isogai flutter point warm-started from M = 0.70 (thesis §6.1.4, Fig. 6.15), with a time profile.
+
+    .venv/bin/python benchmarks/flutter_point.py --mesh medium --precond direct,schur,sps,none
+
+1. M = 0.70 (cold): the linear Theodorsen estimate → coupled solve on the tiny grid → prolonged to coarse, solved →
+   prolonged to the target grid (grid sequencing of the coupled state), then flow-only + coupled solve there.
+   The converged state is cached under benchmarks/out/flutter_point/ (reused with --reuse).
+2. M = 0.83 (warm start, §3.2): one flow-only solve at M = 0.83 with the M = 0.70 motion, then the coupled
+   Newton–Krylov solve, once per preconditioner. Each is run twice in the same process: the first run includes
+   JIT compilation (the Mach number is a compile-time constant of the flow residual), the second is the cost of a
+   point once compiled, which is what the thesis's 95 s on 4 cores compares with.
+Prints our numbers beside the thesis's and writes summary.json, convergence.csv and convergence.png.
+"""
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import json
+import pstats
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import tsaero  # noqa: F401
+from tsaero.aeroelastic.cases import get_case
+from tsaero.aeroelastic.cli import plot_convergence
+from tsaero.aeroelastic.newton import CoupledNewtonKrylov, CoupledProblem
+from tsaero.aeroelastic.sweeps import load_state, point_record, prolong_state, save_state, sequenced_cold_start, solve_point
+from tsaero.aeroelastic.system import build_system
+from tsaero.io.results import _jsonable
+from tsaero.mesh import make_ogrid
+
+THESIS = dict(vf_070=1.32, vf_083=0.56, steps=dict(direct=15, schur=15, sps=30, none=200),
+              wall_s_4cores=dict(direct=95.18, schur=98.33, sps=300.21, none=3011.27))
+
+
+def log(msg):
+    print(msg, file=sys.stderr, flush=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mesh", default="medium")
+    ap.add_argument("--precond", default="direct,schur,sps,none")
+    ap.add_argument("--amplitude-deg", type=float, default=0.5)
+    ap.add_argument("--instances", type=int, default=3)
+    ap.add_argument("--max-steps", type=int, default=40)
+    ap.add_argument("--max-steps-none", type=int, default=40, help="cap for the unpreconditioned structure block")
+    ap.add_argument("--repeat", type=int, default=2, help="runs per preconditioner (the first compiles)")
+    ap.add_argument("--reuse", action="store_true", help="reuse the cached M = 0.70 state")
+    ap.add_argument("--coarse-state", default=None,
+                    help="a converged M = 0.70 state (.npz) one grid level coarser: prolong it instead of sequencing")
+    ap.add_argument("--out", default="benchmarks/out/flutter_point")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    case = get_case("isogai")
+    amp = np.radians(args.amplitude_deg)
+    cb = lambda h: log(f"    {h['step']:3d} ‖R‖ {h['residual']:.3e} GMRES {h['gmres']:3d} θ {h['step_length']:.2f} "  # noqa: E731
+                       f"V_f {h['vf']:.5f} ω/ω_α {h['omega']:.5f} {h['time']:.1f} s")
+    base = CoupledNewtonKrylov(rtol=1e-10, max_steps=args.max_steps, callback=cb)
+    cache = out / f"state_M0.70_{args.mesh}_n{args.instances}_{args.amplitude_deg}.npz"
+    summary = dict(mesh=args.mesh, instances=args.instances, amplitude_deg=args.amplitude_deg, thesis=THESIS)
+    grid = make_ogrid("naca64a010", args.mesh)
+    summary["grid"] = [grid.ni, grid.nj]
+    sys70 = build_system(case.section, 0.70, grid, args.instances, amp)
+    if args.reuse and cache.exists():
+        q70 = load_state(cache)
+        summary["m070"] = dict(cached=str(cache), vf=float(q70.vf), omega_ratio=float(q70.omega))
+    else:
+        t0 = time.perf_counter()
+        if args.coarse_state:
+            q0, info = prolong_state(load_state(args.coarse_state)), dict(method=f"prolonged from {args.coarse_state}")
+        else:
+            sys70, q0, info = sequenced_cold_start(case.section, 0.70, args.mesh, args.instances, amp, solver=base,
+                                                   start_level="tiny", progress=log)
+        sol70, _ = solve_point(sys70, q0, base, progress=log)
+        summary["m070"] = point_record(sys70, sol70, dict(start=info, total_with_sequencing_s=time.perf_counter() - t0))
+        if not sol70.converged:
+            log(f"M = 0.70 did not converge: {sol70.message}")
+            (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
+            return 1
+        q70 = sol70.value
+        save_state(cache, q70)
+    log(f"M = 0.70: V_f = {float(q70.vf):.4f} (thesis {THESIS['vf_070']}), ω/ω_α = {float(q70.omega):.4f}")
+
+    sys83 = build_system(case.section, 0.83, grid, args.instances, amp)
+    problem = CoupledProblem(sys83)
+    runs = {}
+    for pc in [p.strip() for p in args.precond.split(",") if p.strip()]:
+        solver = CoupledNewtonKrylov(rtol=1e-10, precond=pc, callback=cb,
+                                     max_steps=args.max_steps_none if pc == "none" else args.max_steps)
+        runs[pc] = []
+        for rep in range(args.repeat if pc in ("direct", "schur") else 1):
+            log(f"M = 0.83, precond {pc}, run {rep + 1}")
+            prof = cProfile.Profile() if (pc == "direct" and rep == args.repeat - 1) else None
+            t0 = time.perf_counter()
+            if prof:
+                prof.enable()
+            sol, st = solve_point(sys83, q70, solver, problem=problem, progress=log)
+            if prof:
+                prof.disable()
+                s = io.StringIO()
+                pstats.Stats(prof, stream=s).sort_stats("tottime").print_stats(18)
+                (out / "profile_direct.txt").write_text(s.getvalue())
+            rec = point_record(sys83, sol, dict(precond=pc, run=rep + 1, compiled=rep > 0 or pc not in ("direct",),
+                                                 wall_s=time.perf_counter() - t0,
+                                                 t_precond=st["t_precond"], t_krylov=st["t_krylov"],
+                                                 t_linesearch=st["t_linesearch"], matvecs=st["matvecs"]))
+            runs[pc].append(rec)
+            log(f"  {pc}: {sol.message}; V_f = {rec['vf']:.4f}, {rec['newton_steps']} steps, "
+                f"{rec['gmres_total']} GMRES, {rec['wall_s']:.1f} s (flow-only {rec['flow_only_time_s']:.1f} s)")
+    summary["m083"] = {pc: [{k: v for k, v in r.items()} for r in rs] for pc, rs in runs.items()}
+    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
+    with open(out / "convergence.csv", "w") as f:
+        f.write("precond,step,residual,gmres,step_length,vf,omega_ratio,time_s\n")
+        for pc, rs in runs.items():
+            for h in rs[-1]["history"]:
+                f.write(f"{pc},{h['step']},{h['residual']},{h['gmres']},{h['step_length']},{h['vf']},{h['omega']},{h['time']}\n")
+    plot_convergence(out / "convergence.png", {pc: rs[-1]["history"] for pc, rs in runs.items()},
+                     f"Isogai M = 0.83 from M = 0.70, {args.mesh} {grid.ni}×{grid.nj}, n = {args.instances}, "
+                     f"{args.amplitude_deg}° (cf. Fig. 6.15)")
+    print(f"\nIsogai case A, {args.mesh} {grid.ni}×{grid.nj}, n = {args.instances}, |α₁| = {args.amplitude_deg}°")
+    print(f"V_f(M=0.70) = {float(q70.vf):.4f}   thesis {THESIS['vf_070']}")
+    print(f"{'precond':>8} {'run':>3} {'conv':>5} {'V_f(0.83)':>10} {'steps':>5} {'GMRES':>6} {'orders':>6} "
+          f"{'wall s':>7} {'flow-only':>9} {'P build':>7} {'Krylov':>7} | thesis steps, s (4 cores)")
+    for pc, rs in runs.items():
+        for r in rs:
+            print(f"{pc:>8} {r['run']:>3} {str(r['converged']):>5} {r['vf']:>10.4f} {r['newton_steps']:>5} "
+                  f"{r['gmres_total']:>6} {r['orders']:>6.1f} {r['wall_s']:>7.1f} {r['flow_only_time_s']:>9.1f} "
+                  f"{r['t_precond']:>7.1f} {r['t_krylov']:>7.1f} | {THESIS['steps'][pc]}, {THESIS['wall_s_4cores'][pc]}")
+    print(f"thesis V_f(0.83) = {THESIS['vf_083']}; target here: ≤ 30 s and ≤ 12 Newton steps (direct, compiled)")
+    print(f"results in {out}/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
