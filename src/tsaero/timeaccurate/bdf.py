@@ -260,15 +260,20 @@ class DualTimeStepper:
         return self.q_hist[-1]
 
     # ---- one step ----
-    def solve_step(self, alpha_new: float, plunge_new: float = 0.0, q_guess=None) -> Solution:
-        """Converge R*(q^{m+1}) = 0 for the section at (α, h) at t + Δt, without advancing the history."""
+    def solve_step(self, alpha_new: float, plunge_new: float = 0.0, q_guess=None, atol: float | None = None) -> Solution:
+        """Converge R*(q^{m+1}) = 0 for the section at (α, h) at t + Δt, without advancing the history.
+
+        ``atol`` overrides the solver's absolute tolerance: the coupling sub-iterations pass the first
+        sub-iteration's target, since a restart from an already converged state cannot fall by ``rtol`` again.
+        """
         t0 = time.perf_counter()
         system = _StepSystem(self)
         system.args = self._args(alpha_new, plunge_new)
         u0 = np.asarray(self.guess() if q_guess is None else q_guess).reshape(-1)
         if not system.admissible(u0):
             u0 = np.asarray(self.q_hist[-1]).reshape(-1)
-        sol = self.solver.solve(system, u0)
+        solver = self.solver if atol is None else replace(self.solver, atol=float(atol))
+        sol = solver.solve(system, u0)
         sol.value = jnp.asarray(sol.value.reshape(self.flow.shape))
         sol.stats["order"] = self.order
         self.stats["newton"] += len(sol.history) - 1

@@ -83,11 +83,13 @@ class AeroelasticMarcher:
 
     def step(self):
         u_pred = self.newmark.predict(self.state)
-        q_guess, newton, cconv = None, 0, False
+        q_guess, newton, cconv, atol = None, 0, False, None
         for k in range(1, self.max_sub + 1):
             a, p = self._flow_position(u_pred)
-            sol = self.stepper.solve_step(a, p, q_guess=q_guess)
+            sol = self.stepper.solve_step(a, p, q_guess=q_guess, atol=atol)
             newton += len(sol.history) - 1
+            if atol is None:  # later sub-iterations converge to the first one's absolute target
+                atol = max(self.stepper.solver.rtol * sol.history[0]["residual"], self.stepper.solver.atol)
             cl, _, cm = self.stepper.loads(sol.value, a, p)
             new = self.newmark.step(self.state, self.section.force(self.vf, cl, cm))
             change = float(np.max(np.abs(new.u - u_pred)))
@@ -104,11 +106,11 @@ class AeroelasticMarcher:
 
 
 def peaks(t, y):
-    """Times and values of the local maxima of |y| per half cycle (parabolic refinement through 3 points)."""
+    """Times and values of the local maxima of y (parabolic refinement through 3 points); y may be negative."""
     t, y = np.asarray(t), np.asarray(y)
     out_t, out_y = [], []
     for i in range(1, len(y) - 1):
-        if y[i] >= y[i - 1] and y[i] > y[i + 1] and y[i] > 0:
+        if y[i] >= y[i - 1] and y[i] > y[i + 1]:
             d = y[i - 1] - 2 * y[i] + y[i + 1]
             s = 0.5 * (y[i - 1] - y[i + 1]) / d if d != 0 else 0.0
             out_t.append(t[i] + s * (t[i + 1] - t[i]))
@@ -119,7 +121,7 @@ def peaks(t, y):
 def analyse_response(tau, alpha, periodic_tol: float = 0.01, cycles: int = 4):
     """Growth/decay while transient, first harmonic once periodic (τ = ω_α t; α in rad).
 
-    - Envelope: the positive peaks of α − mean; the growth rate σ (per unit τ) is the slope of log(peak) over the
+    - Envelope: half the peak-to-trough height of each cycle; the growth rate σ (per unit τ) is the slope of log(peak) over the
       last `cycles` peaks, and the damping estimate ζ = −σ/ω.
     - Periodic: the last `cycles` peaks agree within `periodic_tol` (relative) — then the first harmonic over
       those whole cycles (from the first to the last of those peaks) gives |α₁| and ω/ω_α.
@@ -130,8 +132,16 @@ def analyse_response(tau, alpha, periodic_tol: float = 0.01, cycles: int = 4):
                frequency_ratio=None, peak_tau=[], peak_alpha_deg=[])
     if len(tau) < 8:
         return res
-    x = alpha - np.mean(alpha[len(alpha) // 2:])
-    pt, py = peaks(tau, x)
+    # half the peak-to-trough height of each cycle: independent of the (unknown) mean offset
+    pt_max, py_max = peaks(tau, alpha)
+    pt_min, py_min = peaks(tau, -alpha)
+    pt, py = [], []
+    for t_, y_ in zip(pt_max, py_max):
+        nxt = np.nonzero(pt_min > t_)[0]
+        if len(nxt):
+            pt.append(t_)
+            py.append(0.5 * (y_ + py_min[nxt[0]]))
+    pt, py = np.asarray(pt), np.asarray(py)
     res["peak_tau"], res["peak_alpha_deg"] = pt.tolist(), np.degrees(py).tolist()
     if len(pt) < 3:
         return res

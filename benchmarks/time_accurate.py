@@ -1,0 +1,105 @@
+"""Time-accurate CT6 verification benchmark (thesis §6.1.1, Figs. 6.5, Tables 6.3 and 6.5).
+
+For one mesh: BDF2 time-accurate runs at N steps per period (step-size study), time-spectral runs with h harmonics,
+then max Cl / max Cm of the last period beside the thesis's numbers, wall time per period, and the ratio of the
+time-accurate (largest N) to the TS1 wall time beside the thesis's (Table 6.5: medium 498.8 s / 22.3 s ≈ 22×).
+
+    python benchmarks/time_accurate.py --mesh coarse --steps 64,128,256 --periods 4 --harmonics 1,3
+
+Writes benchmarks/out/time_accurate_<mesh>.json (updated after every run, so a partial study survives) and the
+results folders of every run under benchmarks/out/.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see tsaero.timeaccurate.analysis.limit_blas_threads
+
+import tsaero  # noqa: E402,F401
+from tsaero.cases import CT6  # noqa: E402
+from tsaero.flow.analysis import run_forced  # noqa: E402
+from tsaero.io.results import _jsonable  # noqa: E402
+from tsaero.timeaccurate.analysis import run_forced_time_accurate  # noqa: E402
+
+OUT = Path(__file__).resolve().parent / "out"
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mesh", default="coarse")
+    ap.add_argument("--steps", default="64,128,256")
+    ap.add_argument("--periods", type=int, default=4)
+    ap.add_argument("--harmonics", default="1,3")
+    ap.add_argument("--step-rtol", type=float, default=1e-6)
+    a = ap.parse_args(argv)
+    steps = [int(s) for s in a.steps.split(",") if s]
+    harms = [int(s) for s in a.harmonics.split(",") if s]
+    OUT.mkdir(parents=True, exist_ok=True)
+    res_path = OUT / f"time_accurate_{a.mesh}.json"
+    res = json.loads(res_path.read_text()) if res_path.exists() else {}
+    res.setdefault("mesh", a.mesh)
+    res.setdefault("ta", {})
+    res.setdefault("ts", {})
+
+    def save():
+        res_path.write_text(json.dumps(_jsonable(res), indent=2))
+
+    for h in harms:
+        t0 = time.perf_counter()
+        s = run_forced(CT6, a.mesh, h, out=OUT / f"ts{h}_{a.mesh}")
+        res["ts"][str(h)] = dict(max_cl=s["max_cl"], max_cm=s["max_cm"], wall_time_s=time.perf_counter() - t0,
+                                 converged=s["converged"])
+        save()
+        print(f"TS{h}: max Cl {s['max_cl']:.6f}  max Cm {s['max_cm']:.7f}  wall {res['ts'][str(h)]['wall_time_s']:.1f} s",
+              flush=True)
+    for N in steps:
+        s = run_forced_time_accurate(CT6, a.mesh, N, a.periods, out=OUT / f"ta{N}_{a.mesh}", rtol=a.step_rtol)
+        res["ta"][str(N)] = {k: s[k] for k in ("max_cl", "max_cm", "last_period_max_cl_change", "converged",
+                                               "wall_time_s", "wall_time_per_period_s", "newton_per_step",
+                                               "periods_done", "per_period")}
+        save()
+        print(f"TA N={N}: max Cl {s['max_cl']:.6f}  max Cm {s['max_cm']:.7f}  last-period change "
+              f"{s['last_period_max_cl_change']}  wall {s['wall_time_s']:.1f} s ({s['wall_time_per_period_s']:.1f} s/period)",
+              flush=True)
+    report(res, a.mesh)
+    save()
+
+
+def report(res, mesh):
+    ref = CT6.reference
+    ta, ts = res["ta"], res["ts"]
+    print(f"\nCT6 {mesh} mesh        ours              thesis (Table 6.3/6.5)")
+    for N, r in sorted(ta.items(), key=lambda kv: int(kv[0])):
+        print(f"TA N={N:>4}  max Cl {r['max_cl']:.6f}  max Cm {r['max_cm']:.7f}  {r['wall_time_per_period_s']:.1f} s/period")
+    print(f"thesis TA N=256   max Cl {ref['max_cl'].get(mesh, {}).get('TA')}  max Cm {ref['max_cm'].get(mesh, {}).get('TA')}")
+    Ns = sorted(int(n) for n in ta)
+    if len(Ns) >= 2:
+        a, b = ta[str(Ns[-2])]["max_cl"], ta[str(Ns[-1])]["max_cl"]
+        res["step_change_max_cl"] = abs(b - a) / abs(b)
+        print(f"max Cl change N={Ns[-2]}→{Ns[-1]}: {100 * res['step_change_max_cl']:.3f} %  (acceptance < 0.5 %)")
+    if Ns:
+        best = ta[str(Ns[-1])]
+        for h, r in sorted(ts.items()):
+            err = (r["max_cl"] - best["max_cl"]) / best["max_cl"]
+            errm = (r["max_cm"] - best["max_cm"]) / best["max_cm"]
+            res.setdefault("ts_vs_ta", {})[h] = dict(max_cl_rel=err, max_cm_rel=errm)
+            th = ref["max_cl"].get(mesh, {})
+            th_err = (th[f"TS{h}"] - th["TA"]) / th["TA"] if f"TS{h}" in th else None
+            print(f"TS{h} vs TA N={Ns[-1]}: max Cl {100 * err:+.3f} %, max Cm {100 * errm:+.2f} %   thesis: "
+                  f"{'—' if th_err is None else f'{100 * th_err:+.3f} %'}")
+        if "1" in ts:
+            ratio = best["wall_time_s"] / ts["1"]["wall_time_s"]
+            res["ta_over_ts1_wall"] = ratio
+            wt = ref["wall_time_s"].get(mesh, {})
+            th_ratio = wt["TA"] / wt["TS1"] if wt else None
+            print(f"wall time TA(N={Ns[-1]}, {best['periods_done']} periods) / TS1: {ratio:.1f}×   thesis: "
+                  f"{'—' if th_ratio is None else f'{th_ratio:.1f}×'}  (ours on this 2-core machine, shared)")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

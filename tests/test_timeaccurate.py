@@ -1,0 +1,218 @@
+"""Time-accurate flow (BDF2 dual time), Newmark-β and the aeroelastic march (tsaero.timeaccurate)."""
+import numpy as np
+import pytest
+
+import jax.numpy as jnp
+
+from tsaero.cases import CT6
+from tsaero.flow.euler import FlowConditions
+from tsaero.mesh import make_ogrid
+from tsaero.timeaccurate.bdf import BDF1, BDF2, DualTimeStepper, TimeAccurateFlow, bdf_coefficients, bdf_time_term
+from tsaero.timeaccurate.coupled import AeroelasticMarcher, analyse_response
+from tsaero.timeaccurate.newmark import THOMAS_LCO, Newmark, TypicalSection, get_section
+
+
+# ---------------------------------------------------------------- BDF: order on a problem with a known solution
+def _march_ode(n_steps, T, gcl):
+    """d(A y)/dt + k y = g(t), A(t) = 1 + 0.3 sin 2t, exact y = cos 3t · e^{−t/2}; BDF1 first step, BDF2 after,
+    with the same `bdf_time_term` the flow residual uses (conservative or GCL form)."""
+    k = 0.7
+    A = lambda t: 1.0 + 0.3 * np.sin(2 * t)  # noqa: E731
+    Ad = lambda t: 0.6 * np.cos(2 * t)  # noqa: E731
+    y = lambda t: np.cos(3 * t) * np.exp(-0.5 * t)  # noqa: E731
+    yd = lambda t: (-3 * np.sin(3 * t) - 0.5 * np.cos(3 * t)) * np.exp(-0.5 * t)  # noqa: E731
+    g = lambda t: Ad(t) * y(t) + A(t) * yd(t) + k * y(t)  # noqa: E731
+    dt = T / n_steps
+    ys, ts = [y(0.0)], [0.0]
+    for m in range(n_steps):
+        t1 = ts[-1] + dt
+        coef = bdf_coefficients(1 if m == 0 else 2)
+        yp, tp = ys[-1], ts[-1]
+        ypp, tpp = (ys[-2], ts[-2]) if m else (yp, tp)
+        rate = Ad(t1) if gcl else None
+        # the residual is affine in y: solve r(y) = 0 from two evaluations
+        r = lambda yy: float(bdf_time_term(coef, dt, A(t1), yy, A(tp), yp, A(tpp), ypp, rate)) + k * yy - g(t1)  # noqa: E731
+        r0, r1 = r(0.0), r(1.0)
+        ys.append(-r0 / (r1 - r0))
+        ts.append(t1)
+    return abs(ys[-1] - y(T))
+
+
+@pytest.mark.parametrize("gcl", [False, True])
+def test_bdf2_is_second_order_on_known_solution(gcl):
+    errs = [_march_ode(n, 2.0, gcl) for n in (40, 80, 160, 320)]
+    ratios = [errs[i] / errs[i + 1] for i in range(3)]
+    assert all(3.6 < r < 4.4 for r in ratios[1:]), ratios
+
+
+def test_bdf_coefficients_are_consistent():
+    for c in (BDF1, BDF2):
+        assert abs(sum(c)) < 1e-15  # constant → zero derivative
+        assert abs(c[0] * 1 + c[1] * 0 + c[2] * (-1) - 1) < 1e-15  # linear exactly
+    with pytest.raises(ValueError, match="order"):
+        bdf_coefficients(3)
+
+
+# ---------------------------------------------------------------- flow: GCL on the moving grid
+@pytest.fixture(scope="module")
+def tiny_flow():
+    return make_ogrid("naca64a010", "tiny"), FlowConditions(CT6.mach, 0.0)
+
+
+def test_gcl_option_keeps_uniform_flow_uniform_on_moving_grid(tiny_flow):
+    grid, cond = tiny_flow
+    out = {}
+    for gcl in (True, False):
+        flow = TimeAccurateFlow(grid, cond, pivot_x=0.25, gcl=gcl)
+        q = jnp.broadcast_to(jnp.asarray([1.0, cond.mach, 0.0, 1 / (cond.gamma * 0.4) + 0.5 * cond.mach**2])[:, None, None],
+                             flow.shape)
+        # a large pitch-and-plunge step, BDF2, with the grid deforming in the blending zone
+        a3, h3 = jnp.asarray([0.05, 0.02, -0.01]), jnp.asarray([0.03, 0.0, -0.02])
+        res = flow.step_residual(q, jnp.stack([q, q]), a3, h3, jnp.asarray(BDF2), jnp.asarray(0.1))
+        # the slip wall and far-field boundaries are not satisfied by a uniform state: measure cells off them
+        out[gcl] = float(jnp.max(jnp.abs(res[:, :, 2:-2])))
+    assert out[True] < 1e-12, out
+    assert out[False] > 1e3 * out[True]  # without the GCL the deforming cells see a spurious source
+
+
+# ---------------------------------------------------------------- Newmark
+def test_newmark_average_acceleration_conserves_energy_of_free_structure():
+    s = THOMAS_LCO
+    nm = Newmark(s.mass, s.stiffness, 0.08)
+    st = nm.initial([0.01, 0.02], [0.0, -0.01], [0.0, 0.0])
+    e0 = nm.energy(st)
+    es = []
+    for _ in range(2000):
+        st = nm.step(st, [0.0, 0.0])
+        es.append(nm.energy(st))
+    assert max(abs(e - e0) for e in es) / e0 < 1e-12
+    # a damped member of the family (γ > 1/2) does lose energy: the check above can fail
+    nd = Newmark(s.mass, s.stiffness, 0.08, beta=0.3025, gamma=0.6)
+    st = nd.initial([0.01, 0.02], [0.0, -0.01], [0.0, 0.0])
+    for _ in range(2000):
+        st = nd.step(st, [0.0, 0.0])
+    assert nd.energy(st) < 0.9 * e0
+
+
+def test_newmark_frequency_and_order():
+    """Free pitch–plunge motion vs the modal solution: error falls ≈ 4× per halving of Δτ."""
+    s = THOMAS_LCO
+    M, K = s.mass, s.stiffness
+    lam, V = np.linalg.eig(np.linalg.solve(M, K))
+    w = np.sqrt(lam.real)
+    u0 = np.array([0.0, 0.02])
+    c = np.linalg.solve(V.real, u0)
+    T = 10.0
+    exact = V.real @ (c * np.cos(w * T))
+    errs = []
+    for n in (200, 400, 800):
+        nm = Newmark(M, K, T / n)
+        st = nm.initial(u0, [0.0, 0.0], [0.0, 0.0])
+        for _ in range(n):
+            st = nm.step(st, [0.0, 0.0])
+        errs.append(np.max(np.abs(st.u - exact)))
+    assert 3.6 < errs[0] / errs[1] < 4.4 and 3.6 < errs[1] / errs[2] < 4.4, errs
+
+
+def test_section_parameters_and_time_scaling():
+    s = get_section("thomas-lco")
+    assert s.pivot_x == pytest.approx(0.2)
+    # V_f = U∞/(b ω_α √μ) with U∞ = M, b = 1/2 (flow units) ⇒ ω_α = 2M/(V_f √μ)
+    w = s.omega_alpha_nd(0.8, 0.716)
+    assert 0.8 / (0.5 * w * np.sqrt(75.0)) == pytest.approx(0.716)
+    with pytest.raises(ValueError, match="case"):
+        get_section("nope")
+    with pytest.raises(ValueError, match="r_alpha2"):
+        TypicalSection("bad", a=0, x_alpha=1.0, r_alpha2=0.5, omega_ratio=0.5, mu=10)
+
+
+# ---------------------------------------------------------------- response analysis
+def test_analyse_response_growth_and_periodic():
+    tau = np.arange(0, 200, 0.05)
+    grow = 0.01 * np.exp(0.01 * tau) * np.sin(0.6 * tau)
+    r = analyse_response(tau, grow)
+    assert r["state"] == "growing" and r["growth_rate"] == pytest.approx(0.01, rel=0.05)
+    lco = np.radians(2.0) * np.sin(0.6 * tau + 0.3)
+    r = analyse_response(tau, lco)
+    assert r["state"] == "periodic" and r["periodic"]
+    assert r["alpha1_deg"] == pytest.approx(2.0, rel=2e-3) and r["frequency_ratio"] == pytest.approx(0.6, rel=1e-3)
+    r = analyse_response(tau, 0.01 * np.exp(-0.02 * tau) * np.sin(0.6 * tau))
+    assert r["state"] == "decaying" and r["damping"] == pytest.approx(0.02 / 0.6, rel=0.05)
+
+
+# ---------------------------------------------------------------- forced motion: time accurate vs time spectral
+@pytest.fixture(scope="module")
+def tiny_forced():
+    from tsaero.flow.analysis import run_forced
+    from tsaero.timeaccurate.analysis import run_forced_time_accurate
+
+    ta = run_forced_time_accurate(CT6, "tiny", 32, 3)
+    ts = run_forced(CT6, "tiny", 2)
+    return ta, ts
+
+
+def test_forced_time_accurate_matches_time_spectral_on_tiny_mesh(tiny_forced):
+    ta, ts = tiny_forced
+    assert ta["converged"] and ta["steps"] == 96
+    info = (ta["max_cl"], ts["max_cl"], ta["max_cm"], ts["max_cm"], ta["last_period_max_cl_change"])
+    print(info)
+    # stated tolerance on the 48×16 mesh, N = 32, third period, vs TS2: 3 % in max Cl, 10 % in max Cm
+    assert abs(ta["max_cl"] - ts["max_cl"]) / ts["max_cl"] < 0.03, info
+    assert abs(ta["max_cm"] - ts["max_cm"]) / ts["max_cm"] < 0.10, info
+    assert ta["last_period_max_cl_change"] < 0.05, info  # the start-up transient has nearly died out
+
+
+# ---------------------------------------------------------------- coupled march
+def test_coupled_march_subiterations_converge_and_free_structure_limit(tiny_flow):
+    grid, cond = tiny_flow
+    from tsaero.timeaccurate.analysis import steady_start, step_solver
+
+    s = THOMAS_LCO
+    q0 = steady_start(grid, cond, 0.0, s.pivot_x).value[0]
+    flow = TimeAccurateFlow(grid, cond, pivot_x=s.pivot_x, moment_ref=(s.pivot_x, 0.0))
+    m = AeroelasticMarcher(s, flow, cond.mach, 0.716, 0.08, stepper_kwargs=dict(solver=step_solver(1e-6),
+                                                                                  reuse_preconditioner=8))
+    m.start(q0, (0.0, 0.0), v0=(0.0, 0.01))  # pitch-rate kick
+    for _ in range(12):
+        H = m.step()
+    assert all(H.coupling_converged) and all(H.flow_converged)
+    assert max(H.subiterations) <= 4
+    # the aerodynamic moment opposes the pitch-up motion of a released section at this speed (Cm < 0 once α > 0)
+    assert H.alpha[-1] > 0 and H.cm[-1] < 0
+    with pytest.raises(ValueError, match="pivot_x"):
+        AeroelasticMarcher(s, TimeAccurateFlow(grid, cond, pivot_x=0.25), cond.mach, 0.716, 0.08)
+
+
+# ---------------------------------------------------------------- CLI
+def test_cli_wiring_and_bad_input(tmp_path):
+    from tsaero.cli import build_parser, main
+
+    p = build_parser()
+    a = p.parse_args(["forced", "--case", "ct6", "--time-accurate", "--steps-per-period", "64", "--periods", "6"])
+    assert a.time_accurate and a.steps_per_period == 64 and a.periods == 6
+    assert main(["forced", "--time-accurate", "--steps-per-period", "2", "--mesh", "tiny", "--out",
+                 str(tmp_path / "f")]) == 2
+    assert main(["forced", "--time-accurate", "--mesh", "nope", "--out", str(tmp_path / "f")]) == 2
+    assert main(["simulate", "--mach", "0.8", "--vf", "0.716", "--dt", "-1", "--out", str(tmp_path / "s")]) == 2
+    assert main(["simulate", "--mach", "0.8", "--vf", "-0.7", "--mesh", "tiny", "--out", str(tmp_path / "s")]) == 2
+    assert not (tmp_path / "f").exists() and not (tmp_path / "s").exists()
+
+
+@pytest.mark.slow
+def test_flow_march_is_second_order_in_time(tiny_flow):
+    """Richardson: Cl after a quarter period of CT6 pitching with N, 2N, 4N steps; differences fall ≈ 4×."""
+    grid, cond = tiny_flow
+    from tsaero.timeaccurate.analysis import steady_start, step_solver
+
+    q0 = steady_start(grid, cond, 0.0, 0.25).value[0]
+    flow = TimeAccurateFlow(grid, cond)
+    T = 2 * np.pi / CT6.omega
+    cls = []
+    for n in (16, 32, 64):
+        dt = 0.25 * T / n
+        st = DualTimeStepper(flow, dt, solver=step_solver(1e-10)).start(q0)
+        for k in range(1, n + 1):
+            rec = st.step(np.radians(1.01) * np.sin(CT6.omega * k * dt))
+        cls.append(rec.loads[0])
+    r = (cls[0] - cls[1]) / (cls[1] - cls[2])
+    assert 3.0 < r < 5.0, (cls, r)
