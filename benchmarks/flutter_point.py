@@ -28,7 +28,7 @@ import tsaero  # noqa: F401
 from tsaero.aeroelastic.cases import get_case
 from tsaero.aeroelastic.cli import plot_convergence
 from tsaero.aeroelastic.newton import CoupledNewtonKrylov, CoupledProblem
-from tsaero.aeroelastic.sweeps import load_state, point_record, prolong_state, save_state, sequenced_cold_start, solve_point
+from tsaero.aeroelastic.sweeps import flow_only, load_state, point_record, prolong_state, save_state, sequenced_cold_start, solve_point
 from tsaero.aeroelastic.system import build_system
 from tsaero.io.results import _jsonable
 from tsaero.mesh import make_ogrid
@@ -89,30 +89,40 @@ def main(argv=None):
 
     sys83 = build_system(case.section, 0.83, grid, args.instances, amp)
     problem = CoupledProblem(sys83)
+    # §3.2 warm start: one flow-only solve at M = 0.83 with the M = 0.70 motion (shared by every preconditioner)
+    t0 = time.perf_counter()
+    fs = flow_only(sys83, q70, progress=log)
+    t_flow = time.perf_counter() - t0
+    q_inter = q70._replace(flow=fs.value)
+    summary["flow_only_083"] = dict(wall_s=t_flow, converged=fs.converged, steps=len(fs.history) - 1, message=fs.message)
     runs = {}
     for pc in [p.strip() for p in args.precond.split(",") if p.strip()]:
         solver = CoupledNewtonKrylov(rtol=1e-10, precond=pc, callback=cb,
                                      max_steps=args.max_steps_none if pc == "none" else args.max_steps)
         runs[pc] = []
-        for rep in range(args.repeat if pc in ("direct", "schur") else 1):
+        for rep in range(args.repeat if pc == "direct" else 1):
             log(f"M = 0.83, precond {pc}, run {rep + 1}")
             prof = cProfile.Profile() if (pc == "direct" and rep == args.repeat - 1) else None
             t0 = time.perf_counter()
             if prof:
                 prof.enable()
-            sol, st = solve_point(sys83, q70, solver, problem=problem, progress=log)
+            sol = solver.solve(problem, q_inter)
             if prof:
                 prof.disable()
                 s = io.StringIO()
                 pstats.Stats(prof, stream=s).sort_stats("tottime").print_stats(18)
                 (out / "profile_direct.txt").write_text(s.getvalue())
-            rec = point_record(sys83, sol, dict(precond=pc, run=rep + 1, compiled=rep > 0 or pc not in ("direct",),
-                                                 wall_s=time.perf_counter() - t0,
+            st = sol.stats
+            wall = time.perf_counter() - t0
+            sol.stats["flow_only_time"] = t_flow
+            sol.stats["total_time"] = t_flow + wall
+            rec = point_record(sys83, sol, dict(precond=pc, run=rep + 1, includes_compile=(rep == 0 and pc == "direct"),
+                                                 newton_wall_s=wall, wall_s=t_flow + wall,
                                                  t_precond=st["t_precond"], t_krylov=st["t_krylov"],
                                                  t_linesearch=st["t_linesearch"], matvecs=st["matvecs"]))
             runs[pc].append(rec)
             log(f"  {pc}: {sol.message}; V_f = {rec['vf']:.4f}, {rec['newton_steps']} steps, "
-                f"{rec['gmres_total']} GMRES, {rec['wall_s']:.1f} s (flow-only {rec['flow_only_time_s']:.1f} s)")
+                f"{rec['gmres_total']} GMRES, Newton {wall:.1f} s + flow-only {t_flow:.1f} s")
     summary["m083"] = {pc: [{k: v for k, v in r.items()} for r in rs] for pc, rs in runs.items()}
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
     with open(out / "convergence.csv", "w") as f:
@@ -126,13 +136,15 @@ def main(argv=None):
     print(f"\nIsogai case A, {args.mesh} {grid.ni}×{grid.nj}, n = {args.instances}, |α₁| = {args.amplitude_deg}°")
     print(f"V_f(M=0.70) = {float(q70.vf):.4f}   thesis {THESIS['vf_070']}")
     print(f"{'precond':>8} {'run':>3} {'conv':>5} {'V_f(0.83)':>10} {'steps':>5} {'GMRES':>6} {'orders':>6} "
-          f"{'wall s':>7} {'flow-only':>9} {'P build':>7} {'Krylov':>7} | thesis steps, s (4 cores)")
+          f"{'Newton s':>8} {'flow-only':>9} {'P build':>7} {'Krylov':>7} | thesis steps, s (4 cores)")
     for pc, rs in runs.items():
         for r in rs:
             print(f"{pc:>8} {r['run']:>3} {str(r['converged']):>5} {r['vf']:>10.4f} {r['newton_steps']:>5} "
-                  f"{r['gmres_total']:>6} {r['orders']:>6.1f} {r['wall_s']:>7.1f} {r['flow_only_time_s']:>9.1f} "
+                  f"{r['gmres_total']:>6} {r['orders']:>6.1f} {r['newton_wall_s']:>8.1f} {r['flow_only_time_s']:>9.1f} "
                   f"{r['t_precond']:>7.1f} {r['t_krylov']:>7.1f} | {THESIS['steps'][pc]}, {THESIS['wall_s_4cores'][pc]}")
-    print(f"thesis V_f(0.83) = {THESIS['vf_083']}; target here: ≤ 30 s and ≤ 12 Newton steps (direct, compiled)")
+    print(f"thesis V_f(0.83) = {THESIS['vf_083']}; target here: ≤ 30 s and ≤ 12 Newton steps (direct, compiled); "
+          f"the first direct run includes JIT compilation")
+    print(open(out / "profile_direct.txt").read()[:3000] if (out / "profile_direct.txt").exists() else "")
     print(f"results in {out}/")
     return 0
 

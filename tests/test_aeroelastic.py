@@ -176,3 +176,19 @@ def test_newton_converges_quadratically_on_tiny_mesh(tiny_grid):
     mag, th = magnitude_phase(sol.value.alpha)
     assert float(mag) == pytest.approx(np.radians(0.5), rel=1e-9) and abs(float(th)) < 1e-9
     assert float(sol.value.vf) > 0 and float(sol.value.omega) > 0
+
+
+def test_continuation_helpers_keep_the_harmonic():
+    from tsaero.aeroelastic.sweeps import rescale_amplitude, resample_instances
+
+    eps = 0.01
+    phi3 = 2 * np.pi * np.arange(3) / 3
+    q = AeroelasticState(jnp.asarray(1.0), jnp.asarray(0.8), jnp.asarray(0.3 * eps * np.cos(phi3)),
+                         jnp.asarray(eps * np.sin(phi3)), jnp.ones((3, 4, 2, 2)) * (1 + 0.1 * np.sin(phi3))[:, None, None, None])
+    q5 = resample_instances(q, 5)
+    phi5 = 2 * np.pi * np.arange(5) / 5
+    np.testing.assert_allclose(np.asarray(q5.alpha), eps * np.sin(phi5), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(q5.h), 0.3 * eps * np.cos(phi5), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(q5.flow)[:, 0, 0, 0], 1 + 0.1 * np.sin(phi5), atol=1e-14)
+    q2 = rescale_amplitude(q5, 3.0)
+    assert float(magnitude_phase(q2.alpha)[0]) == pytest.approx(3 * eps, rel=1e-12)
