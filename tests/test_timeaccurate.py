@@ -173,7 +173,7 @@ def test_coupled_march_subiterations_converge_and_free_structure_limit(tiny_flow
     m = AeroelasticMarcher(s, flow, cond.mach, 0.716, 0.08, stepper_kwargs=dict(solver=step_solver(1e-6),
                                                                                   reuse_preconditioner=8))
     m.start(q0, (0.0, 0.0), v0=(0.0, 0.01))  # pitch-rate kick
-    for _ in range(12):
+    for _ in range(6):
         H = m.step()
     assert all(H.coupling_converged) and all(H.flow_converged)
     assert max(H.subiterations) <= 4

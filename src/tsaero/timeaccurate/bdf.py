@@ -123,7 +123,7 @@ class TimeAccurateFlow:
         _, geom = self._levels(alpha3, plunge3, coef, dt)
         return spectral_radius_sum(q, geom, self.cond)
 
-    def loads(self, q, alpha, plunge, alpha_prev=None, plunge_prev=None):
+    def loads(self, q, alpha, plunge):
         """[Cl, Cd, Cm] at one position; Cm about the moment reference carried with the section."""
         x = self.nodes(alpha, plunge)[0]
         geom = face_geometry(x, jnp.zeros_like(x))  # wall pressure and normals do not depend on grid speed
