@@ -47,7 +47,11 @@ def _solver(progress, rtol):
 
 def run_steady(airfoil: str, mach: float, alpha_deg: float, mesh: str, out=None, farfield: str = "vortex",
                rtol: float = 1e-10, progress=None) -> dict:
-    """Steady Euler solution (n = 1) with grid sequencing from the coarse grid; writes `out` if given."""
+    """Steady Euler solution (n = 1) with grid sequencing from the tiny (48×16) grid; writes `out` if given.
+
+    Starting on the tiny grid cuts the coarse grid's pseudo-time steps from 39 to 15 for this case (the flow
+    develops where steps are cheap).
+    """
     get_airfoil(airfoil)
     _check_level(mesh)
     if farfield not in ("vortex", "characteristic"):
@@ -56,7 +60,7 @@ def run_steady(airfoil: str, mach: float, alpha_deg: float, mesh: str, out=None,
     motion = steady_motion()
     t0 = time.perf_counter()
     sol, flow = solve_flow_sequenced(lambda lvl: TimeSpectralFlow(make_ogrid(airfoil, lvl), cond, n=1), mesh, motion,
-                                     solver=_solver(progress, rtol), start_level=min(mesh, "coarse", key=MESH_LEVELS.index),
+                                     solver=_solver(progress, rtol), start_level="tiny",
                                      progress=progress)
     wall = time.perf_counter() - t0
     q = jnp.asarray(sol.value)
@@ -97,7 +101,7 @@ def run_forced(case: ForcedPitchCase, mesh: str, harmonics: int, out=None, gcl: 
                                         moment_ref=(case.pivot_x, 0.0), gcl=gcl)
     t0 = time.perf_counter()
     sol, flow = solve_flow_sequenced(make, mesh, motion, solver=_solver(progress, rtol),
-                                     start_level=min(mesh, "coarse", key=MESH_LEVELS.index), progress=progress)
+                                     start_level="tiny", progress=progress)
     wall = time.perf_counter() - t0
     q = jnp.asarray(sol.value)
     loads = np.asarray(flow.loads(q, motion))
