@@ -1,7 +1,7 @@
 """The `tsaero` command line: one subcommand per analysis.
 
-Each analysis module exposes ``add_parser(subparsers)`` (which sets ``func`` on its parser) so a new analysis adds
-itself here by one line in COMMAND_MODULES.
+Each analysis module exposes ``add_parser(subparsers)``; its parsers set ``func`` (or the module offers ``run``),
+so a new analysis adds itself here by one line in COMMAND_MODULES.
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name in COMMAND_MODULES:
         mod = importlib.import_module(name)
         p = mod.add_parser(sub)
-        if p.get_default("func") is None:
+        if p.get_default("func") is None and hasattr(mod, "run"):
             p.set_defaults(func=mod.run)
     return parser
 

@@ -40,10 +40,6 @@ def add_parser(sub):
     return f
 
 
-def run(args):  # every parser here sets its own func
-    raise NotImplementedError
-
-
 def _mach(m):
     if not (0.0 < m < 1.0):
         raise ValueError(f"--mach must be in (0, 1) (subsonic free stream), got {m}")
