@@ -49,6 +49,7 @@ def main(argv=None):
     ap.add_argument("--instances", type=int, default=3)
     ap.add_argument("--max-steps", type=int, default=40)
     ap.add_argument("--max-steps-none", type=int, default=40, help="cap for the unpreconditioned structure block")
+    ap.add_argument("--flow-refresh", type=int, default=10, help="flow preconditioner rebuilt every k Newton steps")
     ap.add_argument("--repeat", type=int, default=2, help="runs per preconditioner (the first compiles)")
     ap.add_argument("--reuse", action="store_true", help="reuse the cached M = 0.70 state")
     ap.add_argument("--coarse-state", default=None,
@@ -90,14 +91,23 @@ def main(argv=None):
     sys83 = build_system(case.section, 0.83, grid, args.instances, amp)
     problem = CoupledProblem(sys83)
     # §3.2 warm start: one flow-only solve at M = 0.83 with the M = 0.70 motion (shared by every preconditioner)
-    t0 = time.perf_counter()
-    fs = flow_only(sys83, q70, progress=log)
-    t_flow = time.perf_counter() - t0
-    q_inter = q70._replace(flow=fs.value)
-    summary["flow_only_083"] = dict(wall_s=t_flow, converged=fs.converged, steps=len(fs.history) - 1, message=fs.message)
+    inter = out / f"state_inter_M0.83_{args.mesh}_n{args.instances}_{args.amplitude_deg}.npz"
+    if args.reuse and inter.exists():
+        q_inter = load_state(inter)
+        t_flow = float(json.loads((out / "flow_only_083.json").read_text())["wall_s"])
+        summary["flow_only_083"] = dict(cached=str(inter), wall_s=t_flow)
+    else:
+        t0 = time.perf_counter()
+        fs = flow_only(sys83, q70, progress=log)
+        t_flow = time.perf_counter() - t0
+        q_inter = q70._replace(flow=fs.value)
+        save_state(inter, q_inter)
+        summary["flow_only_083"] = dict(wall_s=t_flow, converged=fs.converged, steps=len(fs.history) - 1,
+                                        message=fs.message)
+        (out / "flow_only_083.json").write_text(json.dumps(_jsonable(summary["flow_only_083"])))
     runs = {}
     for pc in [p.strip() for p in args.precond.split(",") if p.strip()]:
-        solver = CoupledNewtonKrylov(rtol=1e-10, precond=pc, callback=cb,
+        solver = CoupledNewtonKrylov(rtol=1e-10, precond=pc, callback=cb, flow_refresh_every=args.flow_refresh,
                                      max_steps=args.max_steps_none if pc == "none" else args.max_steps)
         runs[pc] = []
         for rep in range(args.repeat if pc == "direct" else 1):

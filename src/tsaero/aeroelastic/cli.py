@@ -29,6 +29,8 @@ def _common(p, amplitude_default):
     p.add_argument("--omega-ratio", type=float, default=None, help="starting ω/ω_α (default: the estimate)")
     p.add_argument("--rtol", type=float, default=1e-10, help="coupled residual reduction to converge to")
     p.add_argument("--max-steps", type=int, default=40, help="Newton steps per point")
+    p.add_argument("--flow-refresh", type=int, default=10,
+                   help="rebuild the flow preconditioner block every k Newton steps (and when GMRES needs > 30)")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
     return p
 
@@ -122,8 +124,10 @@ def _solver(args, precond):
         raise ValueError(f"--max-steps must be ≥ 1, got {args.max_steps}")
     if not (args.rtol > 0):
         raise ValueError(f"--rtol must be > 0, got {args.rtol}")
+    if args.flow_refresh < 1:
+        raise ValueError(f"--flow-refresh must be ≥ 1, got {args.flow_refresh}")
     return CoupledNewtonKrylov(rtol=args.rtol, precond=precond, diagonal_correction=args.diag_corr,
-                               max_steps=args.max_steps, callback=_step_cb)
+                               max_steps=args.max_steps, flow_refresh_every=args.flow_refresh, callback=_step_cb)
 
 
 def _mesh(level):

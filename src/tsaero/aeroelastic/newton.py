@@ -123,9 +123,20 @@ class CoupledProblem:
         loads = self._loads(x)
         return np.asarray(self._struct_jac(x[: self.fl.n_struct], loads[:, 0], loads[:, 2]))
 
-    def preconditioner(self, x, kind="direct", correction=0.0, flow_cfl=None):
+    def preconditioner(self, x, kind="direct", correction=0.0, flow_cfl=None, flow_block=None):
+        """The block-Jacobi P⁻¹ of eq. (3.8); `flow_block` reuses an earlier flow factorization (a lagged block)."""
         ns = self.fl.n_struct
         Ps = StructurePreconditioner(self.structure_block(x), kind, correction)
+        Pf = flow_block if flow_block is not None else self.flow_preconditioner(x, flow_cfl)
+
+        def apply(v):
+            return np.concatenate([Ps(v[:ns]), Pf(v[ns:])])
+
+        apply.flow_block = Pf
+        return apply
+
+    def flow_preconditioner(self, x, flow_cfl=None):
+        ns = self.fl.n_struct
         motion = self._motion(jnp.asarray(x))
         if self.flow_system is None:
             self.flow_system = FlowSystem(self.system.flow, motion)
@@ -133,12 +144,7 @@ class CoupledProblem:
         fs.motion = motion
         u = np.asarray(x[ns:])
         diag = np.zeros_like(u) if flow_cfl is None else fs.time_scale(u) / flow_cfl
-        Pf = fs.preconditioner(u, diag)
-
-        def apply(v):
-            return np.concatenate([Ps(v[:ns]), Pf(v[ns:])])
-
-        return apply
+        return fs.preconditioner(u, diag)
 
 
 @dataclass(frozen=True)
@@ -152,6 +158,11 @@ class CoupledNewtonKrylov:
     diagonal_correction: float = 0.0
     flow_cfl: float | None = None
     restart: int = 30
+    # The flow block's LU dominates a step's cost (benchmarks/flutter_point.py profile); it may be kept for
+    # `flow_refresh_every` steps and is rebuilt early when a linear solve needed more than `flow_refresh_gmres`
+    # iterations. The Jacobian-vector products stay exact, so a lagged block costs GMRES iterations, not accuracy.
+    flow_refresh_every: int = 10
+    flow_refresh_gmres: int = 30
     krylov_maxiter: int = 300
     forcing_initial: float = 0.1
     forcing_max: float = 0.5
@@ -170,6 +181,8 @@ class CoupledNewtonKrylov:
             raise ValueError(f"max_steps must be ≥ 1, got {self.max_steps}")
         if self.diagonal_correction < 0:
             raise ValueError(f"diagonal_correction must be ≥ 0, got {self.diagonal_correction}")
+        if self.flow_refresh_every < 1:
+            raise ValueError(f"flow_refresh_every must be ≥ 1, got {self.flow_refresh_every}")
         if self.flow_cfl is not None and self.flow_cfl <= 0:
             raise ValueError(f"flow_cfl must be > 0 or None, got {self.flow_cfl}")
 
@@ -185,7 +198,9 @@ class CoupledNewtonKrylov:
         rnorm = r0 = float(np.linalg.norm(r))
         target = max(self.rtol * r0, self.atol)
         eta = self.forcing_initial
-        stats = dict(t_precond=0.0, t_krylov=0.0, t_linesearch=0.0, matvecs=0, residuals=1, backtracks=0)
+        stats = dict(t_precond=0.0, t_krylov=0.0, t_linesearch=0.0, matvecs=0, residuals=1, backtracks=0,
+                     flow_factorizations=0)
+        Pf, age, last_its = None, 0, 0
         history = [dict(step=0, residual=rnorm, gmres=0, step_length=None, eta=None, vf=float(x[0]), omega=float(x[1]),
                         time=0.0, structure_residual=float(np.linalg.norm(r[: fl.n_struct])),
                         flow_residual=float(np.linalg.norm(r[fl.n_struct :])))]
@@ -194,13 +209,18 @@ class CoupledNewtonKrylov:
             if rnorm <= target:
                 break
             tp = time.perf_counter()
-            P = problem.preconditioner(x, self.precond, self.diagonal_correction, self.flow_cfl)
+            if Pf is None or age >= self.flow_refresh_every or last_its > self.flow_refresh_gmres:
+                Pf, age = None, 0
+                stats["flow_factorizations"] += 1
+            P = problem.preconditioner(x, self.precond, self.diagonal_correction, self.flow_cfl, flow_block=Pf)
+            Pf, age = P.flow_block, age + 1
             stats["t_precond"] += time.perf_counter() - tp
             J = problem.jvp(x)
             tk = time.perf_counter()
             kr = fgmres(J, -r, P, rtol=eta, restart=self.restart, maxiter=self.krylov_maxiter)
             stats["t_krylov"] += time.perf_counter() - tk
             stats["matvecs"] += kr.iterations
+            last_its = kr.iterations if kr.converged else 10**9
             dx = kr.x
             tl = time.perf_counter()
             lam, x_new, r_new, rn_new, nbt = self._line_search(problem, x, r, rnorm, dx, J)
