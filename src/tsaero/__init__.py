@@ -2,7 +2,22 @@
 
 Importing the package switches JAX to float64 once; every residual in tsaero assumes it.
 """
-import jax
+import os
+import sys
+
+# One BLAS thread: the host-side Krylov work is many dot products on 10⁴–10⁵-long vectors, where OpenBLAS's
+# threads only spin (measured on the 2-core target machine under load: 30 Gram–Schmidt steps on a 147k vector take
+# 244 ms with the default threads, 21 ms with one). XLA keeps its own thread pool for the residuals.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+if "numpy" in sys.modules:  # too late for the environment variable: limit the loaded library instead
+    try:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=int(os.environ["OPENBLAS_NUM_THREADS"]), user_api="blas")
+    except ImportError:
+        pass
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
