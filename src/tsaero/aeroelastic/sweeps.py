@@ -272,7 +272,7 @@ def sequenced_cold_start(section, mach, level, n, amplitude_rad, vf=None, omega=
     for lvl in chain:
         system = build_system(section, mach, make_ogrid(section.airfoil, lvl), n, amplitude_rad)
         if q is None:
-            q, info = cold_start(system, vf, omega, progress=progress)
+            q, info = mach_continuation_start(system, vf, omega, solver, progress=progress)
         else:
             q = prolong_state(q)
         if lvl == level:
@@ -293,7 +293,34 @@ def first_start(system: AeroelasticSystem, vf=None, omega=None, solver=None, pro
     recovers from it in ~15 cheap steps, and every finer level then starts next to its solution."""
     lvl = getattr(system.flow.grid, "level", "tiny")
     if not sequence or lvl == "tiny":
-        return cold_start(system, vf, omega, progress=progress)
+        return mach_continuation_start(system, vf, omega, solver, progress=progress)
     _, q, info = sequenced_cold_start(system.section, system.mach, lvl, system.n, system.amplitude, vf, omega,
                                       solver, start_level="tiny", progress=progress)
     return q, info
+
+
+def mach_continuation_start(system: AeroelasticSystem, vf=None, omega=None, solver=None, subsonic_mach: float = 0.6,
+                            dmach: float = 0.05, progress=None):
+    """A cold start for a transonic Mach number: the user's (V_f, ω̄) are used as given; otherwise the linear
+    estimate at `subsonic_mach` (where it is close: no shocks) is converged on this grid and carried up in Mach
+    steps of `dmach` by warm starts (§3.2) to the system's Mach number. Returns (state, info)."""
+    if (vf is not None and omega is not None) or system.mach <= subsonic_mach + 1e-9:
+        return cold_start(system, vf, omega, progress=progress)
+    solver = solver or CoupledNewtonKrylov()
+    grid = system.flow.grid
+    machs = list(np.arange(subsonic_mach, system.mach - 1e-9, dmach))
+    q, path = None, []
+    for m in machs:
+        sm = build_system(system.section, float(m), grid, system.n, system.amplitude, system.phase)
+        q0 = cold_start(sm, vf, omega, progress=progress)[0] if q is None else q
+        sol, _ = solve_point(sm, q0, solver, progress=progress)
+        if progress:
+            progress(f"  Mach continuation on {getattr(grid, 'level', '?')}: M = {m:.3f}: {sol.message}; "
+                     f"V_f = {float(sol.value.vf):.4f}")
+        if not sol.converged:
+            break
+        q = sol.value
+        path.append(float(m))
+    if q is None:
+        return cold_start(system, vf, omega, progress=progress)
+    return q, dict(method=f"linear estimate at M = {subsonic_mach}, continued in Mach through {path}")
