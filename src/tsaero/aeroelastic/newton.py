@@ -152,7 +152,8 @@ class CoupledNewtonKrylov:
     """Settings of the coupled Newton–Krylov solve (the solver holds no data)."""
 
     rtol: float = 1e-10
-    atol: float = 0.0
+    atol: float = 1e-13  # the round-off floor of ‖R‖ (≈5e-14 measured on the tiny grid): a small-amplitude point's
+    # ‖R₀‖ can be so small that rtol·‖R₀‖ lies below it
     max_steps: int = 40
     precond: str = "direct"
     diagonal_correction: float = 0.0
