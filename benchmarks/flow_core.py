@@ -11,6 +11,10 @@ os.environ["TSAERO_JAX_CACHE"] = "0"
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import shutil  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -20,7 +24,6 @@ import numpy as np  # noqa: E402
 
 import tsaero  # noqa: E402,F401
 from tsaero.cases import CT6  # noqa: E402
-from tsaero.flow.analysis import run_forced, run_steady  # noqa: E402
 from tsaero.flow.euler import FlowConditions  # noqa: E402
 from tsaero.flow.problem import TimeSpectralFlow, sinusoidal_pitch  # noqa: E402
 from tsaero.flow.solve import FlowSystem  # noqa: E402
@@ -95,18 +98,30 @@ def main():
             print(f"   {key}: build {p['build_s']:.2f} s (colouring jvp {p['jvp_s']:.2f}, assembly "
                   f"{p['assemble_s']:.2f}, factor {p['factor_s']:.2f}, fill {p['fill']:.1f}×), apply {p['apply_ms']:.1f} ms")
     if not args.skip_solves:
-        t0 = time.perf_counter()
-        s = run_steady("naca0012", 0.8, 1.25, "medium")
-        result["steady_naca0012_medium"] = dict(wall_s=time.perf_counter() - t0, converged=s["converged"],
-                                                cl=s["cl"], stages=s["stages"])
-        print(f"steady NACA 0012 medium from free stream (coarse→medium): {result['steady_naca0012_medium']['wall_s']:.1f} s "
-              f"(target ≤ {TARGETS['steady_medium_s']} s), converged {s['converged']}")
-        t0 = time.perf_counter()
-        s = run_forced(CT6, "medium", 1)
-        result["ct6_ts1_medium"] = dict(wall_s=time.perf_counter() - t0, converged=s["converged"], max_cl=s["max_cl"],
-                                        stages=s["stages"])
-        print(f"CT6 TS1 medium from free stream: {result['ct6_ts1_medium']['wall_s']:.1f} s "
-              f"(target ≤ {TARGETS['ct6_ts1_medium_s']} s; thesis Table 6.5: {THESIS_TS1_MEDIUM_S} s on its cluster)")
+        # End-to-end through the CLI, from free stream, twice each: cold (an empty XLA disk cache, so every
+        # compile is paid) and warm (the cache the first run filled, as for any later run on the machine).
+        cache = Path(tempfile.mkdtemp(prefix="tsaero-bench-cache-"))
+        cases = {"steady_naca0012_medium": ["steady", "--airfoil", "naca0012", "--mach", "0.8", "--alpha", "1.25",
+                                            "--mesh", "medium"],
+                 "ct6_ts1_medium": ["forced", "--case", "ct6", "--mesh", "medium", "--harmonics", "1"]}
+        for name, argv in cases.items():
+            result[name] = {}
+            for run in ("cold", "warm"):
+                env = dict(os.environ, TSAERO_JAX_CACHE=str(cache))
+                t0 = time.perf_counter()
+                proc = subprocess.run([sys.executable, "-m", "tsaero.cli", *argv, "--json", "--out",
+                                       str(cache / f"{name}_{run}")], env=env, capture_output=True, text=True)
+                wall = time.perf_counter() - t0
+                s = json.loads(proc.stdout)
+                result[name][run] = dict(process_wall_s=wall, solve_wall_s=s["wall_time_s"], converged=s["converged"],
+                                         stages=s["stages"])
+                target = TARGETS["steady_medium_s" if name.startswith("steady") else "ct6_ts1_medium_s"]
+                extra = f"; thesis Table 6.5: {THESIS_TS1_MEDIUM_S} s on its cluster" if name.startswith("ct6") else ""
+                print(f"{name} ({run}): solve {s['wall_time_s']:.1f} s, process {wall:.1f} s (target ≤ {target} s"
+                      f"{extra}), converged {s['converged']}, stages "
+                      + ", ".join(f"{st['level']} {st['steps']} steps {st['wall_time']:.1f} s" for st in s["stages"]),
+                      flush=True)
+        shutil.rmtree(cache, ignore_errors=True)
     out = Path(__file__).parent / "out"
     out.mkdir(exist_ok=True)
     (out / "flow_core.json").write_text(json.dumps(result, indent=2, default=float))

@@ -263,7 +263,10 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
     cache.check_M_spd()
     if cache.sparse and k < n - 1 and n > 2:
         OPinv = spla.LinearOperator((n, n), matvec=cache.K_factor.solve, dtype=float)
-        w, V = spla.eigsh(cache.K, k=k, M=cache.M, sigma=0.0, which="LM", OPinv=OPinv)
+        # A fixed start vector: ARPACK's own random start advances with every call in the process, which made
+        # the converged eigenvectors (and tight comparisons downstream) depend on what ran before.
+        v0 = np.random.default_rng(0).standard_normal(n)
+        w, V = spla.eigsh(cache.K, k=k, M=cache.M, sigma=0.0, which="LM", OPinv=OPinv, v0=v0)
     else:
         Md = cache.M.toarray() if cache.sparse else cache.M
         Kd = cache.K.toarray() if cache.sparse else cache.K
