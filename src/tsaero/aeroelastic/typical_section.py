@@ -72,6 +72,16 @@ class TypicalSection:
         """K of eq. (2.10)."""
         return np.array([[self.omega_ratio**2, 0.0], [0.0, self.r_alpha2]])
 
+    def omega_alpha_nd(self, mach: float, vf: float) -> float:
+        """ω_α in flow units a∞/c: V_f = U∞/(b ω_α √μ), U∞ = M a∞, b = c/2 ⇒ ω_α c/a∞ = 2M/(V_f √μ)."""
+        if not vf > 0:
+            raise ValueError(f"vf: speed index must be > 0, got {vf}")
+        return 2.0 * mach / (vf * np.sqrt(self.mu))
+
+    def force(self, vf: float, cl: float, cm: float) -> np.ndarray:
+        """Right-hand side of eq. (2.8) at one instant: (V_f²/π)[−Cl, 2Cm] (Cm about the elastic axis, nose-up)."""
+        return (vf * vf / np.pi) * np.array([-cl, 2.0 * cm])
+
     def natural_frequencies(self) -> np.ndarray:
         """In-vacuo frequencies ω/ω_α of K φ = ω² M φ, ascending."""
         from scipy.linalg import eigh

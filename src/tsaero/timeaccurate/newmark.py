@@ -4,8 +4,7 @@ Average-acceleration variant (β = 1/4, γ = 1/2, the trapezoidal rule): uncondi
 accurate, no numerical damping, and for the free undamped linear structure it conserves the energy
 ½u̇ᵀMu̇ + ½uᵀKu exactly (up to round-off) — checked in tests. Other (β, γ) are accepted for experiments.
 
-The typical-section parameters live in `TypicalSection`; they duplicate what tsaero.aeroelastic.cases defines for
-the time-spectral solver (to be unified).
+The typical-section parameters are the time-spectral solver's (`tsaero.aeroelastic`), so both marchers see one case.
 """
 from __future__ import annotations
 
@@ -13,59 +12,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..aeroelastic.cases import get_case
+from ..aeroelastic.typical_section import TypicalSection
 
-@dataclass(frozen=True)
-class TypicalSection:
-    """Pitch–plunge section of eq. (2.8). a: elastic axis in semichords aft of mid-chord; b = c/2."""
-
-    name: str
-    a: float
-    x_alpha: float
-    r_alpha2: float
-    omega_ratio: float  # ω_h / ω_α
-    mu: float
-    omega_alpha: float = 100.0  # rad/s, only to convert Δt in seconds (Table 6.7)
-
-    def __post_init__(self):
-        if self.r_alpha2 <= self.x_alpha**2:
-            raise ValueError(f"{self.name}: r_alpha2 must exceed x_alpha² (positive-definite mass), got {self.r_alpha2}")
-        if self.mu <= 0 or self.omega_ratio <= 0 or self.omega_alpha <= 0:
-            raise ValueError(f"{self.name}: mu, omega_ratio and omega_alpha must be > 0")
-
-    @property
-    def pivot_x(self) -> float:
-        """Elastic axis in chords from the leading edge: (1 + a)/2."""
-        return 0.5 * (1.0 + self.a)
-
-    @property
-    def mass(self) -> np.ndarray:
-        return np.array([[1.0, self.x_alpha], [self.x_alpha, self.r_alpha2]])
-
-    @property
-    def stiffness(self) -> np.ndarray:
-        return np.diag([self.omega_ratio**2, self.r_alpha2])
-
-    def omega_alpha_nd(self, mach: float, vf: float) -> float:
-        """ω_α in flow units a∞/c: V_f = U∞/(b ω_α √μ), U∞ = M a∞, b = c/2 ⇒ ω_α c/a∞ = 2M/(V_f √μ)."""
-        if vf <= 0:
-            raise ValueError(f"vf: speed index must be > 0, got {vf}")
-        return 2.0 * mach / (vf * np.sqrt(self.mu))
-
-    def force(self, vf: float, cl: float, cm: float) -> np.ndarray:
-        """Right-hand side of eq. (2.8): (V_f²/π)[−Cl, 2Cm] (Cm about the elastic axis, nose-up)."""
-        return (vf * vf / np.pi) * np.array([-cl, 2.0 * cm])
-
-
-THOMAS_LCO = TypicalSection("thomas-lco", a=-0.6, x_alpha=0.25, r_alpha2=0.75, omega_ratio=0.5, mu=75.0)
-ISOGAI_A = TypicalSection("isogai", a=-2.0, x_alpha=1.8, r_alpha2=3.48, omega_ratio=1.0, mu=60.0)
-SECTIONS = {"thomas-lco": THOMAS_LCO, "isogai": ISOGAI_A}
+__all__ = ["Newmark", "NewmarkState", "TypicalSection", "get_section", "THOMAS_LCO", "ISOGAI_A"]
 
 
 def get_section(name: str) -> TypicalSection:
-    try:
-        return SECTIONS[name.lower()]
-    except KeyError:
-        raise ValueError(f"case: unknown typical section {name!r}; allowed: {', '.join(sorted(SECTIONS))}") from None
+    """The typical section of a built-in aeroelastic case (thomas-lco, isogai) or of a TOML case file."""
+    return get_case(name).section
+
+
+THOMAS_LCO = get_section("thomas-lco")
+ISOGAI_A = get_section("isogai")
 
 
 @dataclass
