@@ -120,8 +120,9 @@ def solve_flow_sequenced(make_flow, level: str, motion: Motion, solver: PseudoTr
         if progress is not None:
             progress(f"level {lvl} ({flow.grid.ni}×{flow.grid.nj}, n={flow.n})")
         sol = solve_flow(flow, motion, q0=None if q is None else prolong_cells(q), solver=stage_solver)
+        profile = {k: sol.stats[k] for k in ("factorizations", "matvecs", "t_precond", "t_krylov", "t_residual")}
         stages.append(dict(level=lvl, converged=sol.converged, steps=len(sol.history) - 1, message=sol.message,
-                           wall_time=sol.stats["wall_time"], history=sol.history))
+                           wall_time=sol.stats["wall_time"], profile=profile, history=sol.history))
         if not sol.converged:
             break
         q = sol.value
