@@ -18,6 +18,9 @@ from .solve import solve_flow_sequenced
 from .timespectral import instance_times, trigonometric_interpolation
 
 MESH_LEVELS = ("tiny", "coarse", "medium", "fine")
+# Initial CFL on a grid started from the prolonged solution of the coarser one (measured on CT6 TS1 medium:
+# 58 s → 48 s warm against restarting at CFL 5; 500 gave no further gain).
+REFINED_CFL = 50.0
 
 
 def _check_level(mesh: str):
@@ -60,7 +63,7 @@ def run_steady(airfoil: str, mach: float, alpha_deg: float, mesh: str, out=None,
     motion = steady_motion()
     t0 = time.perf_counter()
     sol, flow = solve_flow_sequenced(lambda lvl: TimeSpectralFlow(make_ogrid(airfoil, lvl), cond, n=1), mesh, motion,
-                                     solver=_solver(progress, rtol), start_level="tiny",
+                                     solver=_solver(progress, rtol), start_level="tiny", refined_cfl_initial=REFINED_CFL,
                                      progress=progress)
     wall = time.perf_counter() - t0
     q = jnp.asarray(sol.value)
@@ -101,7 +104,7 @@ def run_forced(case: ForcedPitchCase, mesh: str, harmonics: int, out=None, gcl: 
                                         moment_ref=(case.pivot_x, 0.0), gcl=gcl)
     t0 = time.perf_counter()
     sol, flow = solve_flow_sequenced(make, mesh, motion, solver=_solver(progress, rtol),
-                                     start_level="tiny", progress=progress)
+                                     start_level="tiny", refined_cfl_initial=REFINED_CFL, progress=progress)
     wall = time.perf_counter() - t0
     q = jnp.asarray(sol.value)
     loads = np.asarray(flow.loads(q, motion))

@@ -102,7 +102,8 @@ LEVELS = ("tiny", "coarse", "medium", "fine")
 
 
 def solve_flow_sequenced(make_flow, level: str, motion: Motion, solver: PseudoTransientNewtonKrylov | None = None,
-                         start_level: str = "coarse", coarse_rtol: float = 1e-8, progress=None):
+                         start_level: str = "coarse", coarse_rtol: float = 1e-8, progress=None,
+                         refined_cfl_initial: float | None = None):
     """Grid sequencing: solve from free stream on `start_level`, then prolong and converge on each finer level.
 
     `make_flow(level)` builds the `TimeSpectralFlow` of a level. The coarse stages are converged to `coarse_rtol`
@@ -117,6 +118,9 @@ def solve_flow_sequenced(make_flow, level: str, motion: Motion, solver: PseudoTr
     for k, lvl in enumerate(chain):
         flow = make_flow(lvl)
         stage_solver = solver if lvl == level else dataclasses.replace(solver, rtol=coarse_rtol)
+        if k > 0 and refined_cfl_initial is not None:
+            # A prolonged converged solution needs no slow start-up transient in pseudo time.
+            stage_solver = dataclasses.replace(stage_solver, cfl_initial=refined_cfl_initial)
         if progress is not None:
             progress(f"level {lvl} ({flow.grid.ni}×{flow.grid.nj}, n={flow.n})")
         sol = solve_flow(flow, motion, q0=None if q is None else prolong_cells(q), solver=stage_solver)

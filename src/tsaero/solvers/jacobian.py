@@ -173,11 +173,12 @@ class StructuredJacobian:
         self.timings["fill"] = sum(lu.L.nnz + lu.U.nnz for lu in lus) / (Jp.nnz * n_half)
 
         def solve(v):
+            # v is real, so its k = 0 (and Nyquist) transforms are real and the negative harmonics conjugate.
             vh = np.fft.fft(np.asarray(v).reshape(n, m), axis=0)[:, perm]
             out = np.empty((n, m), dtype=complex)
             for k in range(n_half):
-                if real[k]:
-                    x = lus[k].solve(np.ascontiguousarray(vh[k].real)) + 1j * lus[k].solve(np.ascontiguousarray(vh[k].imag))
+                if real[k]:  # k = 0 (and the Nyquist term of even n): real matrix and, for real v, real data
+                    x = lus[k].solve(np.ascontiguousarray(vh[k].real))
                 else:
                     x = lus[k].solve(vh[k])
                 out[k, perm] = x
