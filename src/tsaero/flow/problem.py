@@ -29,7 +29,7 @@ from .euler import (
     spectral_radius_sum,
     surface_loads,
 )
-from .gas import freestream_state, primitive
+from .gas import freestream_state
 from .timespectral import apply_instances, spectral_derivative_matrix
 
 
@@ -89,11 +89,10 @@ class TimeSpectralFlow:
         return nodes, jax.vmap(face_geometry)(nodes, vel), D
 
     # ---- residuals ----
-    def residual(self, q, motion: Motion, order: int | None = None):
+    def residual(self, q, motion: Motion):
         """A_TS(ζⁿ; ω, αⁿ, hⁿ), eq. (2.29): (n, 4, ni, nj)."""
-        cond = self.cond if order is None else _with_order(self.cond, order)
         nodes, geom, D = self.geometry(motion)
-        R = jax.vmap(lambda qq, gg, xx: spatial_residual(qq, gg, cond, xx))(q, geom, nodes)
+        R = jax.vmap(lambda qq, gg, xx: spatial_residual(qq, gg, self.cond, xx))(q, geom, nodes)
         if self.n == 1:
             return R
         return self._time_term(q, geom, D) + R
@@ -139,10 +138,6 @@ class TimeSpectralFlow:
 
     def freestream(self):
         return jnp.broadcast_to(freestream_state(self.cond.mach, self.cond.alpha_inf, self.shape[2:]), self.shape)
-
-    def is_admissible(self, q) -> bool:
-        rho, _, _, p = primitive(jnp.moveaxis(q, 1, 0), self.cond.gamma)
-        return bool(jnp.all(rho > 0) & jnp.all(p > 0) & jnp.all(jnp.isfinite(q)))
 
 
 def _with_order(cond: FlowConditions, order: int) -> FlowConditions:
