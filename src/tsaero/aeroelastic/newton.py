@@ -31,7 +31,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ..flow.solve import FlowSystem
-from ..solvers.krylov import fgmres
+from ..solvers.krylov import eisenstat_walker, fgmres
 from ..solvers.solution import Solution
 from .system import AeroelasticState, AeroelasticSystem, Flattener
 
@@ -238,10 +238,7 @@ class CoupledNewtonKrylov:
             prev = rnorm
             x, r, rnorm = x_new, r_new, rn_new
             # Eisenstat–Walker choice 2 with the usual safeguard, never asking for more than the target needs.
-            eta_new = self.ew_gamma * (rnorm / prev) ** self.ew_alpha
-            if self.ew_gamma * eta**self.ew_alpha > 0.1:
-                eta_new = max(eta_new, self.ew_gamma * eta**self.ew_alpha)
-            eta = float(np.clip(eta_new, self.forcing_min, self.forcing_max))
+            eta = eisenstat_walker(eta, rnorm, prev, self.forcing_min, self.forcing_max, self.ew_gamma, self.ew_alpha)
             eta = min(self.forcing_max, max(eta, 0.5 * target / max(rnorm, 1e-300)))
             history.append(dict(step=step, residual=rnorm, gmres=kr.iterations, step_length=lam, eta=eta,
                                 linear_residual=kr.residual_norm / prev, gmres_converged=kr.converged,

@@ -11,6 +11,14 @@ from dataclasses import dataclass
 import numpy as np
 
 
+def eisenstat_walker(eta, rnorm, prev_rnorm, forcing_min, forcing_max, gamma=0.9, alpha=2.0) -> float:
+    """Next inexact-Newton forcing term, Eisenstat–Walker choice 2 with its safeguard, clipped to the bounds."""
+    eta_new = gamma * (rnorm / prev_rnorm) ** alpha
+    if gamma * eta**alpha > 0.1:
+        eta_new = max(eta_new, gamma * eta**alpha)
+    return float(np.clip(eta_new, forcing_min, forcing_max))
+
+
 @dataclass
 class KrylovResult:
     x: np.ndarray

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .krylov import fgmres
+from .krylov import eisenstat_walker, fgmres
 from .solution import Solution
 
 
@@ -130,11 +130,7 @@ class PseudoTransientNewtonKrylov:
                 else:
                     cfl *= 0.5
                 cfl = float(np.clip(cfl, self.cfl_initial, self.cfl_max))
-            # Eisenstat–Walker (choice 2) forcing term, safeguarded.
-            eta_new = 0.9 * (rnorm / prev_rnorm) ** 2
-            if 0.9 * eta**2 > 0.1:
-                eta_new = max(eta_new, 0.9 * eta**2)
-            eta = float(np.clip(eta_new, self.forcing_min, self.forcing_max))
+            eta = eisenstat_walker(eta, rnorm, prev_rnorm, self.forcing_min, self.forcing_max)
             eta = max(eta, 0.5 * target / max(rnorm, 1e-300))
             history.append(dict(step=step, residual=rnorm, cfl=cfl, krylov=kr.iterations, step_length=lam,
                                 time=time.perf_counter() - t_start))
