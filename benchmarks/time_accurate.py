@@ -36,6 +36,9 @@ def main(argv=None):
     ap.add_argument("--periods", type=int, default=4)
     ap.add_argument("--harmonics", default="1,3")
     ap.add_argument("--step-rtol", type=float, default=1e-6)
+    ap.add_argument("--start", default="steady", choices=("steady", "time-spectral"),
+                    help="TA initial condition: steady flow at α_m, or the TS3 periodic solution (BDF2 history)")
+    ap.add_argument("--skip-ts", action="store_true", help="reuse the TS results already in the JSON file")
     a = ap.parse_args(argv)
     steps = [int(s) for s in a.steps.split(",") if s]
     harms = [int(s) for s in a.harmonics.split(",") if s]
@@ -50,6 +53,8 @@ def main(argv=None):
         res_path.write_text(json.dumps(_jsonable(res), indent=2))
 
     for h in harms:
+        if a.skip_ts and str(h) in res["ts"]:
+            continue
         t0 = time.perf_counter()
         s = run_forced(CT6, a.mesh, h, out=OUT / f"ts{h}_{a.mesh}")
         res["ts"][str(h)] = dict(max_cl=s["max_cl"], max_cm=s["max_cm"], wall_time_s=time.perf_counter() - t0,
@@ -57,42 +62,48 @@ def main(argv=None):
         save()
         print(f"TS{h}: max Cl {s['max_cl']:.6f}  max Cm {s['max_cm']:.7f}  wall {res['ts'][str(h)]['wall_time_s']:.1f} s",
               flush=True)
+    tag = "" if a.start == "steady" else "_tsstart"
+    ta = res.setdefault("ta" + tag, {})
     for N in steps:
-        s = run_forced_time_accurate(CT6, a.mesh, N, a.periods, out=OUT / f"ta{N}_{a.mesh}", rtol=a.step_rtol)
-        res["ta"][str(N)] = {k: s[k] for k in ("max_cl", "max_cm", "last_period_max_cl_change", "converged",
-                                               "wall_time_s", "wall_time_per_period_s", "newton_per_step",
-                                               "periods_done", "per_period")}
+        s = run_forced_time_accurate(CT6, a.mesh, N, a.periods, out=OUT / f"ta{N}_{a.mesh}{tag}", rtol=a.step_rtol,
+                                     start=a.start, start_harmonics=3)
+        ta[str(N)] = {k: s[k] for k in ("max_cl", "max_cm", "last_period_max_cl_change", "converged",
+                                        "wall_time_s", "wall_time_per_period_s", "newton_per_step",
+                                        "periods_done", "per_period", "start", "start_wall_time_s")}
         save()
         print(f"TA N={N}: max Cl {s['max_cl']:.6f}  max Cm {s['max_cm']:.7f}  last-period change "
               f"{s['last_period_max_cl_change']}  wall {s['wall_time_s']:.1f} s ({s['wall_time_per_period_s']:.1f} s/period)",
               flush=True)
-    report(res, a.mesh)
+    for key in ("ta", "ta_tsstart"):
+        if res.get(key):
+            report(res, a.mesh, key)
     save()
 
 
-def report(res, mesh):
+def report(res, mesh, key="ta"):
     ref = CT6.reference
-    ta, ts = res["ta"], res["ts"]
-    print(f"\nCT6 {mesh} mesh        ours              thesis (Table 6.3/6.5)")
+    ta, ts = res[key], res["ts"]
+    start = "steady start" if key == "ta" else "start from the TS3 periodic solution"
+    print(f"\nCT6 {mesh} mesh, time accurate from the {start}        ours              thesis (Table 6.3/6.5)")
     for N, r in sorted(ta.items(), key=lambda kv: int(kv[0])):
         print(f"TA N={N:>4}  max Cl {r['max_cl']:.6f}  max Cm {r['max_cm']:.7f}  {r['wall_time_per_period_s']:.1f} s/period")
     print(f"thesis TA N=256   max Cl {ref['max_cl'].get(mesh, {}).get('TA')}  max Cm {ref['max_cm'].get(mesh, {}).get('TA')}")
     Ns = sorted(int(n) for n in ta)
     if len(Ns) >= 2:
         a, b = ta[str(Ns[-2])]["max_cl"], ta[str(Ns[-1])]["max_cl"]
-        res["step_change_max_cl"] = abs(b - a) / abs(b)
-        print(f"max Cl change N={Ns[-2]}→{Ns[-1]}: {100 * res['step_change_max_cl']:.3f} %  (acceptance < 0.5 %)")
+        res["step_change_max_cl" + key[2:]] = abs(b - a) / abs(b)
+        print(f"max Cl change N={Ns[-2]}→{Ns[-1]}: {100 * abs(b - a) / abs(b):.3f} %  (acceptance < 0.5 %)")
     if Ns:
         best = ta[str(Ns[-1])]
         for h, r in sorted(ts.items()):
             err = (r["max_cl"] - best["max_cl"]) / best["max_cl"]
             errm = (r["max_cm"] - best["max_cm"]) / best["max_cm"]
-            res.setdefault("ts_vs_ta", {})[h] = dict(max_cl_rel=err, max_cm_rel=errm)
+            res.setdefault("ts_vs_" + key, {})[h] = dict(max_cl_rel=err, max_cm_rel=errm)
             th = ref["max_cl"].get(mesh, {})
             th_err = (th[f"TS{h}"] - th["TA"]) / th["TA"] if f"TS{h}" in th else None
             print(f"TS{h} vs TA N={Ns[-1]}: max Cl {100 * err:+.3f} %, max Cm {100 * errm:+.2f} %   thesis: "
                   f"{'—' if th_err is None else f'{100 * th_err:+.3f} %'}")
-        if "1" in ts:
+        if "1" in ts and key == "ta":
             ratio = best["wall_time_s"] / ts["1"]["wall_time_s"]
             res["ta_over_ts1_wall"] = ratio
             wt = ref["wall_time_s"].get(mesh, {})

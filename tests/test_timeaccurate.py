@@ -162,6 +162,38 @@ def test_forced_time_accurate_matches_time_spectral_on_tiny_mesh(tiny_forced):
     assert ta["last_period_max_cl_change"] < 0.05, info  # the start-up transient has nearly died out
 
 
+def test_forced_march_from_time_spectral_start_has_no_startup_transient(tiny_forced):
+    from tsaero.timeaccurate.analysis import run_forced_time_accurate
+
+    _, ts = tiny_forced
+    ta = run_forced_time_accurate(CT6, "tiny", 32, 1, start="time-spectral", start_harmonics=2)
+    assert ta["converged"] and ta["start"] == "time-spectral"
+    first = ta["per_period"][0]["max_cl"]
+    # From the steady start the first period's max Cl overshoots (coarse mesh: 0.1241 vs 0.1056); from the periodic
+    # TS2 history it is already within 1.5 % of TS2 (measured 0.6 %: the N = 32 step and TS2 truncation).
+    assert abs(first - ts["max_cl"]) / ts["max_cl"] < 0.015, (first, ts["max_cl"])
+
+
+def test_periodic_start_interpolates_a_harmonic_state_exactly():
+    from tsaero.aeroelastic.system import AeroelasticState
+    from tsaero.timeaccurate.analysis import periodic_start
+
+    n, om, dtau = 5, 0.65, 0.08
+    tau = 2 * np.pi * np.arange(n) / (om * n)
+    h = 0.1 * np.sin(om * tau + 0.3)
+    a = 0.02 * np.sin(om * tau)
+    flow = np.stack([np.full((4, 3, 2), 1.0 + 0.1 * np.sin(om * t)) for t in tau])
+    st = AeroelasticState(jnp.asarray(0.7), jnp.asarray(om), jnp.asarray(h), jnp.asarray(a), jnp.asarray(flow))
+    q0, u0, v0, (qp, up), info = periodic_start(st, (4, 3, 2), dtau)
+    np.testing.assert_allclose(u0, [0.1 * np.sin(0.3), 0.0], atol=1e-14)
+    np.testing.assert_allclose(v0, [0.1 * om * np.cos(0.3), 0.02 * om], rtol=1e-12)
+    np.testing.assert_allclose(up, [0.1 * np.sin(-om * dtau + 0.3), 0.02 * np.sin(-om * dtau)], rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(qp), 1.0 + 0.1 * np.sin(-om * dtau), rtol=1e-12)
+    assert info["alpha1_deg"] == pytest.approx(np.degrees(0.02), rel=1e-12) and info["vf"] == 0.7
+    with pytest.raises(ValueError, match="start_state"):
+        periodic_start(st, (4, 6, 2), dtau)
+
+
 # ---------------------------------------------------------------- coupled march
 def test_coupled_march_subiterations_converge_and_free_structure_limit(tiny_flow):
     grid, cond = tiny_flow
@@ -195,6 +227,9 @@ def test_cli_wiring_and_bad_input(tmp_path):
     assert main(["forced", "--time-accurate", "--mesh", "nope", "--out", str(tmp_path / "f")]) == 2
     assert main(["simulate", "--mach", "0.8", "--vf", "0.716", "--dt", "-1", "--out", str(tmp_path / "s")]) == 2
     assert main(["simulate", "--mach", "0.8", "--vf", "-0.7", "--mesh", "tiny", "--out", str(tmp_path / "s")]) == 2
+    assert main(["simulate", "--mach", "0.8", "--mesh", "tiny", "--out", str(tmp_path / "s")]) == 2  # no V_f
+    assert main(["simulate", "--mach", "0.8", "--mesh", "tiny", "--start-from", str(tmp_path / "none.npz"),
+                 "--out", str(tmp_path / "s")]) == 2
     assert not (tmp_path / "f").exists() and not (tmp_path / "s").exists()
 
 

@@ -91,9 +91,12 @@ def run_steady(airfoil: str, mach: float, alpha_deg: float, mesh: str, out=None,
     return summary
 
 
-def run_forced(case: ForcedPitchCase, mesh: str, harmonics: int, out=None, gcl: bool = False,
-               rtol: float = 1e-10, progress=None) -> dict:
-    """Time-spectral forced pitching (n = 2h + 1 instances) with grid sequencing; writes `out` if given."""
+def solve_forced(case: ForcedPitchCase, mesh: str, harmonics: int, gcl: bool = False, rtol: float = 1e-10,
+                 progress=None):
+    """The time-spectral solution of forced pitching (n = 2h + 1 instances, eq. 2.29) with grid sequencing.
+
+    Returns (solution, flow problem, motion); the solution's value is the flow at the instances (n, 4, ni, nj).
+    """
     _check_level(mesh)
     if not isinstance(harmonics, (int, np.integer)) or harmonics < 1:
         raise ValueError(f"harmonics must be an integer ≥ 1 (n = 2h+1 instances), got {harmonics!r}")
@@ -102,9 +105,17 @@ def run_forced(case: ForcedPitchCase, mesh: str, harmonics: int, out=None, gcl: 
     motion = sinusoidal_pitch(n, case.omega, np.radians(case.alpha_amplitude_deg), np.radians(case.alpha_mean_deg))
     make = lambda lvl: TimeSpectralFlow(make_ogrid(case.airfoil, lvl), cond, n=n, pivot_x=case.pivot_x,  # noqa: E731
                                         moment_ref=(case.pivot_x, 0.0), gcl=gcl)
-    t0 = time.perf_counter()
     sol, flow = solve_flow_sequenced(make, mesh, motion, solver=_solver(progress, rtol),
                                      start_level="tiny", refined_cfl_initial=REFINED_CFL, progress=progress)
+    return sol, flow, motion
+
+
+def run_forced(case: ForcedPitchCase, mesh: str, harmonics: int, out=None, gcl: bool = False,
+               rtol: float = 1e-10, progress=None) -> dict:
+    """Time-spectral forced pitching (n = 2h + 1 instances) with grid sequencing; writes `out` if given."""
+    t0 = time.perf_counter()
+    sol, flow, motion = solve_forced(case, mesh, harmonics, gcl=gcl, rtol=rtol, progress=progress)
+    n = flow.n
     wall = time.perf_counter() - t0
     q = jnp.asarray(sol.value)
     loads = np.asarray(flow.loads(q, motion))

@@ -14,6 +14,7 @@ from ..cases import ForcedPitchCase
 from ..flow.euler import FlowConditions
 from ..flow.problem import TimeSpectralFlow, steady_motion
 from ..flow.solve import solve_flow
+from ..flow.timespectral import trigonometric_interpolation
 from ..io import ResultsFolder
 from ..mesh import make_ogrid
 from ..solvers.ptc import PseudoTransientNewtonKrylov
@@ -87,9 +88,18 @@ class _Progress:
 
 def run_forced_time_accurate(case: ForcedPitchCase, mesh: str, steps_per_period: int, periods: int, out=None,
                              gcl: bool = False, rtol: float = 1e-6, reuse_preconditioner: int = 8,
-                             progress: bool = False) -> dict:
-    """CT6-type forced pitching, time accurate: steady start at α_m, then α = α_m + α₁ sin(ωt) by BDF2."""
+                             progress: bool = False, start: str = "steady", start_harmonics: int = 3) -> dict:
+    """CT6-type forced pitching, time accurate: α = α_m + α₁ sin(ωt) by BDF2 from one of two starts.
+
+    ``start="steady"``: the steady flow at α_m, released at t = 0 (first step BDF1) — the thesis's procedure,
+    whose start-up transient takes several periods to leave. ``start="time-spectral"``: the periodic
+    time-spectral solution with ``start_harmonics`` harmonics on the same mesh, its interpolant (eq. 2.38) at
+    t = 0 and t = −Δt as the BDF2 history; the march then only has to remove the (small) difference between the
+    two discretizations in time, which the per-period change of max Cl shows.
+    """
     _check_level(mesh)
+    if start not in ("steady", "time-spectral"):
+        raise ValueError(f"start: must be 'steady' or 'time-spectral', got {start!r}")
     if not isinstance(steps_per_period, (int, np.integer)) or steps_per_period < 4:
         raise ValueError(f"steps_per_period must be an integer ≥ 4, got {steps_per_period!r}")
     if not isinstance(periods, (int, np.integer)) or periods < 1:
@@ -99,12 +109,20 @@ def run_forced_time_accurate(case: ForcedPitchCase, mesh: str, steps_per_period:
     grid = make_ogrid(case.airfoil, mesh)
     cond = FlowConditions(case.mach, 0.0)
     am, a1 = np.radians(case.alpha_mean_deg), np.radians(case.alpha_amplitude_deg)
-    st0 = steady_start(grid, cond, am, case.pivot_x)
     flow = TimeAccurateFlow(grid, cond, pivot_x=case.pivot_x, moment_ref=(case.pivot_x, 0.0), gcl=gcl)
     T = 2 * np.pi / case.omega
     dt = T / steps_per_period
     stepper = DualTimeStepper(flow, dt, solver=step_solver(rtol), reuse_preconditioner=reuse_preconditioner)
-    stepper.start(st0.value[0], am, 0.0)
+    if start == "steady":
+        st0 = steady_start(grid, cond, am, case.pivot_x)
+        stepper.start(st0.value[0], am, 0.0)
+    else:
+        from ..flow.analysis import solve_forced
+
+        st0, _, _ = solve_forced(case, mesh, start_harmonics, gcl=gcl)
+        q_prev = trigonometric_interpolation(np.asarray(st0.value), case.omega, [-dt])[0]
+        stepper.start(st0.value[0], am, 0.0, previous=(q_prev, am + a1 * np.sin(-case.omega * dt), 0.0))
+    t_start_march = time.perf_counter()
     loads0 = stepper.loads(stepper.q, am, 0.0)
     n_steps = steps_per_period * periods
     bar = _Progress(n_steps, f"{case.name} {mesh} N={steps_per_period}", progress)
@@ -146,8 +164,9 @@ def run_forced_time_accurate(case: ForcedPitchCase, mesh: str, steps_per_period:
         converged=bool(stepper.all_converged and not interrupted and done_periods == periods),
         steps_converged=int(sum(r.converged for r in recs)), steps=len(recs), interrupted=interrupted,
         newton_per_step=float(np.mean([r.newton for r in recs])) if recs else None,
-        factorizations=stepper.stats["factorizations"], steady_start_converged=st0.converged,
-        wall_time_s=wall, wall_time_per_period_s=stepper.stats["wall_time"] / max(len(recs) / N, 1e-300),
+        factorizations=stepper.stats["factorizations"], start=start,
+        start_harmonics=start_harmonics if start == "time-spectral" else None, start_converged=st0.converged,
+        start_wall_time_s=t_start_march - t_start, wall_time_s=wall, wall_time_per_period_s=stepper.stats["wall_time"] / max(len(recs) / N, 1e-300),
     )
     if out is not None:
         with ResultsFolder(out) as rf:
@@ -200,9 +219,16 @@ def _plot_forced(loops_path, hist_path, t, alpha, L, last, s):
 
 def run_simulate(section: TypicalSection, mach: float, vf: float, mesh: str, dtau: float, periods: float,
                  alpha0_deg: float = 0.5, out=None, rtol: float = 1e-6, coupling_tol: float = 1e-8,
-                 reuse_preconditioner: int = 8, gcl: bool = False, progress: bool = False) -> dict:
-    """Free response of the typical section from α(0) = α₀ at rest (flow steady at α₀), for `periods` pitch
-    natural periods 2π/ω_α; Δτ = ω_α Δt."""
+                 reuse_preconditioner: int = 8, gcl: bool = False, progress: bool = False, start_state=None,
+                 start_label: str | None = None) -> dict:
+    """Free response of the typical section for `periods` pitch natural periods 2π/ω_α; Δτ = ω_α Δt.
+
+    Start: from α(0) = α₀ at rest with the flow steady at α₀; or, with ``start_state`` (an
+    `AeroelasticState` of the time-spectral system, e.g. an LCO point saved by `tsaero lco`), from that periodic
+    motion: section position and velocity from its interpolant at τ = 0 (velocity = D(ω̄)·u, eq. 2.30), the flow
+    at τ = 0 and τ = −Δτ as the BDF2 history. The march then shows whether, and how fast, the time-accurate
+    motion leaves the time-spectral one.
+    """
     _check_level(mesh)
     if not (0.0 < mach < 1.0):
         raise ValueError(f"mach must be in (0, 1), got {mach}")
@@ -219,11 +245,17 @@ def run_simulate(section: TypicalSection, mach: float, vf: float, mesh: str, dta
     grid = make_ogrid("naca64a010", mesh)
     cond = FlowConditions(mach, 0.0)
     a0 = np.radians(alpha0_deg)
-    st0 = steady_start(grid, cond, a0, section.pivot_x)
     flow = TimeAccurateFlow(grid, cond, pivot_x=section.pivot_x, moment_ref=(section.pivot_x, 0.0), gcl=gcl)
     m = AeroelasticMarcher(section, flow, mach, vf, dtau, coupling_tol=coupling_tol,
                            stepper_kwargs=dict(solver=step_solver(rtol), reuse_preconditioner=reuse_preconditioner))
-    m.start(st0.value[0], (0.0, a0))
+    start_info = dict(method="rest", alpha0_deg=alpha0_deg)
+    if start_state is None:
+        st0 = steady_start(grid, cond, a0, section.pivot_x)
+        m.start(st0.value[0], (0.0, a0))
+    else:
+        q0, u0, v0, prev, start_info = periodic_start(start_state, flow.shape, dtau)
+        start_info["source"] = start_label
+        m.start(q0, u0, v0, previous=prev)
     n_steps = int(np.ceil(periods * 2 * np.pi / dtau))
     bar = _Progress(n_steps, f"{section.name} M={mach} Vf={vf} {mesh}", progress)
     interrupted = False
@@ -245,7 +277,8 @@ def run_simulate(section: TypicalSection, mach: float, vf: float, mesh: str, dta
                        omega_ratio=section.omega_ratio, mu=section.mu, omega_alpha_rad_s=section.omega_alpha),
         integrator="Newmark-β average acceleration (β=1/4, γ=1/2), strongly coupled sub-iterations; flow BDF2 dual time",
         dtau=dtau, dt_seconds=dtau / section.omega_alpha, dt_flow_nd=m.dt_flow, omega_alpha_nd=m.omega_alpha_nd,
-        periods=periods, steps=len(H["tau"]) - 1, alpha0_deg=alpha0_deg,
+        periods=periods, steps=len(H["tau"]) - 1, alpha0_deg=alpha0_deg if start_state is None else None,
+        start=start_info,
         state=resp["state"], periodic=resp["periodic"], alpha1_deg=resp["alpha1_deg"],
         frequency_ratio=resp["frequency_ratio"], growth_rate=resp["growth_rate"], damping=resp["damping"],
         peak_spread=resp.get("peak_spread"), plunge=dict(state=resp_h["state"], h1_b=None if resp_h["alpha1_deg"] is None
@@ -269,6 +302,32 @@ def run_simulate(section: TypicalSection, mach: float, vf: float, mesh: str, dta
                      H["newton"][i]) for i in range(len(H["tau"]))])
             _plot_simulate(rf.path("history.png"), rf.path("envelope.png"), H, resp, summary)
     return summary
+
+
+def periodic_start(state, flow_shape, dtau: float):
+    """Initial data of a march from a time-spectral aeroelastic state q = (V_f, ω̄, hⁿ, αⁿ, ζⁿ) (eq. 3.2).
+
+    Returns (flow at τ = 0, u(0) = (h/b, α), du/dτ(0), (flow, u) at τ = −Δτ, info). The instances sit at
+    τ_i = 2π i/(ω̄ n); values between them come from the trigonometric interpolant (eq. 2.38).
+    """
+    from ..flow.timespectral import spectral_derivative_matrix
+
+    om = float(np.asarray(state.omega))
+    zeta = np.asarray(state.flow)
+    if zeta.ndim != 4 or tuple(zeta.shape[1:]) != tuple(flow_shape):
+        raise ValueError(f"start_state: its flow has shape {zeta.shape[1:]}, the mesh needs {tuple(flow_shape)} "
+                         "(was it solved on another mesh?)")
+    u_inst = np.stack([np.asarray(state.h), np.asarray(state.alpha)], axis=1)  # (n, 2)
+    D = np.asarray(spectral_derivative_matrix(len(u_inst), om))
+    u0, v0 = u_inst[0], (D @ u_inst)[0]
+    u_prev = trigonometric_interpolation(u_inst, om, [-dtau])[0]
+    q_prev = trigonometric_interpolation(zeta, om, [-dtau])[0]
+    from ..aeroelastic.motion import magnitude_phase
+
+    mag, _ = magnitude_phase(jnp.asarray(state.alpha))
+    info = dict(method="time-spectral", vf=float(np.asarray(state.vf)), omega_ratio=om, instances=len(u_inst),
+                alpha1_deg=float(np.degrees(float(mag))))
+    return jnp.asarray(zeta[0]), u0, v0, (jnp.asarray(q_prev), u_prev), info
 
 
 def _plot_simulate(hist_path, env_path, H, resp, s):

@@ -225,12 +225,23 @@ class DualTimeStepper:
         self.records: list[StepRecord] = []
 
     # ---- history ----
-    def start(self, q0, alpha0: float = 0.0, plunge0: float = 0.0, t0: float = 0.0):
-        """Initial condition: the flow q0 (4, ni, nj) around the section at (α₀, h₀), at rest before t0."""
+    def start(self, q0, alpha0: float = 0.0, plunge0: float = 0.0, t0: float = 0.0, previous=None):
+        """Initial condition: the flow q0 (4, ni, nj) around the section at (α₀, h₀) at t0.
+
+        Without ``previous`` the section was at rest before t0 and the first step is BDF1. With ``previous =
+        (q, α, h)`` at t0 − Δt (e.g. from a periodic time-spectral solution) the history is complete and the
+        march is BDF2 from the first step.
+        """
         q0 = jnp.asarray(q0)
         if q0.shape != self.flow.shape:
             raise ValueError(f"q0: expected shape {self.flow.shape}, got {q0.shape}")
         self.q_hist, self.a_hist, self.h_hist = [q0], [float(alpha0)], [float(plunge0)]
+        if previous is not None:
+            qp, ap, hp = previous
+            qp = jnp.asarray(qp)
+            if qp.shape != self.flow.shape:
+                raise ValueError(f"previous: expected a flow of shape {self.flow.shape}, got {qp.shape}")
+            self.q_hist, self.a_hist, self.h_hist = [qp, q0], [float(ap), float(alpha0)], [float(hp), float(plunge0)]
         self.t = float(t0)
         self.records = []
         return self

@@ -59,10 +59,15 @@ class AeroelasticMarcher:
         """(α rad, plunge in chords) of the flow grid from u = (h/b, α): h/c = ½ h/b."""
         return float(u[1]), 0.5 * float(u[0])
 
-    def start(self, q0, u0, v0=(0.0, 0.0)):
+    def start(self, q0, u0, v0=(0.0, 0.0), previous=None):
+        """State at τ = 0: flow q0, u0 = (h/b, α), v0 = du/dτ. ``previous = (q, u)`` at τ = −Δτ gives the flow a
+        BDF2 history (a start from a periodic motion); without it the flow starts from rest (BDF1 first step)."""
         u0 = np.asarray(u0, float)
         a0, p0 = self._flow_position(u0)
-        self.stepper.start(q0, a0, p0)
+        prev = None
+        if previous is not None:
+            prev = (previous[0], *self._flow_position(np.asarray(previous[1], float)))
+        self.stepper.start(q0, a0, p0, previous=prev)
         cl, _, cm = self.stepper.loads(q0, a0, p0)
         self.state = self.newmark.initial(u0, np.asarray(v0, float), self.section.force(self.vf, cl, cm))
         self.tau = 0.0
