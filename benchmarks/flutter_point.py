@@ -28,7 +28,8 @@ import tsaero  # noqa: F401
 from tsaero.aeroelastic.cases import get_case
 from tsaero.aeroelastic.cli import plot_convergence
 from tsaero.aeroelastic.newton import CoupledNewtonKrylov, CoupledProblem
-from tsaero.aeroelastic.sweeps import flow_only, load_state, point_record, prolong_state, save_state, sequenced_cold_start, solve_point
+from tsaero.aeroelastic.sweeps import (flow_only, load_state, point_record, prolong_state, save_state,  # noqa: E501
+                                      sequenced_cold_start, solve_point, two_level_warm_start)
 from tsaero.aeroelastic.system import build_system
 from tsaero.io.results import _jsonable
 from tsaero.mesh import make_ogrid
@@ -54,6 +55,8 @@ def main(argv=None):
     ap.add_argument("--reuse", action="store_true", help="reuse the cached M = 0.70 state")
     ap.add_argument("--coarse-state", default=None,
                     help="a converged M = 0.70 state (.npz) one grid level coarser: prolong it instead of sequencing")
+    ap.add_argument("--two-level", default="direct,schur",
+                    help="preconditioners to run with the two-level warm start as well ('' for none)")
     ap.add_argument("--out", default="benchmarks/out/flutter_point")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -133,6 +136,43 @@ def main(argv=None):
             runs[pc].append(rec)
             log(f"  {pc}: {sol.message}; V_f = {rec['vf']:.4f}, {rec['newton_steps']} steps, "
                 f"{rec['gmres_total']} GMRES, Newton {wall:.1f} s + flow-only {t_flow:.1f} s")
+    # The two-level warm start (tsaero.aeroelastic.sweeps.two_level_warm_start): the M = 0.83 point on the next
+    # coarser grid from the restricted M = 0.70 state, its change carried up, then flow-only + coupled here.
+    r_single = float(np.linalg.norm(problem.residual(problem.fl.flatten(q_inter))))
+    two = {}
+    for pc in [p.strip() for p in args.two_level.split(",") if p.strip()]:
+        solver = CoupledNewtonKrylov(rtol=1e-10, precond=pc, callback=cb, flow_refresh_every=args.flow_refresh,
+                                     max_steps=args.max_steps)
+        two[pc] = []
+        for rep in range(2):  # the first compiles the coarse-grid problem at M = 0.83
+            log(f"M = 0.83, two-level warm start, precond {pc}, run {rep + 1}")
+            t0 = time.perf_counter()
+            q0, tl = two_level_warm_start(q70, sys83, solver, progress=log)
+            t1 = time.perf_counter()
+            fs = flow_only(sys83, q0, progress=log)
+            t2 = time.perf_counter()
+            prof = cProfile.Profile() if (pc == "direct" and rep == 1) else None
+            if prof:
+                prof.enable()
+            sol = solver.solve(problem, q0._replace(flow=fs.value))
+            if prof:
+                prof.disable()
+                buf = io.StringIO()
+                pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(18)
+                (out / "profile_two_level_direct.txt").write_text(buf.getvalue())
+            t3 = time.perf_counter()
+            st = sol.stats
+            rec = point_record(sys83, sol, dict(precond=pc, run=rep + 1, warm_start="two-level", coarse=tl,
+                                                 coarse_wall_s=t1 - t0, flow_only_wall_s=t2 - t1,
+                                                 flow_only_steps=len(fs.history) - 1, newton_wall_s=t3 - t2,
+                                                 wall_s=t3 - t0, t_precond=st["t_precond"], t_krylov=st["t_krylov"],
+                                                 matvecs=st["matvecs"],
+                                                 orders_below_single_level_start=float(
+                                                     np.log10(r_single / sol.history[-1]["residual"]))))
+            two[pc].append(rec)
+            log(f"  two-level {pc}: coarse {tl.get('coarse_newton_steps')} steps {t1 - t0:.1f} s; fine flow-only "
+                f"{len(fs.history) - 1} steps {t2 - t1:.1f} s; {sol.message}; V_f = {rec['vf']:.4f}, Newton {t3 - t2:.1f} s")
+    summary["m083_two_level"] = two
     summary["m083"] = {pc: [{k: v for k, v in r.items()} for r in rs] for pc, rs in runs.items()}
     (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
     with open(out / "convergence.csv", "w") as f:
@@ -140,7 +180,8 @@ def main(argv=None):
         for pc, rs in runs.items():
             for h in rs[-1]["history"]:
                 f.write(f"{pc},{h['step']},{h['residual']},{h['gmres']},{h['step_length']},{h['vf']},{h['omega']},{h['time']}\n")
-    plot_convergence(out / "convergence.png", {pc: rs[-1]["history"] for pc, rs in runs.items()},
+    plot_convergence(out / "convergence.png", {**{pc: rs[-1]["history"] for pc, rs in runs.items()},
+                                               **{f"{pc}, two-level start": rs[-1]["history"] for pc, rs in two.items()}},
                      f"Isogai M = 0.83 from M = 0.70, {args.mesh} {grid.ni}×{grid.nj}, n = {args.instances}, "
                      f"{args.amplitude_deg}° (cf. Fig. 6.15)")
     print(f"\nIsogai case A, {args.mesh} {grid.ni}×{grid.nj}, n = {args.instances}, |α₁| = {args.amplitude_deg}°")
@@ -152,6 +193,13 @@ def main(argv=None):
             print(f"{pc:>8} {r['run']:>3} {str(r['converged']):>5} {r['vf']:>10.4f} {r['newton_steps']:>5} "
                   f"{r['gmres_total']:>6} {r['orders']:>6.1f} {r['newton_wall_s']:>8.1f} {r['flow_only_time_s']:>9.1f} "
                   f"{r['t_precond']:>7.1f} {r['t_krylov']:>7.1f} | {THESIS['steps'][pc]}, {THESIS['wall_s_4cores'][pc]}")
+    for pc, rs in two.items():
+        for r in rs:
+            print(f"two-level {pc:>6} run {r['run']}: coarse point {r['coarse']['coarse_newton_steps']} steps "
+                  f"{r['coarse_wall_s']:.1f} s, fine flow-only {r['flow_only_steps']} steps {r['flow_only_wall_s']:.1f} s, "
+                  f"fine Newton {r['newton_steps']} steps / {r['gmres_total']} GMRES / {r['newton_wall_s']:.1f} s, "
+                  f"V_f {r['vf']:.4f}, {r['orders_below_single_level_start']:.1f} orders below the single-level start; "
+                  f"point total {r['wall_s']:.1f} s")
     print(f"thesis V_f(0.83) = {THESIS['vf_083']}; target here: ≤ 30 s and ≤ 12 Newton steps (direct, compiled); "
           f"the first direct run includes JIT compilation")
     print(open(out / "profile_direct.txt").read()[:3000] if (out / "profile_direct.txt").exists() else "")

@@ -119,6 +119,37 @@ def test_coupled_jvp_matches_finite_differences(tiny_grid):
     assert np.linalg.norm(col[ns:] - fd[ns:]) < 1e-6 * np.linalg.norm(col[ns:])
 
 
+def test_split_jvp_equals_one_jvp_through_everything(tiny_grid):
+    system = build_system(ISOGAI, 0.75, tiny_grid, 3, np.radians(0.5))
+    prob = CoupledProblem(system)
+    x = np.asarray(prob.fl.flatten(_perturbed_state(system)))
+    v = np.random.default_rng(3).standard_normal(x.size)
+    a, b = prob.jvp(x)(v), prob.jvp_full(x)(v)
+    assert np.linalg.norm(a - b) <= 1e-13 * np.linalg.norm(b)
+
+
+def test_restrict_is_the_adjoint_average_of_prolong():
+    from tsaero.aeroelastic.sweeps import restrict_cells
+    from tsaero.flow.solve import prolong_cells
+
+    q = np.random.default_rng(4).standard_normal((3, 4, 6, 8))
+    np.testing.assert_allclose(np.asarray(restrict_cells(prolong_cells(q))), q, rtol=1e-15)
+    fine = np.random.default_rng(5).standard_normal((3, 4, 12, 16))
+    # ⟨R f, c⟩ = ¼ ⟨f, P c⟩: R is the (scaled) adjoint of injection, i.e. the 2×2 average
+    assert np.vdot(np.asarray(restrict_cells(fine)), q) == pytest.approx(0.25 * np.vdot(fine, np.asarray(prolong_cells(q))))
+    with pytest.raises(ValueError, match="even"):
+        restrict_cells(np.zeros((4, 5, 6)))
+
+
+def test_two_level_warm_start_on_the_coarsest_grid_is_the_plain_warm_start(tiny_grid):
+    from tsaero.aeroelastic.sweeps import two_level_warm_start
+
+    system = build_system(ISOGAI, 0.75, tiny_grid, 3, np.radians(0.5))
+    q = _perturbed_state(system)
+    q2, info = two_level_warm_start(q, system)
+    assert q2 is q and "single" in info["method"]
+
+
 def test_flattener_round_trip():
     fl = Flattener(3, (3, 4, 6, 2))
     s = AeroelasticState(jnp.asarray(1.0), jnp.asarray(2.0), jnp.arange(3.0), jnp.arange(3.0) + 5,

@@ -35,6 +35,13 @@ def _common(p, amplitude_default):
     return p
 
 
+def _warm_start_arg(p):
+    p.add_argument("--warm-start", default="two-level", choices=("single", "two-level"),
+                   help="how a point starts from its neighbour (§3.2): 'single' = flow-only solve + coupled solve on "
+                        "this grid; 'two-level' = the same on the next coarser nested grid first, its change carried "
+                        "up (fewer fine-grid steps; the same as 'single' on the tiny grid)")
+
+
 def add_parser(sub):
     f = _common(sub.add_parser("flutter", help="one flutter/LCO point of a typical section (coupled Newton–Krylov)"), 0.5)
     f.add_argument("--mach", type=float, required=True, help="free-stream Mach number, 0 < M < 1")
@@ -43,6 +50,7 @@ def add_parser(sub):
     f.add_argument("--warm-start-from", type=float, default=None, metavar="M",
                    help="solve at Mach M first, then warm-start the requested Mach from it (§3.2)")
     f.add_argument("--out", default="results/flutter", help="results folder")
+    _warm_start_arg(f)
     f.set_defaults(func=run_flutter_cmd)
     f.set_defaults(precond_list=True)
 
@@ -51,6 +59,7 @@ def add_parser(sub):
     b.add_argument("--amplitude-deg", type=float, default=None, help="small prescribed pitch magnitude (deg)")
     b.add_argument("--instances", type=int, default=3, help="odd number of time instances")
     b.add_argument("--out", default="results/flutter-boundary", help="results folder")
+    _warm_start_arg(b)
     b.set_defaults(func=run_boundary_cmd)
 
     lc = _common(sub.add_parser("lco", help="LCO curve |α₁|–V_f by continuation in amplitude"), 0.5)
@@ -224,7 +233,7 @@ def run_flutter_cmd(args) -> int:
     from ..mesh import make_ogrid
     from .cases import get_case
     from .newton import CoupledProblem
-    from .sweeps import first_start, point_record, solve_point
+    from .sweeps import first_start, point_record, solve_point, two_level_warm_start
     from .system import build_system
 
     case = get_case(args.case)
@@ -252,6 +261,9 @@ def run_flutter_cmd(args) -> int:
             raise_msg = f"the warm-start point M = {args.warm_start_from} did not converge: {sol_prev.message}"
             _progress(raise_msg)
         start, info = sol_prev.value, dict(method=f"warm start from M = {args.warm_start_from} (§3.2)")
+        if args.warm_start == "two-level":
+            start, tl = two_level_warm_start(start, target, _solver(args, preconds[0]), progress=_progress)
+            info = dict(tl, method=f"{info['method']}, {tl['method']}")
     else:
         start, info = first_start(target, args.vf, args.omega_ratio, _solver(args, preconds[0]), _progress)
     runs = {}
@@ -304,7 +316,8 @@ def run_boundary_cmd(args) -> int:
     grid = make_ogrid(case.section.airfoil, args.mesh)
     ck = Path(str(args.out).rstrip("/") + ".checkpoint")
     recs = flutter_boundary(case.section, machs, grid, args.instances, amp, solver=_solver(args, pc),
-                            checkpoint_dir=ck, vf=args.vf, omega=args.omega_ratio, progress=_progress)
+                            checkpoint_dir=ck, vf=args.vf, omega=args.omega_ratio, progress=_progress,
+                            warm_start=args.warm_start)
     ok = [r for r in recs if r["converged"]]
     best = min(ok, key=lambda r: r["vf"]) if ok else None
     summary = dict(analysis="flutter-boundary", case=case.section.name, mesh=args.mesh, grid=[grid.ni, grid.nj],

@@ -178,8 +178,11 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
         if last_q is None:
             q0, info = first_start(system)
         else:
-            q0, info = next_start(last_q, last_sys, system), dict(method=f"continued from {last_sys.mach:.3f}/"
-                                                                          f"{np.degrees(last_sys.amplitude):.3f}°")
+            q0, info = next_start(last_q, last_sys, system), {}
+            if isinstance(q0, tuple) and not isinstance(q0, AeroelasticState):
+                q0, info = q0
+            info = dict(info, method=f"continued from {last_sys.mach:.3f}/{np.degrees(last_sys.amplitude):.3f}°"
+                        + (f", {info['method']}" if "method" in info else ""))
         if progress:
             progress(f"[{key}] M = {system.mach:.3f}, |α₁| = {np.degrees(system.amplitude):.3f}°, n = {system.n}: "
                      f"start V_f = {float(q0.vf):.4f}, ω/ω_α = {float(q0.omega):.4f} ({info['method']})")
@@ -198,8 +201,13 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
 
 
 def flutter_boundary(section, machs, grid, n=3, amplitude_deg=0.1, solver=None, checkpoint_dir=None, vf=None,
-                     omega=None, flow_rtol=1e-6, progress=None):
-    """V_f(M) at a small prescribed amplitude, Mach ascending, warm-started point to point (§6.1.3)."""
+                     omega=None, flow_rtol=1e-6, progress=None, warm_start: str = "two-level"):
+    """V_f(M) at a small prescribed amplitude, Mach ascending, warm-started point to point (§6.1.3).
+
+    ``warm_start``: "single" is §3.2 as written (the neighbour's state, flow-only, coupled); "two-level" passes
+    through the next coarser nested grid first (`two_level_warm_start`).
+    """
+    _check_warm_start(warm_start)
     machs = [float(m) for m in machs]
     if any(b <= a for a, b in zip(machs, machs[1:])):
         raise ValueError(f"mach: the Mach numbers of a flutter boundary must increase, got {machs}")
@@ -214,8 +222,20 @@ def flutter_boundary(section, machs, grid, n=3, amplitude_deg=0.1, solver=None, 
     keys = [f"{m:.4f}" for m in machs]
     ck = Checkpoint(checkpoint_dir) if checkpoint_dir else None
     solver = solver or CoupledNewtonKrylov()
-    return _run_sweep(keys, make, lambda s: first_start(s, vf, omega, solver, progress),
-                      lambda q, old, new: q, solver, ck, flow_rtol, progress)
+    if warm_start == "two-level":
+        nxt = lambda q, old, new: two_level_warm_start(q, new, solver, flow_rtol, progress)  # noqa: E731
+    else:
+        nxt = lambda q, old, new: q  # noqa: E731
+    return _run_sweep(keys, make, lambda s: first_start(s, vf, omega, solver, progress), nxt, solver, ck, flow_rtol,
+                      progress)
+
+
+WARM_STARTS = ("single", "two-level")
+
+
+def _check_warm_start(name):
+    if name not in WARM_STARTS:
+        raise ValueError(f"warm-start: must be one of {', '.join(WARM_STARTS)}, got {name!r}")
 
 
 def lco_curve(section, mach, amplitudes_deg, grid, n=3, solver=None, checkpoint_dir=None, vf=None, omega=None,
@@ -255,6 +275,48 @@ def prolong_state(q: AeroelasticState) -> AeroelasticState:
     from ..flow.solve import prolong_cells
 
     return q._replace(flow=prolong_cells(q.flow))
+
+
+def restrict_cells(q):
+    """Average each 2×2 block of cells onto the next coarser nested grid (the adjoint of `prolong_cells`)."""
+    q = jnp.asarray(q)
+    *lead, ni, nj = q.shape
+    if ni % 2 or nj % 2:
+        raise ValueError(f"restrict: a nested coarser grid needs even cell counts, got {ni}×{nj}")
+    return q.reshape(*lead, ni // 2, 2, nj // 2, 2).mean(axis=(-3, -1))
+
+
+def two_level_warm_start(q_prev: AeroelasticState, system: AeroelasticSystem, solver=None, flow_rtol: float = 1e-6,
+                         progress=None):
+    """The §3.2 warm start carried out on the next coarser nested grid first (a two-grid correction).
+
+    The neighbour's solution q_prev is restricted to the coarser grid, the new point is solved there (flow-only,
+    then coupled: cheap), and the fine start takes (V_f, ω̄, uⁿ) from the coarse solution and the flow
+    ζ_prev + P(ζ_c − R ζ_prev): the coarse grid supplies the change from the old point to the new one, the old fine
+    solution keeps the detail the coarse grid cannot represent. The fine point then still goes through
+    `solve_point`. Returns (state, info); on the coarsest grid, or if the coarse point fails, q_prev unchanged.
+    """
+    from ..flow.solve import LEVELS, prolong_cells
+    from ..mesh import make_ogrid
+
+    level = getattr(system.flow.grid, "level", None)
+    if level not in LEVELS or LEVELS.index(level) == 0:
+        return q_prev, dict(method="warm start (single level)")
+    coarse = LEVELS[LEVELS.index(level) - 1]
+    csys = build_system(system.section, system.mach, make_ogrid(system.section.airfoil, coarse), system.n,
+                        system.amplitude, system.phase)
+    rz = restrict_cells(q_prev.flow)
+    t0 = time.perf_counter()
+    if progress:
+        progress(f"  two-level warm start: the point on {coarse} first")
+    sol, _ = solve_point(csys, q_prev._replace(flow=rz), solver, flow_rtol=flow_rtol, progress=progress)
+    info = dict(method=f"two-level warm start through {coarse}", coarse_converged=bool(sol.converged),
+                coarse_newton_steps=len(sol.history) - 1, coarse_gmres=int(sum(h["gmres"] for h in sol.history)),
+                coarse_vf=float(sol.value.vf), coarse_time_s=time.perf_counter() - t0)
+    if not sol.converged:
+        return q_prev, dict(info, method="warm start (single level: the coarse point did not converge)")
+    qc = sol.value
+    return AeroelasticState(qc.vf, qc.omega, qc.h, qc.alpha, q_prev.flow + prolong_cells(qc.flow - rz)), info
 
 
 def sequenced_cold_start(section, mach, level, n, amplitude_rad, vf=None, omega=None, solver=None, start_level="coarse",
