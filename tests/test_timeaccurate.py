@@ -194,6 +194,24 @@ def test_periodic_start_interpolates_a_harmonic_state_exactly():
         periodic_start(st, (4, 6, 2), dtau)
 
 
+def test_failed_step_with_a_reused_factorization_is_retried_with_a_fresh_one(tiny_flow):
+    from dataclasses import replace
+
+    from tsaero.timeaccurate.analysis import steady_start, step_solver
+
+    grid, cond = tiny_flow
+    flow = TimeAccurateFlow(grid, cond)
+    st = DualTimeStepper(flow, 0.5, solver=step_solver(1e-6), reuse_preconditioner=8)
+    st.start(steady_start(grid, cond, 0.0, 0.25).value[0])
+    st.step(np.radians(0.1))
+    n_fact = st.stats["factorizations"]
+    st.solver = replace(st.solver, max_steps=1)  # one pseudo-time step cannot converge a 3° jump
+    sol = st.solve_step(np.radians(3.0))
+    assert not sol.converged and st.stats.get("retries") == 1
+    assert st.stats["factorizations"] == n_fact + 1  # the retry factorized afresh
+    assert len(sol.history) == 4  # both attempts' histories are kept (1 + 1 steps each)
+
+
 # ---------------------------------------------------------------- coupled march
 def test_coupled_march_subiterations_converge_and_free_structure_limit(tiny_flow):
     grid, cond = tiny_flow

@@ -141,6 +141,7 @@ class _StepSystem:
         self.s = stepper
         self.args = None
         self.first_call = True
+        self.reused = False
 
     def _q(self, u):
         return jnp.asarray(u).reshape(self.s.flow.shape)
@@ -159,6 +160,7 @@ class _StepSystem:
         s = self.s
         if self.first_call and s._pc is not None and s._pc_age < s.reuse_preconditioner:
             self.first_call = False
+            self.reused = True
             return s._pc
         self.first_call = False
         t0 = time.perf_counter()
@@ -285,6 +287,16 @@ class DualTimeStepper:
             u0 = np.asarray(self.q_hist[-1]).reshape(-1)
         solver = self.solver if atol is None else replace(self.solver, atol=float(atol))
         sol = solver.solve(system, u0)
+        if not sol.converged and system.reused:
+            # The factorization carried over from earlier steps can be too stale for this one (measured: 1 step
+            # in 1179 of a coarse LCO march): retry once from the same guess with a fresh one.
+            self._pc = None
+            system = _StepSystem(self)
+            system.args = self._args(alpha_new, plunge_new)
+            retry = solver.solve(system, u0)
+            self.stats["retries"] = self.stats.get("retries", 0) + 1
+            retry.history = sol.history + retry.history
+            sol = retry
         sol.value = jnp.asarray(sol.value.reshape(self.flow.shape))
         sol.stats["order"] = self.order
         self.stats["newton"] += len(sol.history) - 1
