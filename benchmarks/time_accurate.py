@@ -5,6 +5,12 @@ then max Cl / max Cm of the last period beside the thesis's numbers, wall time p
 time-accurate (largest N) to the TS1 wall time beside the thesis's (Table 6.5: medium 498.8 s / 22.3 s ≈ 22×).
 
     python benchmarks/time_accurate.py --mesh coarse --steps 64,128,256 --periods 4 --harmonics 1,3
+    python benchmarks/time_accurate.py --mesh medium --steps 128,256 --periods 3 --start time-spectral
+
+``--start steady`` releases the steady flow at α_m (the thesis's procedure; its start-up transient decays over
+several periods: on the medium mesh max Cl still changed 1 % from period 3 to 4). ``--start time-spectral``
+starts from the TS3 solution on the same mesh (BDF2 history from its interpolant), so the periodic state of the
+time-accurate scheme is reached in one or two periods; the per-period change of max Cl is printed either way.
 
 Writes benchmarks/out/time_accurate_<mesh>.json (updated after every run, so a partial study survives) and the
 results folders of every run under benchmarks/out/.
