@@ -341,7 +341,7 @@ def _plot_simulate(hist_path, env_path, H, resp, s):
     axes[-1].set_xlabel("ω_α t")
     a1 = "—" if s["alpha1_deg"] is None else f"{s['alpha1_deg']:.3f}°"
     fr = "—" if s["frequency_ratio"] is None else f"{s['frequency_ratio']:.4f}"
-    fig.suptitle(f"{s['case']} M={s['mach']} V_f={s['vf']} {s['mesh']}: {s['state']}, |α₁|={a1}, ω/ω_α={fr}",
+    fig.suptitle(f"{s['case']} M={s['mach']} V_f={s['vf']:.4f} {s['mesh']}: {s['state']}, |α₁|={a1}, ω/ω_α={fr}",
                  fontsize=9)
     fig.tight_layout()
     fig.savefig(hist_path, dpi=120)
