@@ -23,6 +23,7 @@ from tsaero.cli import main
     (["flutter", "--mach", "0.8", "--case", "nope"], "case"),
     (["flutter-boundary", "--mach", "0.90:0.70:0.01"], "--mach"),
     (["flutter-boundary", "--mach", "0.70:0.90:-0.01"], "--mach"),
+    (["flutter-boundary", "--mach", "0.70:0.72:0.02", "--warm-start", "three-level"], "--warm-start"),
     (["lco", "--amplitude-deg", "0.0:1.0:0.5"], "--amplitude-deg"),
     (["lco", "--amplitude-deg", "0.1:1.0:0.5", "--harmonics", "0,1"], "--harmonics"),
 ])

@@ -36,7 +36,7 @@ def _common(p, amplitude_default):
 
 
 def _warm_start_arg(p):
-    p.add_argument("--warm-start", default="two-level", choices=("single", "two-level"),
+    p.add_argument("--warm-start", default="two-level",
                    help="how a point starts from its neighbour (§3.2): 'single' = flow-only solve + coupled solve on "
                         "this grid; 'two-level' = the same on the next coarser nested grid first, its change carried "
                         "up (fewer fine-grid steps; the same as 'single' on the tiny grid)")
@@ -137,6 +137,13 @@ def _solver(args, precond):
         raise ValueError(f"--flow-refresh must be ≥ 1, got {args.flow_refresh}")
     return CoupledNewtonKrylov(rtol=args.rtol, precond=precond, diagonal_correction=args.diag_corr,
                                max_steps=args.max_steps, flow_refresh_every=args.flow_refresh, callback=_step_cb)
+
+
+def _warm_start(name):
+    from .sweeps import WARM_STARTS
+
+    if name not in WARM_STARTS:
+        raise ValueError(f"--warm-start: must be one of {', '.join(WARM_STARTS)}, got {name!r}")
 
 
 def _mesh(level):
@@ -244,13 +251,15 @@ def run_flutter_cmd(args) -> int:
     _amplitude(amp)
     _start(args)
     preconds = _preconds(args.precond)
+    _warm_start(args.warm_start)
     if args.warm_start_from is not None:
         _mach(args.warm_start_from, "--warm-start-from")
     t0 = time.perf_counter()
     grid = make_ogrid(case.section.airfoil, args.mesh)
     target = build_system(case.section, args.mach, grid, args.instances, np.radians(amp))
     summary = dict(analysis="flutter", case=case.section.name, mesh=args.mesh, grid=[grid.ni, grid.nj],
-                   mach=args.mach, amplitude_deg=amp, instances=args.instances, reference=case.reference)
+                   mach=args.mach, amplitude_deg=amp, instances=args.instances, reference=case.reference,
+                   warm_start=args.warm_start if args.warm_start_from is not None else None)
     if args.warm_start_from is not None:
         prev = build_system(case.section, args.warm_start_from, grid, args.instances, np.radians(amp))
         q0, info = first_start(prev, args.vf, args.omega_ratio, _solver(args, preconds[0]), _progress)
@@ -311,6 +320,7 @@ def run_boundary_cmd(args) -> int:
     amp = args.amplitude_deg if args.amplitude_deg is not None else case.defaults.get("boundary_amplitude_deg", 0.1)
     _amplitude(amp)
     _start(args)
+    _warm_start(args.warm_start)
     pc = _preconds(args.precond)[0]
     t0 = time.perf_counter()
     grid = make_ogrid(case.section.airfoil, args.mesh)
@@ -321,7 +331,7 @@ def run_boundary_cmd(args) -> int:
     ok = [r for r in recs if r["converged"]]
     best = min(ok, key=lambda r: r["vf"]) if ok else None
     summary = dict(analysis="flutter-boundary", case=case.section.name, mesh=args.mesh, grid=[grid.ni, grid.nj],
-                   amplitude_deg=amp, instances=args.instances, precond=pc, machs=machs,
+                   amplitude_deg=amp, instances=args.instances, precond=pc, machs=machs, warm_start=args.warm_start,
                    converged=len(ok) == len(recs), n_converged=len(ok),
                    min_vf=best["vf"] if best else None, min_vf_mach=best["mach"] if best else None,
                    points=[{k: v for k, v in r.items() if k != "history"} for r in recs],
