@@ -119,15 +119,6 @@ def test_coupled_jvp_matches_finite_differences(tiny_grid):
     assert np.linalg.norm(col[ns:] - fd[ns:]) < 1e-6 * np.linalg.norm(col[ns:])
 
 
-def test_split_jvp_equals_one_jvp_through_everything(tiny_grid):
-    system = build_system(ISOGAI, 0.75, tiny_grid, 3, np.radians(0.5))
-    prob = CoupledProblem(system)
-    x = np.asarray(prob.fl.flatten(_perturbed_state(system)))
-    v = np.random.default_rng(3).standard_normal(x.size)
-    a, b = prob.jvp(x)(v), prob.jvp_full(x)(v)
-    assert np.linalg.norm(a - b) <= 1e-13 * np.linalg.norm(b)
-
-
 def test_restrict_is_the_adjoint_average_of_prolong():
     from tsaero.aeroelastic.sweeps import restrict_cells
     from tsaero.flow.solve import prolong_cells

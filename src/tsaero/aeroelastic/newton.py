@@ -89,21 +89,6 @@ class CoupledProblem:
 
         self._F = jax.jit(F)
         self._jvp = jax.jit(lambda x, v: jax.jvp(F, (x,), (v,))[1])
-        ns = fl.n_struct
-
-        # J v split by the unknowns it acts on: the 2n + 2 motion/structure unknowns move the grid, and
-        # differentiating the grid deformation and face geometry made a whole jvp 3.9× the cost of the residual
-        # (medium grid: 47 ms vs 12 ms). Their ns columns are built once per Newton step (one vmapped jvp); each
-        # Krylov matvec then differentiates the flow unknowns only, on a grid that is a constant.
-        def jvp_flow(x, vf):
-            return jax.jvp(lambda y: F(jnp.concatenate([x[:ns], y])), (x[ns:],), (vf,))[1]
-
-        def struct_columns(x):
-            eye = jnp.eye(ns, x.shape[0], dtype=x.dtype)
-            return jax.vmap(lambda e: jax.jvp(F, (x,), (e,))[1])(eye)
-
-        self._jvp_flow = jax.jit(jvp_flow)
-        self._struct_columns = jax.jit(struct_columns)
         self._motion = jax.jit(lambda x: system.motion(fl.unflatten(x)))
         self._loads = jax.jit(lambda x: system.loads(fl.unflatten(x)))
 
@@ -119,21 +104,9 @@ class CoupledProblem:
         return np.array(self._F(jnp.asarray(x)))
 
     def jvp(self, x):
-        """v ↦ J(x) v, exact: flow columns by a jvp on the fixed grid, the ns motion/structure columns dense."""
-        xj = jnp.asarray(x)
-        ns = self.fl.n_struct
-        cols = np.asarray(self._struct_columns(xj))  # (ns, N): row k is J e_k
-
-        def matvec(v):
-            v = np.asarray(v)
-            out = np.array(self._jvp_flow(xj, jnp.asarray(v[ns:])))
-            out += v[:ns] @ cols
-            return out
-
-        return matvec
-
-    def jvp_full(self, x):
-        """v ↦ J(x) v by one jvp through everything (the reference the split `jvp` is tested against)."""
+        # One jvp through everything per matvec. Measured on the medium grid (quiet machine): 26 ms; splitting off
+        # the 2n + 2 motion columns (dense, once per Newton step: 200 ms) leaves a 23 ms flow jvp — a net loss at
+        # ~12 matvecs per step; jax.linearize (18 ms per matvec) retraces every Newton step (240 ms).
         xj = jnp.asarray(x)
         return lambda v: np.array(self._jvp(xj, jnp.asarray(v)))
 
