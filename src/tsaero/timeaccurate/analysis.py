@@ -55,7 +55,8 @@ def _check_level(mesh):
 def step_solver(rtol: float = 1e-6, max_steps: int = 30) -> PseudoTransientNewtonKrylov:
     if not (0 < rtol < 1):
         raise ValueError(f"rtol: per-step residual reduction must be in (0, 1), got {rtol}")
-    return PseudoTransientNewtonKrylov(rtol=rtol, cfl_initial=1e3, max_steps=max_steps, refresh_every=10**6)
+    return PseudoTransientNewtonKrylov(rtol=rtol, cfl_initial=1e3, max_steps=max_steps, refresh_every=10**6,
+                                       cfl_matters=0.0)
 
 
 def steady_start(grid, cond, alpha: float, pivot_x: float, rtol: float = 1e-10):

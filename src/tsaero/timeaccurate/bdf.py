@@ -208,9 +208,12 @@ class DualTimeStepper:
         self.flow = flow
         self.dt = float(dt)
         # Large pseudo time steps from the start: the physical term c₀A/Δt already makes the step system well
-        # conditioned; the factorization is kept for the whole step (refresh only on a rejected/capped step).
+        # conditioned; the factorization is kept for the whole step and over `reuse_preconditioner` steps
+        # (refresh only on a rejected/capped step or a slow GMRES). cfl_matters = 0 turns off the refresh on CFL
+        # growth meant for steady solves: it refactorized every step (CT6 N = 256, coarse: 0.288 → 0.133 s per
+        # step, loads equal to 4e-9).
         self.solver = solver or PseudoTransientNewtonKrylov(rtol=1e-6, cfl_initial=1e3, max_steps=30,
-                                                            refresh_every=10**6)
+                                                            refresh_every=10**6, cfl_matters=0.0)
         self.reuse_preconditioner = int(reuse_preconditioner)
         self.extrapolate = extrapolate
         self._res = jax.jit(flow.step_residual)
