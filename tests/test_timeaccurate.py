@@ -253,19 +253,30 @@ def test_cli_wiring_and_bad_input(tmp_path):
 
 @pytest.mark.slow
 def test_flow_march_is_second_order_in_time(tiny_flow):
-    """Richardson: Cl after a quarter period of CT6 pitching with N, 2N, 4N steps; differences fall ≈ 4×."""
-    grid, cond = tiny_flow
-    from tsaero.timeaccurate.analysis import steady_start, step_solver
+    """Richardson: Cl after a quarter period of CT6 pitching with N, 2N, 4N steps; differences fall ≈ 4×.
 
-    q0 = steady_start(grid, cond, 0.0, 0.25).value[0]
-    flow = TimeAccurateFlow(grid, cond)
-    T = 2 * np.pi / CT6.omega
+    Started from the TS3 periodic solution (BDF2 history from its interpolant): released from rest the flow has an
+    impulsive start-up transient that these steps do not resolve (ratio 2.2 measured for N = 16, 32, 64), which
+    says nothing about the scheme's order. Measured from the smooth start: 3.58 (order 1.84).
+    """
+    grid, cond = tiny_flow
+    from tsaero.flow.analysis import solve_forced
+    from tsaero.flow.timespectral import trigonometric_interpolation
+    from tsaero.timeaccurate.analysis import step_solver
+
+    ts, _, _ = solve_forced(CT6, "tiny", 3)
+    a1, w = np.radians(CT6.alpha_amplitude_deg), CT6.omega
+    flow = TimeAccurateFlow(grid, cond, pivot_x=CT6.pivot_x, moment_ref=(CT6.pivot_x, 0.0))
+    T = 2 * np.pi / w
     cls = []
-    for n in (16, 32, 64):
+    for n in (32, 64, 128):
         dt = 0.25 * T / n
-        st = DualTimeStepper(flow, dt, solver=step_solver(1e-10)).start(q0)
+        qp = trigonometric_interpolation(np.asarray(ts.value), w, [-dt])[0]
+        st = DualTimeStepper(flow, dt, solver=step_solver(1e-9, max_steps=60))
+        st.start(ts.value[0], 0.0, 0.0, previous=(qp, a1 * np.sin(-w * dt), 0.0))
         for k in range(1, n + 1):
-            rec = st.step(np.radians(1.01) * np.sin(CT6.omega * k * dt))
+            rec = st.step(a1 * np.sin(w * k * dt))
+        assert st.all_converged
         cls.append(rec.loads[0])
     r = (cls[0] - cls[1]) / (cls[1] - cls[2])
     assert 3.0 < r < 5.0, (cls, r)
