@@ -182,8 +182,9 @@ def main(argv=None):
                 f.write(f"{pc},{h['step']},{h['residual']},{h['gmres']},{h['step_length']},{h['vf']},{h['omega']},{h['time']}\n")
     plot_convergence(out / "convergence.png", {**{pc: rs[-1]["history"] for pc, rs in runs.items()},
                                                **{f"{pc}, two-level start": rs[-1]["history"] for pc, rs in two.items()}},
+                     reference={f"{pc}, two-level start": r_single for pc in two},
                      f"Isogai M = 0.83 from M = 0.70, {args.mesh} {grid.ni}×{grid.nj}, n = {args.instances}, "
-                     f"{args.amplitude_deg}° (cf. Fig. 6.15)")
+                     f"{args.amplitude_deg}° (cf. Fig. 6.15); all relative to the single-level start's ‖R₀‖")
     print(f"\nIsogai case A, {args.mesh} {grid.ni}×{grid.nj}, n = {args.instances}, |α₁| = {args.amplitude_deg}°")
     print(f"V_f(M=0.70) = {float(q70.vf):.4f}   thesis {THESIS['vf_070']}")
     print(f"{'precond':>8} {'run':>3} {'conv':>5} {'V_f(0.83)':>10} {'steps':>5} {'GMRES':>6} {'orders':>6} "

@@ -168,13 +168,16 @@ def _plt():
     return plt
 
 
-def plot_convergence(path, runs: dict, title):
+def plot_convergence(path, runs: dict, title, reference: dict | None = None):
+    """‖R‖ per Newton step and per cumulative GMRES iteration; each history is divided by its first residual, or by
+    ``reference[name]`` where given (to draw runs that start from different states on one scale)."""
     plt = _plt()
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     for name, hist in runs.items():
         r = np.array([h["residual"] for h in hist])
-        ax[0].semilogy(np.arange(len(r)), r / r[0], "o-", ms=3, label=name)
-        ax[1].semilogy(np.cumsum([h["gmres"] for h in hist]), r / r[0], "o-", ms=3, label=name)
+        r0 = (reference or {}).get(name, r[0])
+        ax[0].semilogy(np.arange(len(r)), r / r0, "o-", ms=3, label=name)
+        ax[1].semilogy(np.cumsum([h["gmres"] for h in hist]), r / r0, "o-", ms=3, label=name)
     ax[0].set_xlabel("Newton step")
     ax[1].set_xlabel("cumulative GMRES iterations")
     for a in ax:
