@@ -291,8 +291,9 @@ class DualTimeStepper:
         solver = self.solver if atol is None else replace(self.solver, atol=float(atol))
         sol = solver.solve(system, u0)
         if not sol.converged and system.reused:
-            # The factorization carried over from earlier steps can be too stale for this one (measured: 1 step
-            # in 1179 of a coarse LCO march): retry once from the same guess with a fresh one.
+            # The factorization carried over from earlier steps can be too stale for this one: retry once from
+            # the same guess with a fresh one. (It does not help a step that stalls on a non-smooth point of the
+            # residual — seen once in 1179 steps of a coarse LCO march — which stays flagged not converged.)
             self._pc = None
             system = _StepSystem(self)
             system.args = self._args(alpha_new, plunge_new)
