@@ -42,6 +42,20 @@ def log(msg):
     print(msg, file=sys.stderr, flush=True)
 
 
+def solve_profiled(solver, problem, q0, profile_path=None):
+    """The coupled solve; with `profile_path`, under cProfile, the 18 costliest functions written there."""
+    if profile_path is None:
+        return solver.solve(problem, q0)
+    prof = cProfile.Profile()
+    prof.enable()
+    sol = solver.solve(problem, q0)
+    prof.disable()
+    buf = io.StringIO()
+    pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(18)
+    Path(profile_path).write_text(buf.getvalue())
+    return sol
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--mesh", default="medium")
@@ -115,16 +129,9 @@ def main(argv=None):
         runs[pc] = []
         for rep in range(args.repeat if pc == "direct" else 1):
             log(f"M = 0.83, precond {pc}, run {rep + 1}")
-            prof = cProfile.Profile() if (pc == "direct" and rep == args.repeat - 1) else None
             t0 = time.perf_counter()
-            if prof:
-                prof.enable()
-            sol = solver.solve(problem, q_inter)
-            if prof:
-                prof.disable()
-                s = io.StringIO()
-                pstats.Stats(prof, stream=s).sort_stats("tottime").print_stats(18)
-                (out / "profile_direct.txt").write_text(s.getvalue())
+            sol = solve_profiled(solver, problem, q_inter, out / "profile_direct.txt"
+                                 if (pc == "direct" and rep == args.repeat - 1) else None)
             st = sol.stats
             wall = time.perf_counter() - t0
             sol.stats["flow_only_time"] = t_flow
@@ -151,15 +158,8 @@ def main(argv=None):
             t1 = time.perf_counter()
             fs = flow_only(sys83, q0, progress=log)
             t2 = time.perf_counter()
-            prof = cProfile.Profile() if (pc == "direct" and rep == 1) else None
-            if prof:
-                prof.enable()
-            sol = solver.solve(problem, q0._replace(flow=fs.value))
-            if prof:
-                prof.disable()
-                buf = io.StringIO()
-                pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(18)
-                (out / "profile_two_level_direct.txt").write_text(buf.getvalue())
+            sol = solve_profiled(solver, problem, q0._replace(flow=fs.value), out / "profile_two_level_direct.txt"
+                                 if (pc == "direct" and rep == 1) else None)
             t3 = time.perf_counter()
             st = sol.stats
             rec = point_record(sys83, sol, dict(precond=pc, run=rep + 1, warm_start="two-level", coarse=tl,
@@ -182,9 +182,9 @@ def main(argv=None):
                 f.write(f"{pc},{h['step']},{h['residual']},{h['gmres']},{h['step_length']},{h['vf']},{h['omega']},{h['time']}\n")
     plot_convergence(out / "convergence.png", {**{pc: rs[-1]["history"] for pc, rs in runs.items()},
                                                **{f"{pc}, two-level start": rs[-1]["history"] for pc, rs in two.items()}},
-                     reference={f"{pc}, two-level start": r_single for pc in two},
                      f"Isogai M = 0.83 from M = 0.70, {args.mesh} {grid.ni}×{grid.nj}, n = {args.instances}, "
-                     f"{args.amplitude_deg}° (cf. Fig. 6.15); all relative to the single-level start's ‖R₀‖")
+                     f"{args.amplitude_deg}° (cf. Fig. 6.15); all relative to the single-level start's ‖R₀‖",
+                     reference={f"{pc}, two-level start": r_single for pc in two})
     print(f"\nIsogai case A, {args.mesh} {grid.ni}×{grid.nj}, n = {args.instances}, |α₁| = {args.amplitude_deg}°")
     print(f"V_f(M=0.70) = {float(q70.vf):.4f}   thesis {THESIS['vf_070']}")
     print(f"{'precond':>8} {'run':>3} {'conv':>5} {'V_f(0.83)':>10} {'steps':>5} {'GMRES':>6} {'orders':>6} "
@@ -196,7 +196,8 @@ def main(argv=None):
                   f"{r['t_precond']:>7.1f} {r['t_krylov']:>7.1f} | {THESIS['steps'][pc]}, {THESIS['wall_s_4cores'][pc]}")
     for pc, rs in two.items():
         for r in rs:
-            print(f"two-level {pc:>6} run {r['run']}: coarse point {r['coarse']['coarse_newton_steps']} steps "
+            print(f"two-level {pc:>6} run {r['run']}: {r['coarse']['method']}, coarse point "
+                  f"{r['coarse'].get('coarse_newton_steps', 0)} steps "
                   f"{r['coarse_wall_s']:.1f} s, fine flow-only {r['flow_only_steps']} steps {r['flow_only_wall_s']:.1f} s, "
                   f"fine Newton {r['newton_steps']} steps / {r['gmres_total']} GMRES / {r['newton_wall_s']:.1f} s, "
                   f"V_f {r['vf']:.4f}, {r['orders_below_single_level_start']:.1f} orders below the single-level start; "
