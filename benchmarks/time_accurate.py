@@ -19,18 +19,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # see tsaero.timeaccurate.analysis.limit_blas_threads
-
-import tsaero  # noqa: E402,F401
-from tsaero.cases import CT6  # noqa: E402
-from tsaero.flow.analysis import run_forced  # noqa: E402
-from tsaero.io.results import _jsonable  # noqa: E402
-from tsaero.timeaccurate.analysis import run_forced_time_accurate  # noqa: E402
+import tsaero  # noqa: F401
+from tsaero.cases import CT6
+from tsaero.flow.analysis import run_forced
+from tsaero.io.results import _jsonable
+from tsaero.timeaccurate.analysis import run_forced_time_accurate
 
 OUT = Path(__file__).resolve().parent / "out"
 

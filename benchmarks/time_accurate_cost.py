@@ -10,22 +10,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-import tsaero  # noqa: E402,F401
-from tsaero.cases import CT6  # noqa: E402
-from tsaero.flow.analysis import run_forced  # noqa: E402
-from tsaero.flow.euler import FlowConditions  # noqa: E402
-from tsaero.mesh import make_ogrid  # noqa: E402
-from tsaero.timeaccurate.analysis import limit_blas_threads, steady_start, step_solver  # noqa: E402
-from tsaero.timeaccurate.bdf import DualTimeStepper, TimeAccurateFlow  # noqa: E402
+import tsaero  # noqa: F401
+from tsaero.cases import CT6
+from tsaero.flow.analysis import run_forced
+from tsaero.flow.euler import FlowConditions
+from tsaero.mesh import make_ogrid
+from tsaero.timeaccurate.analysis import steady_start, step_solver
+from tsaero.timeaccurate.bdf import DualTimeStepper, TimeAccurateFlow
 
 OUT = Path(__file__).resolve().parent / "out"
 
@@ -39,7 +36,6 @@ def main(argv=None):
                     help="periods a steady-start march needs to be periodic (medium N = 128: the 4th period's max Cl "
                          "is within 0.02 %% of the periodic value)")
     a = ap.parse_args(argv)
-    limit_blas_threads(1)
     res = dict(mesh=a.mesh, steps_per_period=a.steps_per_period)
     for rep in (1, 2):
         t0 = time.perf_counter()

@@ -120,8 +120,7 @@ def test_coupled_jvp_matches_finite_differences(tiny_grid):
 
 
 def test_restrict_is_the_adjoint_average_of_prolong():
-    from tsaero.aeroelastic.sweeps import restrict_cells
-    from tsaero.flow.solve import prolong_cells
+    from tsaero.flow.solve import prolong_cells, restrict_cells
 
     q = np.random.default_rng(4).standard_normal((3, 4, 6, 8))
     np.testing.assert_allclose(np.asarray(restrict_cells(prolong_cells(q))), q, rtol=1e-15)

@@ -5,11 +5,10 @@
 Runs `tsaero flutter-boundary` (resumable: rerun after an interruption and it continues from its checkpoint) and
 prints our minimum beside the thesis's description.
 """
-import json
 import sys
 from pathlib import Path
 
-from tsaero.cli import main as tsaero_main
+from _cli import add_start_options, run
 
 
 def main(argv=None):
@@ -19,18 +18,12 @@ def main(argv=None):
     ap.add_argument("--mesh", default="coarse")
     ap.add_argument("--mach", default="0.70:0.90:0.01")
     ap.add_argument("--amplitude-deg", default="0.1")
-    ap.add_argument("--vf", default=None)
-    ap.add_argument("--omega-ratio", default=None)
+    add_start_options(ap)
     args = ap.parse_args(argv)
     out = Path(f"benchmarks/out/flutter_boundary_{args.mesh}")
     cmd = ["flutter-boundary", "--case", "isogai", "--mesh", args.mesh, "--mach", args.mach,
-           "--amplitude-deg", args.amplitude_deg, "--out", str(out)]
-    if args.vf:
-        cmd += ["--vf", args.vf]
-    if args.omega_ratio:
-        cmd += ["--omega-ratio", args.omega_ratio]
-    rc = tsaero_main(cmd)
-    s = json.loads((out / "summary.json").read_text())
+           "--amplitude-deg", args.amplitude_deg]
+    rc, s = run(cmd, args, out)
     print(f"{'Mach':>6} {'V_f':>8} {'ω/ω_α':>8} {'conv':>5}")
     for p in s["points"]:
         print(f"{p['mach']:>6.3f} {p['vf']:>8.4f} {p['omega_ratio']:>8.4f} {str(p['converged']):>5}")

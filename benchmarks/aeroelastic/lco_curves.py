@@ -2,11 +2,10 @@
 
     .venv/bin/python benchmarks/aeroelastic/lco_curves.py --mesh coarse --amplitude-deg 0.1:2.0:0.1 --harmonics 1,2,3
 """
-import json
 import sys
 from pathlib import Path
 
-from tsaero.cli import main as tsaero_main
+from _cli import add_start_options, run
 
 
 def main(argv=None):
@@ -16,18 +15,12 @@ def main(argv=None):
     ap.add_argument("--mesh", default="coarse")
     ap.add_argument("--amplitude-deg", default="0.1:2.0:0.1")
     ap.add_argument("--harmonics", default="1,2,3")
-    ap.add_argument("--vf", default=None)
-    ap.add_argument("--omega-ratio", default=None)
+    add_start_options(ap)
     args = ap.parse_args(argv)
     out = Path(f"benchmarks/out/lco_thomas_{args.mesh}")
     cmd = ["lco", "--case", "thomas-lco", "--mach", "0.8", "--mesh", args.mesh, "--amplitude-deg", args.amplitude_deg,
-           "--harmonics", args.harmonics, "--out", str(out)]
-    if args.vf:
-        cmd += ["--vf", args.vf]
-    if args.omega_ratio:
-        cmd += ["--omega-ratio", args.omega_ratio]
-    rc = tsaero_main(cmd)
-    s = json.loads((out / "summary.json").read_text())
+           "--harmonics", args.harmonics]
+    rc, s = run(cmd, args, out)
     for H, pts in s["curves"].items():
         print(f"H = {H}:")
         for p in pts:

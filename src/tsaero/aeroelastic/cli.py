@@ -139,13 +139,6 @@ def _solver(args, precond):
                                max_steps=args.max_steps, flow_refresh_every=args.flow_refresh, callback=_step_cb)
 
 
-def _warm_start(name):
-    from .sweeps import WARM_STARTS
-
-    if name not in WARM_STARTS:
-        raise ValueError(f"--warm-start: must be one of {', '.join(WARM_STARTS)}, got {name!r}")
-
-
 def _mesh(level):
     if level not in MESHES:
         raise ValueError(f"--mesh: unknown level {level!r}; allowed: {', '.join(MESHES)}")
@@ -243,7 +236,7 @@ def run_flutter_cmd(args) -> int:
     from ..mesh import make_ogrid
     from .cases import get_case
     from .newton import CoupledProblem
-    from .sweeps import first_start, point_record, solve_point, two_level_warm_start
+    from .sweeps import check_warm_start, first_start, point_record, solve_point, two_level_warm_start
     from .system import build_system
 
     case = get_case(args.case)
@@ -254,7 +247,7 @@ def run_flutter_cmd(args) -> int:
     _amplitude(amp)
     _start(args)
     preconds = _preconds(args.precond)
-    _warm_start(args.warm_start)
+    check_warm_start(args.warm_start, "--warm-start")
     if args.warm_start_from is not None:
         _mach(args.warm_start_from, "--warm-start-from")
     t0 = time.perf_counter()
@@ -312,7 +305,7 @@ def run_boundary_cmd(args) -> int:
     from ..io import ResultsFolder
     from ..mesh import make_ogrid
     from .cases import get_case
-    from .sweeps import flutter_boundary
+    from .sweeps import check_warm_start, flutter_boundary
 
     case = get_case(args.case)
     machs = parse_range(args.mach, "--mach")
@@ -323,7 +316,7 @@ def run_boundary_cmd(args) -> int:
     amp = args.amplitude_deg if args.amplitude_deg is not None else case.defaults.get("boundary_amplitude_deg", 0.1)
     _amplitude(amp)
     _start(args)
-    _warm_start(args.warm_start)
+    check_warm_start(args.warm_start, "--warm-start")
     pc = _preconds(args.precond)[0]
     t0 = time.perf_counter()
     grid = make_ogrid(case.section.airfoil, args.mesh)

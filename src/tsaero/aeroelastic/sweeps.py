@@ -14,7 +14,6 @@ A non-converged point is recorded with converged = false and the sweep goes on f
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -22,9 +21,10 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from ..flow.solve import solve_flow
+from ..flow.solve import LEVELS, prolong_cells, restrict_cells, solve_flow
 from ..flow.timespectral import trigonometric_interpolation
 from ..io.results import _jsonable
+from ..mesh import make_ogrid
 from ..solvers.ptc import PseudoTransientNewtonKrylov
 from ..solvers.solution import Solution
 from .newton import CoupledNewtonKrylov, CoupledProblem
@@ -178,9 +178,7 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
         if last_q is None:
             q0, info = first_start(system)
         else:
-            q0, info = next_start(last_q, last_sys, system), {}
-            if isinstance(q0, tuple) and not isinstance(q0, AeroelasticState):
-                q0, info = q0
+            q0, info = next_start(last_q, last_sys, system)
             info = dict(info, method=f"continued from {last_sys.mach:.3f}/{np.degrees(last_sys.amplitude):.3f}°"
                         + (f", {info['method']}" if "method" in info else ""))
         if progress:
@@ -207,7 +205,7 @@ def flutter_boundary(section, machs, grid, n=3, amplitude_deg=0.1, solver=None, 
     ``warm_start``: "single" is §3.2 as written (the neighbour's state, flow-only, coupled); "two-level" passes
     through the next coarser nested grid first (`two_level_warm_start`).
     """
-    _check_warm_start(warm_start)
+    check_warm_start(warm_start)
     machs = [float(m) for m in machs]
     if any(b <= a for a, b in zip(machs, machs[1:])):
         raise ValueError(f"mach: the Mach numbers of a flutter boundary must increase, got {machs}")
@@ -225,7 +223,7 @@ def flutter_boundary(section, machs, grid, n=3, amplitude_deg=0.1, solver=None, 
     if warm_start == "two-level":
         nxt = lambda q, old, new: two_level_warm_start(q, new, solver, flow_rtol, progress)  # noqa: E731
     else:
-        nxt = lambda q, old, new: q  # noqa: E731
+        nxt = lambda q, old, new: (q, {})  # noqa: E731
     return _run_sweep(keys, make, lambda s: first_start(s, vf, omega, solver, progress), nxt, solver, ck, flow_rtol,
                       progress)
 
@@ -233,9 +231,9 @@ def flutter_boundary(section, machs, grid, n=3, amplitude_deg=0.1, solver=None, 
 WARM_STARTS = ("single", "two-level")
 
 
-def _check_warm_start(name):
+def check_warm_start(name, field: str = "warm_start"):
     if name not in WARM_STARTS:
-        raise ValueError(f"warm-start: must be one of {', '.join(WARM_STARTS)}, got {name!r}")
+        raise ValueError(f"{field}: must be one of {', '.join(WARM_STARTS)}, got {name!r}")
 
 
 def lco_curve(section, mach, amplitudes_deg, grid, n=3, solver=None, checkpoint_dir=None, vf=None, omega=None,
@@ -246,7 +244,6 @@ def lco_curve(section, mach, amplitudes_deg, grid, n=3, solver=None, checkpoint_
         raise ValueError(f"amplitude-deg: amplitudes must be > 0, got {amps}")
     solver = solver or CoupledNewtonKrylov()
     grid_flow = {}
-    problems = {}
 
     def make(key):
         if key not in grid_flow:
@@ -263,7 +260,7 @@ def lco_curve(section, mach, amplitudes_deg, grid, n=3, solver=None, checkpoint_
         return first_start(system, vf, omega, solver, progress)
 
     def nxt(q, old, new):
-        return rescale_amplitude(q, new.amplitude / old.amplitude)
+        return rescale_amplitude(q, new.amplitude / old.amplitude), {}
 
     keys = [f"{a:.4f}" for a in amps]
     ck = Checkpoint(checkpoint_dir) if checkpoint_dir else None
@@ -272,18 +269,7 @@ def lco_curve(section, mach, amplitudes_deg, grid, n=3, solver=None, checkpoint_
 
 def prolong_state(q: AeroelasticState) -> AeroelasticState:
     """A converged coarse-grid state on the next finer nested grid (each cell fills its 2×2 children)."""
-    from ..flow.solve import prolong_cells
-
     return q._replace(flow=prolong_cells(q.flow))
-
-
-def restrict_cells(q):
-    """Average each 2×2 block of cells onto the next coarser nested grid (the adjoint of `prolong_cells`)."""
-    q = jnp.asarray(q)
-    *lead, ni, nj = q.shape
-    if ni % 2 or nj % 2:
-        raise ValueError(f"restrict: a nested coarser grid needs even cell counts, got {ni}×{nj}")
-    return q.reshape(*lead, ni // 2, 2, nj // 2, 2).mean(axis=(-3, -1))
 
 
 def two_level_warm_start(q_prev: AeroelasticState, system: AeroelasticSystem, solver=None, flow_rtol: float = 1e-6,
@@ -296,9 +282,6 @@ def two_level_warm_start(q_prev: AeroelasticState, system: AeroelasticSystem, so
     solution keeps the detail the coarse grid cannot represent. The fine point then still goes through
     `solve_point`. Returns (state, info); on the coarsest grid, or if the coarse point fails, q_prev unchanged.
     """
-    from ..flow.solve import LEVELS, prolong_cells
-    from ..mesh import make_ogrid
-
     level = getattr(system.flow.grid, "level", None)
     if level not in LEVELS or LEVELS.index(level) == 0:
         return q_prev, dict(method="warm start (single level)")
@@ -326,9 +309,6 @@ def sequenced_cold_start(section, mach, level, n, amplitude_rad, vf=None, omega=
 
     The starting state still goes through `solve_point` (a flow-only solve, then the coupled solve) on the target.
     """
-    from ..flow.solve import LEVELS
-    from ..mesh import make_ogrid
-
     chain = LEVELS[LEVELS.index(start_level) : LEVELS.index(level) + 1]
     q, info = None, None
     for lvl in chain:

@@ -1,7 +1,6 @@
 """`tsaero steady` and `tsaero forced`."""
 from __future__ import annotations
 
-import sys
 
 from rich.console import Console
 

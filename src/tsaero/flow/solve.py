@@ -98,6 +98,15 @@ def prolong_cells(q):
     return jnp.repeat(jnp.repeat(jnp.asarray(q), 2, axis=-2), 2, axis=-1)
 
 
+def restrict_cells(q):
+    """Average each 2×2 block of cells onto the next coarser nested grid (the adjoint of `prolong_cells`)."""
+    q = jnp.asarray(q)
+    *lead, ni, nj = q.shape
+    if ni % 2 or nj % 2:
+        raise ValueError(f"restrict: a nested coarser grid needs even cell counts, got {ni}×{nj}")
+    return q.reshape(*lead, ni // 2, 2, nj // 2, 2).mean(axis=(-3, -1))
+
+
 LEVELS = ("tiny", "coarse", "medium", "fine")
 
 

@@ -2,9 +2,6 @@
 write a results folder (summary.json, CSV histories, PNG plots)."""
 from __future__ import annotations
 
-import ctypes
-import glob
-import os
 import time
 
 import jax.numpy as jnp
@@ -23,28 +20,6 @@ from .coupled import AeroelasticMarcher, analyse_response
 from .newmark import TypicalSection
 
 MESH_LEVELS = ("tiny", "coarse", "medium", "fine")
-
-
-def limit_blas_threads(n: int = 1) -> bool:
-    """Set OpenBLAS (NumPy's and SciPy's) to `n` threads. On this 2-core shared machine the multithreaded BLAS
-    spins on the GMRES dot products of 10⁴-long vectors: 1 thread made a coarse-mesh step 8× faster (measured)."""
-    import numpy as _np
-    import scipy as _sp
-
-    done = False
-    for pkg in (_np, _sp):
-        for lib in glob.glob(os.path.join(os.path.dirname(pkg.__file__) + ".libs", "*openblas*.so*")):
-            try:
-                so = ctypes.CDLL(lib)
-            except OSError:
-                continue
-            for sym in ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads", "openblas_set_num_threads"):
-                f = getattr(so, sym, None)
-                if f is not None:
-                    f(ctypes.c_int(n))
-                    done = True
-                    break
-    return done
 
 
 def _check_level(mesh):
@@ -105,7 +80,6 @@ def run_forced_time_accurate(case: ForcedPitchCase, mesh: str, steps_per_period:
         raise ValueError(f"steps_per_period must be an integer ≥ 4, got {steps_per_period!r}")
     if not isinstance(periods, (int, np.integer)) or periods < 1:
         raise ValueError(f"periods must be an integer ≥ 1, got {periods!r}")
-    limit_blas_threads(1)
     t_start = time.perf_counter()
     grid = make_ogrid(case.airfoil, mesh)
     cond = FlowConditions(case.mach, 0.0)
@@ -241,7 +215,6 @@ def run_simulate(section: TypicalSection, mach: float, vf: float, mesh: str, dta
         raise ValueError(f"periods must be > 0, got {periods}")
     if not np.isfinite(alpha0_deg):
         raise ValueError(f"alpha0 must be finite, got {alpha0_deg}")
-    limit_blas_threads(1)
     t_start = time.perf_counter()
     grid = make_ogrid("naca64a010", mesh)
     cond = FlowConditions(mach, 0.0)

@@ -294,9 +294,7 @@ class DualTimeStepper:
             # The factorization carried over from earlier steps can be too stale for this one: retry once from
             # the same guess with a fresh one. (It does not help a step that stalls on a non-smooth point of the
             # residual — seen once in 1179 steps of a coarse LCO march — which stays flagged not converged.)
-            self._pc = None
-            system = _StepSystem(self)
-            system.args = self._args(alpha_new, plunge_new)
+            self._pc = None  # past its first call the step system factorizes afresh
             retry = solver.solve(system, u0)
             self.stats["retries"] = self.stats.get("retries", 0) + 1
             retry.history = sol.history + retry.history

@@ -11,7 +11,6 @@ that tolerance. A step whose sub-iterations do not meet it within ``max_subitera
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
