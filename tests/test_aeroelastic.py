@@ -8,16 +8,17 @@ import tsaero  # noqa: F401
 from tsaero.aeroelastic.motion import first_harmonic, magnitude_phase, prescribed_motion_residual
 from tsaero.aeroelastic.newton import CoupledNewtonKrylov, CoupledProblem, StructurePreconditioner
 from tsaero.aeroelastic.system import AeroelasticState, Flattener, build_system, initial_state
-from tsaero.aeroelastic.typical_section import (TypicalSection, permutation_q, structural_residual,
-                                                ts_structural_matrix)
-from tsaero.mesh import make_ogrid
+from tsaero.problem import ProblemDefinition
+from tsaero.structure.typical_section import (TypicalSection, permutation_q, structural_residual,
+                                              ts_structural_matrix)
 
-ISOGAI = TypicalSection("isogai", a=-2.0, x_alpha=1.8, r_alpha2=3.48, omega_ratio=1.0, mu=60.0)
+ISOGAI = TypicalSection("isogai", a=-2.0, x_alpha=1.8, r_alpha2=3.48, omega_h_ratio=1.0, mu=60.0)
 
 
-@pytest.fixture(scope="module")
-def tiny_grid():
-    return make_ogrid("naca64a010", "tiny")
+def tiny_system(mach, n, amplitude, **options):
+    """The Isogai section on the tiny NACA 64A010 grid."""
+    definition = ProblemDefinition("naca64a010", mach, "tiny", pivot_x=ISOGAI.pivot_x, **options)
+    return build_system(ISOGAI, definition, n, amplitude)
 
 
 @pytest.mark.parametrize("n", [3, 5, 7])
@@ -73,16 +74,16 @@ def test_structural_residual_matches_eq_2_13_and_free_vibration():
 
 def test_bad_structural_input_names_the_field():
     with pytest.raises(ValueError, match="mu"):
-        TypicalSection("bad", a=-2.0, x_alpha=1.8, r_alpha2=3.48, omega_ratio=1.0, mu=-60.0)
+        TypicalSection("bad", a=-2.0, x_alpha=1.8, r_alpha2=3.48, omega_h_ratio=1.0, mu=-60.0)
     with pytest.raises(ValueError, match="r_alpha2"):
-        TypicalSection("bad", a=-2.0, x_alpha=1.8, r_alpha2=1.0, omega_ratio=1.0, mu=60.0)
+        TypicalSection("bad", a=-2.0, x_alpha=1.8, r_alpha2=1.0, omega_h_ratio=1.0, mu=60.0)
 
 
-def test_system_rejects_bad_amplitude_and_even_instances(tiny_grid):
+def test_system_rejects_bad_amplitude_and_even_instances():
     with pytest.raises(ValueError, match="amplitude"):
-        build_system(ISOGAI, 0.7, tiny_grid, 3, 0.0)
+        tiny_system(0.7, 3, 0.0)
     with pytest.raises(ValueError, match="instances"):
-        build_system(ISOGAI, 0.7, tiny_grid, 4, 0.01)
+        tiny_system(0.7, 4, 0.01)
 
 
 def _perturbed_state(system, seed=1):
@@ -92,8 +93,8 @@ def _perturbed_state(system, seed=1):
     return q0._replace(flow=flow)
 
 
-def test_coupled_jvp_matches_finite_differences(tiny_grid):
-    system = build_system(ISOGAI, 0.75, tiny_grid, 3, np.radians(0.5))
+def test_coupled_jvp_matches_finite_differences():
+    system = tiny_system(0.75, 3, np.radians(0.5))
     prob = CoupledProblem(system)
     x = np.asarray(prob.fl.flatten(_perturbed_state(system)))
     rng = np.random.default_rng(2)
@@ -101,7 +102,7 @@ def test_coupled_jvp_matches_finite_differences(tiny_grid):
     v[prob.fl.n_struct:] *= 1e-2 * np.abs(x[prob.fl.n_struct:])  # a flow direction of a physical size
     v[2:prob.fl.n_struct] *= 1e-2  # h/b and α of the size of the motion
     v[:2] = [0.3, -0.2]  # V_f and ω̄ move the flow through k, and the structure through V_f²
-    jv = prob.jvp(x)(v)
+    jv = prob.linearize(x)(v)
     errs = []
     for eps in (1e-3, 1e-4, 1e-5):  # the central difference's O(eps²) error should fall 100× per decade
         fd = (prob.residual(x + eps * v) - prob.residual(x - eps * v)) / (2 * eps)
@@ -111,7 +112,7 @@ def test_coupled_jvp_matches_finite_differences(tiny_grid):
     # each block separately: the V_f column reaches the flow residual (through the reduced frequency)
     e = np.zeros_like(x)
     e[0] = 1.0
-    col = prob.jvp(x)(e)
+    col = prob.linearize(x)(e)
     fd = (prob.residual(x + 1e-4 * e) - prob.residual(x - 1e-4 * e)) / 2e-4
     ns = prob.fl.n_struct
     assert np.linalg.norm(col[ns:]) > 0
@@ -131,10 +132,10 @@ def test_restrict_is_the_adjoint_average_of_prolong():
         restrict_cells(np.zeros((4, 5, 6)))
 
 
-def test_two_level_warm_start_on_the_coarsest_grid_is_the_plain_warm_start(tiny_grid):
+def test_two_level_warm_start_on_the_coarsest_grid_is_the_plain_warm_start():
     from tsaero.aeroelastic.sweeps import two_level_warm_start
 
-    system = build_system(ISOGAI, 0.75, tiny_grid, 3, np.radians(0.5))
+    system = tiny_system(0.75, 3, np.radians(0.5))
     q = _perturbed_state(system)
     q2, info = two_level_warm_start(q, system)
     assert q2 is q and "single" in info["method"]
@@ -149,8 +150,8 @@ def test_flattener_round_trip():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_structure_preconditioners(tiny_grid):
-    system = build_system(ISOGAI, 0.75, tiny_grid, 3, np.radians(0.5))
+def test_structure_preconditioners():
+    system = tiny_system(0.75, 3, np.radians(0.5))
     prob = CoupledProblem(system)
     x = np.asarray(prob.fl.flatten(_perturbed_state(system)))
     Ps = prob.structure_block(x)
@@ -173,7 +174,7 @@ def test_structure_preconditioners(tiny_grid):
 ORDER = 1
 
 
-def test_newton_converges_quadratically_on_tiny_mesh(tiny_grid):
+def test_newton_converges_quadratically_on_tiny_mesh():
     """Isogai at M = 0.7 from a nearby state: near-exact linear solves show r_{k+1} ≈ C r_k² at the end.
 
     First-order flow: with the second-order scheme the van Albada limiter's ε = 1e-8 (flow/euler.py) has large
@@ -181,7 +182,7 @@ def test_newton_converges_quadratically_on_tiny_mesh(tiny_grid):
     """
     from tsaero.aeroelastic.sweeps import solve_point
 
-    system = build_system(ISOGAI, 0.7, tiny_grid, 3, np.radians(0.5), order=ORDER)
+    system = tiny_system(0.7, 3, np.radians(0.5), order=ORDER)
     q0 = initial_state(system, 1.45, 1.38, plunge_ratio=-0.6 + 0.2j)
     solver = CoupledNewtonKrylov(rtol=1e-11, forcing_initial=1e-8, forcing_max=1e-8, max_steps=25)  # near-exact steps
     sol, _ = solve_point(system, q0, solver, flow_rtol=1e-6)
@@ -196,7 +197,7 @@ def test_newton_converges_quadratically_on_tiny_mesh(tiny_grid):
     assert np.log(tail[-1] / r[0]) / np.log(tail[-2] / r[0]) > 1.6, r
     mag, th = magnitude_phase(sol.value.alpha)
     assert float(mag) == pytest.approx(np.radians(0.5), rel=1e-9) and abs(float(th)) < 1e-9
-    assert float(sol.value.vf) > 0 and float(sol.value.omega) > 0
+    assert float(sol.value.vf) > 0 and float(sol.value.omega_ratio) > 0
 
 
 def test_continuation_helpers_keep_the_harmonic():
@@ -209,7 +210,7 @@ def test_continuation_helpers_keep_the_harmonic():
     q5 = resample_instances(q, 5)
     phi5 = 2 * np.pi * np.arange(5) / 5
     np.testing.assert_allclose(np.asarray(q5.alpha), eps * np.sin(phi5), atol=1e-15)
-    np.testing.assert_allclose(np.asarray(q5.h), 0.3 * eps * np.cos(phi5), atol=1e-15)
+    np.testing.assert_allclose(np.asarray(q5.plunge_b), 0.3 * eps * np.cos(phi5), atol=1e-15)
     np.testing.assert_allclose(np.asarray(q5.flow)[:, 0, 0, 0], 1 + 0.1 * np.sin(phi5), atol=1e-14)
     q2 = rescale_amplitude(q5, 3.0)
     assert float(magnitude_phase(q2.alpha)[0]) == pytest.approx(3 * eps, rel=1e-12)

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 import tsaero  # noqa: F401
-from tsaero.aeroelastic.cases import get_case, load_case_file
-from tsaero.aeroelastic.cli import curve_points, parse_range
 from tsaero.aeroelastic.sweeps import Checkpoint, load_state
 from tsaero.aeroelastic.system import AeroelasticState
-from tsaero.cli import main
+from tsaero.analyses.plots import curve_points
+from tsaero.cases import get_case, load_case_file
+from tsaero.cli import main, parse_range
 
 
 @pytest.mark.parametrize("argv, field", [
@@ -36,31 +36,35 @@ def test_bad_input_exits_2_naming_the_field(argv, field, capsys, tmp_path):
 
 def test_negative_mass_ratio_in_a_case_file(tmp_path, capsys):
     p = tmp_path / "neg.toml"
-    p.write_text("[section]\na = -2.0\nx_alpha = 1.8\nr_alpha2 = 3.48\nomega_ratio = 1.0\nmu = -60\n")
+    p.write_text("[section]\na = -2.0\nx_alpha = 1.8\nr_alpha2 = 3.48\nomega_h_ratio = 1.0\nmu = -60\n")
     assert main(["flutter", "--mach", "0.8", "--case", str(p), "--out", str(tmp_path / "o")]) == 2
     assert "mu" in capsys.readouterr().err
 
 
 def test_toml_case_round_trip(tmp_path):
     p = tmp_path / "mine.toml"
-    p.write_text('[section]\nname = "mine"\na = -0.5\nx_alpha = 0.2\nr_alpha2 = 0.6\nomega_ratio = 0.4\nmu = 50\n'
-                 "[defaults]\nmach = 0.75\n")
+    p.write_text('[case]\nname = "mine"\nairfoil = "naca0012"\nalpha_mean_deg = 1\nmach = 0.75\n'
+                 "[section]\na = -0.5\nx_alpha = 0.2\nr_alpha2 = 0.6\nomega_h_ratio = 0.4\nmu = 50\n")
     c = load_case_file(p)
     assert c.section.name == "mine" and c.section.mu == 50.0 and c.section.pivot_x == pytest.approx(0.25)
-    assert c.defaults["mach"] == 0.75
+    assert c.mach == 0.75 and c.airfoil == "naca0012" and c.alpha_mean_deg == 1.0 and c.pivot == c.section.pivot_x
     assert get_case(str(p)).section == c.section
-    p.write_text("[section]\na = -0.5\nx_alpha = 0.2\nr_alpha2 = 0.6\nomega_ratio = 0.4\nmu = 50\nstiffness = 3\n")
+    p.write_text("[section]\na = -0.5\nx_alpha = 0.2\nr_alpha2 = 0.6\nomega_h_ratio = 0.4\nmu = 50\nstiffness = 3\n")
     with pytest.raises(ValueError, match="stiffness"):
         load_case_file(p)
     p.write_text("[section]\na = -0.5\nx_alpha = 0.2\n")
     with pytest.raises(ValueError, match="r_alpha2"):
         load_case_file(p)
+    p.write_text('[case]\nairfoil = "naca9999"\n[section]\na = -0.5\nx_alpha = 0.2\nr_alpha2 = 0.6\n'
+                 "omega_h_ratio = 0.4\nmu = 50\n")
+    with pytest.raises(ValueError, match="airfoil"):
+        load_case_file(p)
 
 
 def test_builtin_cases_match_the_tables():
     iso, tho = get_case("isogai").section, get_case("thomas-lco").section
-    assert (iso.a, iso.x_alpha, iso.r_alpha2, iso.omega_ratio, iso.mu) == (-2.0, 1.8, 3.48, 1.0, 60.0)
-    assert (tho.a, tho.x_alpha, tho.r_alpha2, tho.omega_ratio, tho.mu) == (-0.6, 0.25, 0.75, 0.5, 75.0)
+    assert (iso.a, iso.x_alpha, iso.r_alpha2, iso.omega_h_ratio, iso.mu) == (-2.0, 1.8, 3.48, 1.0, 60.0)
+    assert (tho.a, tho.x_alpha, tho.r_alpha2, tho.omega_h_ratio, tho.mu) == (-0.6, 0.25, 0.75, 0.5, 75.0)
     assert iso.pivot_x == pytest.approx(-0.5) and tho.pivot_x == pytest.approx(0.2)
 
 

@@ -9,7 +9,7 @@ from tsaero.flow.problem import Motion, TimeSpectralFlow, sinusoidal_pitch, stea
 from tsaero.flow.solve import FlowSystem, solve_flow
 from tsaero.mesh import make_ogrid
 from tsaero.solvers.jacobian import StructuredJacobian, nested_dissection_order
-from tsaero.solvers.ptc import PseudoTransientNewtonKrylov
+from tsaero.solvers.newton import NewtonKrylov
 
 from helpers import central_difference
 
@@ -103,6 +103,25 @@ def test_dot_product_jvp_vjp(tiny):
     assert abs(lhs - rhs) / abs(lhs) < 1e-10
 
 
+def test_grid_nodes_are_an_input_of_the_residual(tiny):
+    """∂R/∂x₀ (the undeformed nodes, what a shape adjoint needs) from the residual's own jvp and vjp, against
+    central differences and by the dot-product test; the default nodes are the grid's."""
+    flow = TimeSpectralFlow(tiny, FlowConditions(0.75, 0.01), n=3)
+    motion = pitch_plunge(3)
+    q = perturbed_state(flow)
+    x0 = flow.nodes0
+    f = jax.jit(lambda x: flow.residual(q, motion, x))
+    np.testing.assert_allclose(np.asarray(f(x0)), np.asarray(jax.jit(flow.residual)(q, motion)), rtol=0, atol=1e-13)
+    dx = jax.random.normal(jax.random.PRNGKey(7), x0.shape)
+    jv = np.asarray(jax.jvp(f, (x0,), (dx,))[1])
+    fd = central_difference(f, x0, dx, eps=1e-6)
+    assert np.linalg.norm(jv - fd) / np.linalg.norm(jv) < 1e-6
+    w = jax.random.normal(jax.random.PRNGKey(8), q.shape)
+    (JTw,) = jax.vjp(f, x0)[1](w)
+    lhs, rhs = float(jnp.vdot(w, jv)), float(jnp.vdot(JTw, dx))
+    assert abs(lhs - rhs) / abs(lhs) < 1e-10
+
+
 def test_coloured_assembly_equals_jvp(tiny):
     flow = TimeSpectralFlow(tiny, FlowConditions(0.75, 0.01, vortex_correction=True), n=3)
     motion = pitch_plunge(3)
@@ -125,7 +144,7 @@ def test_time_spectral_solve_converges_ten_orders(tiny, coupling):
     flow = TimeSpectralFlow(tiny, cond, n=3)
     motion = sinusoidal_pitch(3, 0.3, np.radians(1.0))
     system = FlowSystem(flow, motion, time_coupling=coupling)
-    sol = solve_flow(flow, motion, solver=PseudoTransientNewtonKrylov(rtol=1e-10), system=system)
+    sol = solve_flow(flow, motion, solver=NewtonKrylov(rtol=1e-10), system=system)
     assert sol.converged, sol.message
     r = np.asarray(flow.residual(jnp.asarray(sol.value), motion))
     assert np.linalg.norm(r) <= 1e-10 * sol.stats["initial_residual"] * 1.0001
@@ -139,7 +158,7 @@ def test_time_spectral_solve_converges_ten_orders(tiny, coupling):
 
 def test_non_convergence_is_reported(tiny):
     flow = TimeSpectralFlow(tiny, FlowConditions(0.75, 0.02), n=1)
-    sol = solve_flow(flow, steady_motion(), solver=PseudoTransientNewtonKrylov(max_steps=3))
+    sol = solve_flow(flow, steady_motion(), solver=NewtonKrylov(max_steps=3))
     assert not sol.converged
     assert "not converged" in sol.message and len(sol.history) == 4
 

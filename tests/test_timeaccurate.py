@@ -4,12 +4,15 @@ import pytest
 
 import jax.numpy as jnp
 
-from tsaero.cases import CT6
+from tsaero.analyses.flow import steady_start
+from tsaero.cases import CT6, THOMAS_LCO, get_case
+from tsaero.flow.bdf import BDF1, BDF2, TimeAccurateFlow, bdf_coefficients, bdf_time_term
 from tsaero.flow.euler import FlowConditions
 from tsaero.mesh import make_ogrid
-from tsaero.timeaccurate.bdf import BDF1, BDF2, DualTimeStepper, TimeAccurateFlow, bdf_coefficients, bdf_time_term
+from tsaero.problem import ProblemDefinition
+from tsaero.structure import Newmark, TypicalSection
 from tsaero.timeaccurate.coupled import AeroelasticMarcher, analyse_response
-from tsaero.timeaccurate.newmark import THOMAS_LCO, Newmark, TypicalSection, get_section
+from tsaero.timeaccurate.dualtime import DualTimeStepper, step_solver
 
 
 # ---------------------------------------------------------------- BDF: order on a problem with a known solution
@@ -54,6 +57,9 @@ def test_bdf_coefficients_are_consistent():
 
 
 # ---------------------------------------------------------------- flow: GCL on the moving grid
+TINY_CT6 = ProblemDefinition("naca64a010", CT6.mach, "tiny")
+
+
 @pytest.fixture(scope="module")
 def tiny_flow():
     return make_ogrid("naca64a010", "tiny"), FlowConditions(CT6.mach, 0.0)
@@ -77,7 +83,7 @@ def test_gcl_option_keeps_uniform_flow_uniform_on_moving_grid(tiny_flow):
 
 # ---------------------------------------------------------------- Newmark
 def test_newmark_average_acceleration_conserves_energy_of_free_structure():
-    s = THOMAS_LCO
+    s = THOMAS_LCO.section
     nm = Newmark(s.mass, s.stiffness, 0.08)
     st = nm.initial([0.01, 0.02], [0.0, -0.01], [0.0, 0.0])
     e0 = nm.energy(st)
@@ -96,7 +102,7 @@ def test_newmark_average_acceleration_conserves_energy_of_free_structure():
 
 def test_newmark_frequency_and_order():
     """Free pitch–plunge motion vs the modal solution: error falls ≈ 4× per halving of Δτ."""
-    s = THOMAS_LCO
+    s = THOMAS_LCO.section
     M, K = s.mass, s.stiffness
     lam, V = np.linalg.eig(np.linalg.solve(M, K))
     w = np.sqrt(lam.real)
@@ -115,15 +121,17 @@ def test_newmark_frequency_and_order():
 
 
 def test_section_parameters_and_time_scaling():
-    s = get_section("thomas-lco")
+    s = get_case("thomas-lco").section
     assert s.pivot_x == pytest.approx(0.2)
     # V_f = U∞/(b ω_α √μ) with U∞ = M, b = 1/2 (flow units) ⇒ ω_α = 2M/(V_f √μ)
-    w = s.omega_alpha_nd(0.8, 0.716)
+    w = s.omega_alpha_flow(0.8, 0.716)
     assert 0.8 / (0.5 * w * np.sqrt(75.0)) == pytest.approx(0.716)
     with pytest.raises(ValueError, match="case"):
-        get_section("nope")
+        get_case("nope")
+    with pytest.raises(ValueError, match="section"):
+        get_case("ct6", "section")
     with pytest.raises(ValueError, match="r_alpha2"):
-        TypicalSection("bad", a=0, x_alpha=1.0, r_alpha2=0.5, omega_ratio=0.5, mu=10)
+        TypicalSection("bad", a=0, x_alpha=1.0, r_alpha2=0.5, omega_h_ratio=0.5, mu=10)
 
 
 # ---------------------------------------------------------------- response analysis
@@ -143,8 +151,8 @@ def test_analyse_response_growth_and_periodic():
 # ---------------------------------------------------------------- forced motion: time accurate vs time spectral
 @pytest.fixture(scope="module")
 def tiny_forced():
-    from tsaero.flow.analysis import run_forced
-    from tsaero.timeaccurate.analysis import run_forced_time_accurate
+    from tsaero import forced as run_forced
+    from tsaero import forced_time_accurate as run_forced_time_accurate
 
     ta = run_forced_time_accurate(CT6, "tiny", 32, 3)
     ts = run_forced(CT6, "tiny", 2)
@@ -163,7 +171,7 @@ def test_forced_time_accurate_matches_time_spectral_on_tiny_mesh(tiny_forced):
 
 
 def test_forced_march_from_time_spectral_start_has_no_startup_transient(tiny_forced):
-    from tsaero.timeaccurate.analysis import run_forced_time_accurate
+    from tsaero import forced_time_accurate as run_forced_time_accurate
 
     _, ts = tiny_forced
     ta = run_forced_time_accurate(CT6, "tiny", 32, 1, start="time-spectral", start_harmonics=2)
@@ -176,7 +184,7 @@ def test_forced_march_from_time_spectral_start_has_no_startup_transient(tiny_for
 
 def test_periodic_start_interpolates_a_harmonic_state_exactly():
     from tsaero.aeroelastic.system import AeroelasticState
-    from tsaero.timeaccurate.analysis import periodic_start
+    from tsaero.analyses.timeaccurate import periodic_start
 
     n, om, dtau = 5, 0.65, 0.08
     tau = 2 * np.pi * np.arange(n) / (om * n)
@@ -197,12 +205,10 @@ def test_periodic_start_interpolates_a_harmonic_state_exactly():
 def test_failed_step_with_a_reused_factorization_is_retried_with_a_fresh_one(tiny_flow):
     from dataclasses import replace
 
-    from tsaero.timeaccurate.analysis import steady_start, step_solver
-
     grid, cond = tiny_flow
     flow = TimeAccurateFlow(grid, cond)
     st = DualTimeStepper(flow, 0.5, solver=step_solver(1e-6), reuse_preconditioner=8)
-    st.start(steady_start(grid, cond, 0.0, 0.25).value[0])
+    st.start(steady_start(TINY_CT6).value[0])
     st.step(np.radians(0.1))
     n_fact = st.stats["factorizations"]
     st.solver = replace(st.solver, max_steps=1)  # one pseudo-time step cannot converge a 3° jump
@@ -215,10 +221,8 @@ def test_failed_step_with_a_reused_factorization_is_retried_with_a_fresh_one(tin
 # ---------------------------------------------------------------- coupled march
 def test_coupled_march_subiterations_converge_and_free_structure_limit(tiny_flow):
     grid, cond = tiny_flow
-    from tsaero.timeaccurate.analysis import steady_start, step_solver
-
-    s = THOMAS_LCO
-    q0 = steady_start(grid, cond, 0.0, s.pivot_x).value[0]
+    s = THOMAS_LCO.section
+    q0 = steady_start(TINY_CT6.at(pivot_x=s.pivot_x)).value[0]
     flow = TimeAccurateFlow(grid, cond, pivot_x=s.pivot_x, moment_ref=(s.pivot_x, 0.0))
     m = AeroelasticMarcher(s, flow, cond.mach, 0.716, 0.08, stepper_kwargs=dict(solver=step_solver(1e-6),
                                                                                   reuse_preconditioner=8))
@@ -260,12 +264,11 @@ def test_flow_march_is_second_order_in_time(tiny_flow):
     says nothing about the scheme's order. Measured from the smooth start: 3.58 (order 1.84).
     """
     grid, cond = tiny_flow
-    from tsaero.flow.analysis import solve_forced
-    from tsaero.flow.timespectral import trigonometric_interpolation
-    from tsaero.timeaccurate.analysis import step_solver
+    from tsaero.analyses.flow import solve_forced
+    from tsaero.timespectral import trigonometric_interpolation
 
     ts, _, _ = solve_forced(CT6, "tiny", 3)
-    a1, w = np.radians(CT6.alpha_amplitude_deg), CT6.omega
+    a1, w = np.radians(CT6.forcing.alpha_amplitude_deg), CT6.forcing.omega_flow(CT6.mach)
     flow = TimeAccurateFlow(grid, cond, pivot_x=CT6.pivot_x, moment_ref=(CT6.pivot_x, 0.0))
     T = 2 * np.pi / w
     cls = []

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from tsaero.flow.timespectral import instance_times, spectral_derivative_matrix, trigonometric_interpolation
+from tsaero.timespectral import instance_times, spectral_derivative_matrix, trigonometric_interpolation
 
 
 @pytest.mark.parametrize("n", [1, 3, 5, 7, 4, 6])

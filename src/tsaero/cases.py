@@ -1,70 +1,181 @@
-"""Built-in benchmark cases of the thesis (§6.1): forced-motion flows and typical sections."""
+"""The one case registry: the thesis's benchmark cases (§6.1) and user cases from TOML files.
+
+A `Case` names everything of a benchmark that is not a solver setting: the airfoil, the mean angle of attack
+(the free-stream angle), the pivot, the default Mach number and amplitudes, the forced motion (CT6) or the typical
+section (Tables 6.7, 6.8), and the thesis's reference values, which every analysis prints beside its own numbers.
+
+A TOML case file holds an optional table `[case]` (name, airfoil, alpha_mean_deg, mach, amplitude_deg,
+boundary_amplitude_deg) and a table `[section]` with the fields of `TypicalSection` (a, x_alpha, r_alpha2,
+omega_h_ratio = ω_h/ω_α, mu; optional omega_alpha in rad/s), e.g.
+
+    [case]
+    airfoil = "naca0012"
+    alpha_mean_deg = 1.0
+    mach = 0.75
+
+    [section]
+    a = -0.5
+    x_alpha = 0.2
+    r_alpha2 = 0.6
+    omega_h_ratio = 0.4
+    mu = 50.0
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
 
-import numpy as np
+from .geometry import get_airfoil
+from .structure import TypicalSection
 
 
 @dataclass(frozen=True)
-class ForcedPitchCase:
-    """Sinusoidal pitch α(t) = α_m + α₁ sin(ωt) about `pivot_x`, with k = ωc/(2U∞)."""
+class ForcedPitch:
+    """Sinusoidal pitch α(t) = α_m + α₁ sin(ωt) about the case's pivot, with k = ωc/(2U∞)."""
 
-    name: str
-    airfoil: str
-    mach: float
-    alpha_mean_deg: float
     alpha_amplitude_deg: float
     reduced_frequency: float
-    pivot_x: float = 0.25
-    reference: dict | None = None
 
     def __post_init__(self):
-        if not (0.0 < self.mach < 1.0):
+        if not self.alpha_amplitude_deg > 0:
+            raise ValueError(f"alpha_amplitude_deg (α₁) must be > 0 for a forced case, got {self.alpha_amplitude_deg}")
+        if not self.reduced_frequency > 0:
+            raise ValueError(f"reduced_frequency must be > 0, got {self.reduced_frequency}")
+
+    def omega_flow(self, mach: float) -> float:
+        """ω in units of a∞/c (chord 1, a∞ = 1, U∞ = M): ω = 2kU∞/c."""
+        return 2.0 * self.reduced_frequency * mach
+
+
+@dataclass(frozen=True)
+class Case:
+    """A benchmark case: flow geometry and conditions, a forced motion or a typical section, reference values."""
+
+    name: str
+    airfoil: str = "naca64a010"
+    mach: float | None = None  # the default free-stream Mach number
+    alpha_mean_deg: float = 0.0  # the free-stream angle; the section moves about it
+    pivot_x: float | None = None  # pitch axis (chords from the leading edge); a section's is its elastic axis
+    forcing: ForcedPitch | None = None
+    section: TypicalSection | None = None
+    amplitude_deg: float = 0.5  # default prescribed pitch magnitude of a flutter/LCO point
+    boundary_amplitude_deg: float = 0.1  # ... of a flutter-boundary point
+    reference: dict = field(default_factory=dict, compare=False, hash=False)
+
+    def __post_init__(self):
+        get_airfoil(self.airfoil)
+        for key in ("mach", "alpha_mean_deg", "pivot_x", "amplitude_deg", "boundary_amplitude_deg"):
+            v = getattr(self, key)
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
+                raise ValueError(f"{self.name}: {key} must be a finite number, got {v!r}")
+        if self.mach is not None and not 0.0 < self.mach < 1.0:
             raise ValueError(f"{self.name}: mach must be in (0, 1), got {self.mach}")
-        if self.alpha_amplitude_deg <= 0.0:
-            raise ValueError(f"{self.name}: alpha_amplitude_deg (α₁) must be > 0 for a forced case, got {self.alpha_amplitude_deg}")
-        if self.reduced_frequency <= 0.0:
-            raise ValueError(f"{self.name}: reduced_frequency must be > 0, got {self.reduced_frequency}")
+        if self.section is not None and self.pivot_x is not None:
+            raise ValueError(f"{self.name}: pivot_x is the section's elastic axis; give one of the two")
 
     @property
-    def omega(self) -> float:
-        """ω in units of a∞/c (chord 1, a∞ = 1, U∞ = M): ω = 2kU∞/c."""
-        return 2.0 * self.reduced_frequency * self.mach
+    def pivot(self) -> float:
+        if self.section is not None:
+            return self.section.pivot_x
+        return 0.25 if self.pivot_x is None else self.pivot_x
+
+    def require(self, what: str):
+        """The forced motion ("forcing") or the typical section ("section"), or a clear error naming the case."""
+        value = getattr(self, what)
+        if value is None:
+            kind = "a forced-motion case without a structure" if what == "section" else "a typical-section case"
+            raise ValueError(f"case: {self.name!r} is {kind}; {what}-based analyses need "
+                             f"{'a typical section' if what == 'section' else 'a forced motion'} "
+                             f"(cases with one: {', '.join(k for k, c in CASES.items() if getattr(c, what))})")
+        return value
 
 
-# Davis's CT6 (thesis Table 6.1); the reference is the thesis's inviscid time-accurate result, Table 6.3.
-CT6 = ForcedPitchCase(
-    name="ct6",
-    airfoil="naca64a010",
-    mach=0.796,
-    alpha_mean_deg=0.0,
-    alpha_amplitude_deg=1.01,
-    reduced_frequency=0.202,
-    pivot_x=0.25,
-    reference={
-        "source": "thesis Table 6.3 (Euler, time-accurate N=256 and time-spectral)",
-        "max_cl": {"coarse": {"TA": 0.109715, "TS1": 0.109495, "TS2": 0.109812, "TS3": 0.109700},
-                   "medium": {"TA": 0.105380, "TS1": 0.105313, "TS2": 0.105400, "TS3": 0.105178},
-                   "fine": {"TA": 0.106712, "TS1": 0.106686, "TS2": 0.106773, "TS3": 0.106581}},
-        "max_cm": {"coarse": {"TA": 0.0118323, "TS1": 0.0122157, "TS2": 0.0121171, "TS3": 0.0121752},
-                   "medium": {"TA": 0.0128413, "TS1": 0.0130259, "TS2": 0.0128974, "TS3": 0.0128871},
-                   "fine": {"TA": 0.0130321, "TS1": 0.0132904, "TS2": 0.0131580, "TS3": 0.0131364}},
-        "wall_time_s": {"coarse": {"TA": 351.620, "TS1": 4.916, "TS2": 11.662, "TS3": 22.876},
-                        "medium": {"TA": 498.816, "TS1": 22.313, "TS2": 38.828, "TS3": 58.434},
-                        "fine": {"TA": 1001.420, "TS1": 20.319, "TS2": 49.683, "TS3": 88.728}},
-    },
+# Davis's CT6 (thesis Table 6.1); the references are the thesis's inviscid results, Table 6.3.
+CT6 = Case(
+    "ct6", mach=0.796, pivot_x=0.25, forcing=ForcedPitch(alpha_amplitude_deg=1.01, reduced_frequency=0.202),
+    reference=dict(
+        source="thesis Table 6.3 (Euler, time-accurate N=256 and time-spectral)",
+        max_cl={"coarse": {"TA": 0.109715, "TS1": 0.109495, "TS2": 0.109812, "TS3": 0.109700},
+                "medium": {"TA": 0.105380, "TS1": 0.105313, "TS2": 0.105400, "TS3": 0.105178},
+                "fine": {"TA": 0.106712, "TS1": 0.106686, "TS2": 0.106773, "TS3": 0.106581}},
+        max_cm={"coarse": {"TA": 0.0118323, "TS1": 0.0122157, "TS2": 0.0121171, "TS3": 0.0121752},
+                "medium": {"TA": 0.0128413, "TS1": 0.0130259, "TS2": 0.0128974, "TS3": 0.0128871},
+                "fine": {"TA": 0.0130321, "TS1": 0.0132904, "TS2": 0.0131580, "TS3": 0.0131364}},
+        wall_time_s={"coarse": {"TA": 351.620, "TS1": 4.916, "TS2": 11.662, "TS3": 22.876},
+                     "medium": {"TA": 498.816, "TS1": 22.313, "TS2": 38.828, "TS3": 58.434},
+                     "fine": {"TA": 1001.420, "TS1": 20.319, "TS2": 49.683, "TS3": 88.728}}),
 )
 
-FORCED_CASES = {"ct6": CT6}
+ISOGAI = Case(
+    "isogai", mach=0.83,
+    section=TypicalSection("isogai", a=-2.0, x_alpha=1.8, r_alpha2=3.48, omega_h_ratio=1.0, mu=60.0),
+    reference=dict(source="thesis §6.1.4 (Euler, medium mesh 192×64, 3 instances, 0.5°) and §6.1.3",
+                   vf={"0.70": 1.32, "0.83": 0.56},
+                   newton_steps={"direct": 15, "schur": 15, "sps": 30, "none": 200},
+                   wall_time_s_4_cores={"direct": 95.18, "schur": 98.33, "sps": 300.21, "none": 3011.27},
+                   boundary="transonic dip: V_f falls from ≈1.3 at M = 0.7 to its minimum near M ≈ 0.85 and rises "
+                            "after; the thesis underpredicts the literature for M in [0.83, 0.9] and has "
+                            "difficulty converging beyond M = 0.86"),
+)
+
+THOMAS_LCO = Case(
+    "thomas-lco", mach=0.8,
+    section=TypicalSection("thomas-lco", a=-0.6, x_alpha=0.25, r_alpha2=0.75, omega_h_ratio=0.5, mu=75.0),
+    reference=dict(source="thesis §6.1.2, Table 6.7, Figs. 6.7, 6.9 (inviscid, medium mesh): supercritical on the "
+                          "medium and fine meshes, subcritical on the coarse mesh",
+                   simulate=dict(vf=0.716, alpha1_deg=2.0, source="thesis Fig. 6.9 (medium mesh, Euler)")),
+)
+
+CASES = {c.name: c for c in (CT6, ISOGAI, THOMAS_LCO)}
+
+_CASE_FIELDS = {"name", "airfoil", "mach", "alpha_mean_deg", "amplitude_deg", "boundary_amplitude_deg"}
+_SECTION_FIELDS = {f.name for f in fields(TypicalSection)} - {"name"}
+_SECTION_REQUIRED = ("a", "x_alpha", "r_alpha2", "omega_h_ratio", "mu")
 
 
-def get_forced_case(name: str) -> ForcedPitchCase:
+def _table(data: dict, key: str, allowed: set, path) -> dict:
+    table = data.get(key, {})
+    if not isinstance(table, dict):
+        raise ValueError(f"case: {path}: [{key}] must be a table")
+    unknown = set(table) - allowed
+    if unknown:
+        raise ValueError(f"case: {path}: unknown field(s) in [{key}]: {', '.join(sorted(unknown))} "
+                         f"(allowed: {', '.join(sorted(allowed))})")
+    # TOML integers are numbers here too
+    return {k: float(v) if isinstance(v, int) and not isinstance(v, bool) else v for k, v in table.items()}
+
+
+def load_case_file(path) -> Case:
+    path = Path(path)
     try:
-        return FORCED_CASES[name.lower()]
-    except KeyError:
-        raise ValueError(f"case: unknown forced-motion case {name!r}; allowed: {', '.join(sorted(FORCED_CASES))}") from None
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"case: file {str(path)!r} not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"case: {path}: not valid TOML ({exc})") from None
+    unknown = set(data) - {"case", "section"}
+    if unknown:
+        raise ValueError(f"case: {path}: unknown table(s) {', '.join(sorted(unknown))} (allowed: case, section)")
+    case = _table(data, "case", _CASE_FIELDS, path)
+    sec = _table(data, "section", _SECTION_FIELDS, path)
+    missing = [k for k in _SECTION_REQUIRED if k not in sec]
+    if missing:
+        raise ValueError(f"case: {path}: [section] is missing {', '.join(missing)}")
+    name = str(case.pop("name", path.stem))
+    return Case(name, section=TypicalSection(name, **sec), **case)
 
 
-def alpha_rad(deg: float) -> float:
-    return float(np.radians(deg))
+def get_case(name: str, need: str | None = None) -> Case:
+    """A built-in case by name, or a TOML file (a path ending in .toml); `need` = "forcing" | "section" checks it."""
+    if str(name).endswith(".toml"):
+        case = load_case_file(name)
+    else:
+        try:
+            case = CASES[str(name).lower()]
+        except KeyError:
+            raise ValueError(f"case: unknown case {name!r}; allowed: {', '.join(CASES)} or a .toml case file") from None
+    if need is not None:
+        case.require(need)
+    return case

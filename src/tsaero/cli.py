@@ -1,49 +1,238 @@
-"""The `tsaero` command line: one subcommand per analysis.
+"""The `tsaero` command line: a thin layer over the library API (`tsaero.steady`, `tsaero.flutter`, …).
 
-Each analysis module exposes ``add_parser(subparsers)``; its parsers set ``func`` (or the module offers ``run``),
-so a new analysis adds itself here by one line in COMMAND_MODULES.
+Every command maps its options onto one API call; the API validates (each error names its field, shown here as the
+option: ``mach`` → ``--mach``) and returns a `Result`, whose summary is printed with our numbers beside the
+thesis's. Bad input exits with status 2, a solve that does not converge with status 1 and its message.
 """
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
+import re
 import sys
 
-COMMAND_MODULES = ["tsaero.flow.cli", "tsaero.eigen.cli", "tsaero.timeaccurate.cli", "tsaero.aeroelastic.cli"]
+from rich.console import Console
+
+from .cases import CASES
+from .io.results import jsonable
+from .mesh import MESH_LEVELS
+from .solvers.solution import SolverError
+
+console = Console(stderr=True)
+MESHES = " | ".join(MESH_LEVELS)
+
+
+def parse_range(text: str, field: str, positive: bool = False):
+    """A number or start:stop:step (inclusive), e.g. 0.70:0.90:0.02."""
+    import numpy as np
+
+    try:
+        vals = [float(p) for p in str(text).split(":")]
+    except ValueError:
+        raise ValueError(f"{field}: expected a number or start:stop:step, got {text!r}") from None
+    if len(vals) == 3:
+        a, b, s = vals
+        if s <= 0:
+            raise ValueError(f"{field}: the step must be > 0, got {text!r}")
+        if b < a:
+            raise ValueError(f"{field}: the range {text!r} is in the wrong order (start > stop)")
+        vals = [round(a + i * s, 10) for i in range(int(np.floor((b - a) / s + 1e-9)) + 1)]
+    elif len(vals) != 1:
+        raise ValueError(f"{field}: expected a number or start:stop:step, got {text!r}")
+    if positive and any(v <= 0 for v in vals):
+        raise ValueError(f"{field}: values must be > 0, got {text!r}")
+    return vals
+
+
+def _int_list(text: str, field: str):
+    try:
+        return [int(h) for h in str(text).split(",")]
+    except ValueError:
+        raise ValueError(f"{field}: expected a comma list of integers ≥ 1, got {text!r}") from None
+
+
+def _add(p, *specs):
+    for names, kw in specs:
+        p.add_argument(*names.split(), **kw)
+    p.add_argument("--json", action="store_true", help="print summary.json to stdout")
+    return p
+
+
+_MESH = ("--mesh", dict(default="coarse", help=MESHES))
+_OUT = lambda d: ("--out", dict(default=f"results/{d}", help="results folder"))  # noqa: E731
+_COUPLED = (
+    ("--precond", dict(default="direct", help="motion/CSD preconditioner: direct | schur | sps | none")),
+    ("--diag-corr", dict(type=float, default=0.0, help="diagonal correction ε_corr of eq. (3.14), ≥ 0")),
+    ("--vf", dict(type=float, default=None, help="starting V_f (default: linear Theodorsen estimate)")),
+    ("--omega-ratio", dict(type=float, default=None, help="starting ω/ω_α (default: the estimate)")),
+    ("--rtol", dict(type=float, default=1e-10, help="coupled residual reduction to converge to")),
+    ("--max-steps", dict(type=int, default=40, help="Newton steps per point")),
+    ("--flow-refresh", dict(type=int, default=10, help="rebuild the flow preconditioner block every k Newton steps "
+                                                       "(and when GMRES needs > 30)")),
+)
+_WARM = ("--warm-start", dict(default="two-level", help="how a point starts from its neighbour (§3.2): 'single' = "
+                              "flow-only + coupled solve on this grid; 'two-level' = the same on the next coarser "
+                              "nested grid first, its change carried up"))
+_CASE = lambda d: ("--case", dict(default=d, help=f"{' | '.join(CASES)} | path to a .toml case file"))  # noqa: E731
+
+
+def _coupled_kw(a) -> dict:
+    return dict(vf=a.vf, omega_ratio=a.omega_ratio, rtol=a.rtol, max_steps=a.max_steps, refresh_every=a.flow_refresh,
+                diagonal_correction=a.diag_corr)
+
+
+def _steady(a, api):
+    return api.steady(a.airfoil, a.mach, a.alpha, a.mesh, farfield=a.farfield, rtol=a.rtol, out=a.out, progress=True)
+
+
+def _forced(a, api):
+    if a.time_accurate:
+        a.out = a.out if a.out != "results/forced" else "results/forced_ta"
+        return api.forced_time_accurate(a.case, a.mesh, a.steps_per_period, a.periods, a.alpha1, a.gcl, a.step_rtol,
+                                        start=a.ta_start, start_harmonics=a.harmonics, out=a.out, progress=True)
+    return api.forced(a.case, a.mesh, a.harmonics, a.alpha1, a.gcl, a.rtol, out=a.out, progress=True)
+
+
+def _simulate(a, api):
+    from .cases import get_case
+
+    dtau = a.dt * get_case(a.case, "section").section.omega_alpha if a.dt > 0 else a.dt
+    return api.simulate(a.case, a.mach, a.vf, a.mesh, dtau, a.periods, a.alpha0, a.start_from, a.step_rtol,
+                        a.coupling_tol, gcl=a.gcl, out=a.out, progress=True)
+
+
+def _flutter(a, api):
+    preconds = [s.strip() for s in str(a.precond).split(",") if s.strip()]
+    return api.flutter(a.case, a.mach, a.mesh, a.amplitude_deg, a.instances, preconds, warm_start_from=a.warm_start_from,
+                       warm_start=a.warm_start, out=a.out, progress=True, **_coupled_kw(a))
+
+
+def _boundary(a, api):
+    return api.flutter_boundary(a.case, parse_range(a.mach, "mach"), a.mesh, a.amplitude_deg, a.instances, a.precond,
+                                warm_start=a.warm_start, out=a.out, progress=True, **_coupled_kw(a))
+
+
+def _lco(a, api):
+    return api.lco(a.case, a.mach, parse_range(a.amplitude_deg, "amplitude_deg", positive=True),
+                   _int_list(a.harmonics, "harmonics"), a.mesh, a.precond, out=a.out, progress=True, **_coupled_kw(a))
+
+
+SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction"), "forced": ("max_cl", "max_cm", "orders_of_reduction"),
+         "forced-time-accurate": ("max_cl", "max_cm", "last_period_max_cl_change", "newton_per_step",
+                                  "wall_time_per_period_s"),
+         "simulate": ("state", "periodic", "alpha1_deg", "frequency_ratio", "growth_rate", "damping"),
+         "flutter": ("vf", "omega_ratio", "newton_steps", "gmres_total"),
+         "flutter-boundary": ("n_converged", "min_vf", "min_vf_mach"), "lco": ()}
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tsaero", description="Time-spectral flutter and LCO analysis (tsaero).")
     sub = parser.add_subparsers(dest="command", required=True)
-    for name in COMMAND_MODULES:
-        mod = importlib.import_module(name)
-        p = mod.add_parser(sub)
-        if p.get_default("func") is None and hasattr(mod, "run"):
-            p.set_defaults(func=mod.run)
+    add = lambda name, run, help, *specs: _add(sub.add_parser(name, help=help), *specs).set_defaults(run=run)  # noqa: E731
+    add("steady", _steady, "steady Euler solution of an airfoil",
+        ("--airfoil", dict(default="naca0012", help="naca0012 | naca64a010")),
+        ("--mach", dict(type=float, required=True, help="free-stream Mach number, 0 < M < 1")),
+        ("--alpha", dict(type=float, default=0.0, help="angle of attack (deg)")),
+        ("--mesh", dict(default="medium", help=MESHES)),
+        ("--farfield", dict(default="vortex", choices=["vortex", "characteristic"],
+                            help="far-field state: free stream with the point-vortex correction (default) or plain")),
+        ("--rtol", dict(type=float, default=1e-10, help="residual reduction to converge to")), _OUT("steady"))
+    add("forced", _forced, "forced pitching (CT6): time spectral, or time accurate with --time-accurate",
+        _CASE("ct6"), _MESH, ("--harmonics", dict(type=int, default=1, help="h ≥ 1: n = 2h+1 time instances")),
+        ("--gcl", dict(action="store_true", help="GCL-consistent area rates (eq. 2.42)")),
+        ("--alpha1", dict(type=float, default=None, help="override the pitch amplitude α₁ (deg, > 0)")),
+        ("--rtol", dict(type=float, default=1e-10, help="residual reduction to converge to")),
+        ("--time-accurate", dict(action="store_true", help="BDF2 dual-time marching instead of the time-spectral solve")),
+        ("--steps-per-period", dict(type=int, default=64, help="time-accurate: steps per period N")),
+        ("--periods", dict(type=int, default=6, help="time-accurate: periods to march")),
+        ("--step-rtol", dict(type=float, default=1e-6, help="time-accurate: residual reduction of each physical step")),
+        ("--ta-start", dict(default="steady", choices=("steady", "time-spectral"),
+                            help="time-accurate: start from the steady flow at α_m (BDF1 first step) or from the "
+                                 "periodic time-spectral solution (--harmonics) on the same mesh (BDF2 history)")),
+        _OUT("forced"))
+    add("simulate", _simulate, "time-accurate aeroelastic response of a typical section (Newmark-β + BDF2)",
+        _CASE("thomas-lco"), ("--mach", dict(type=float, default=None, help="free-stream Mach number (default: the case's)")),
+        ("--vf", dict(type=float, default=None, help="speed index V_f = U∞/(b ω_α √μ) (required unless --start-from "
+                                                     "gives it)")), _MESH,
+        ("--dt", dict(type=float, default=0.0008, help="time step in seconds (with the case's ω_α, 100 rad/s in "
+                                                       "Table 6.7: ω_α Δt = 100·dt)")),
+        ("--periods", dict(type=float, default=60, help="duration in pitch natural periods 2π/ω_α")),
+        ("--alpha0", dict(type=float, default=0.5, help="initial pitch perturbation (deg), section at rest")),
+        ("--start-from", dict(default=None, metavar="STATE.npz", help="start from a time-spectral aeroelastic state "
+                              "(an LCO point saved by `tsaero lco` in <out>.checkpoint/H<h>/point_*.npz) on the same "
+                              "mesh instead of from rest; its V_f is the default --vf")),
+        ("--step-rtol", dict(type=float, default=1e-6, help="residual reduction of each flow step")),
+        ("--coupling-tol", dict(type=float, default=1e-8, help="fixed-point tolerance of the sub-iterations")),
+        ("--gcl", dict(action="store_true", help="GCL-consistent area rates (eq. 2.42)")), _OUT("simulate"))
+    add("flutter", _flutter, "one flutter/LCO point of a typical section (coupled Newton–Krylov)", _CASE("isogai"),
+        ("--mach", dict(type=float, default=None, help="free-stream Mach number, 0 < M < 1 (default: the case's)")),
+        _MESH, ("--amplitude-deg", dict(type=float, default=None, help="prescribed pitch magnitude |α₁| (deg, > 0)")),
+        ("--instances", dict(type=int, default=3, help="odd number of time instances n = 2H+1 ≥ 3")),
+        ("--warm-start-from", dict(type=float, default=None, metavar="M",
+                                   help="solve at Mach M first, then warm-start the requested Mach from it (§3.2)")),
+        _WARM, *_COUPLED, _OUT("flutter"))
+    add("flutter-boundary", _boundary, "flutter speed index over a Mach range (transonic dip)", _CASE("isogai"),
+        ("--mach", dict(required=True, help="start:stop:step, ascending, e.g. 0.70:0.90:0.01")), _MESH,
+        ("--amplitude-deg", dict(type=float, default=None, help="small prescribed pitch magnitude (deg)")),
+        ("--instances", dict(type=int, default=3, help="odd number of time instances")), _WARM, *_COUPLED,
+        _OUT("flutter-boundary"))
+    add("lco", _lco, "LCO curve |α₁|–V_f by continuation in amplitude", _CASE("thomas-lco"),
+        ("--mach", dict(type=float, default=None, help="free-stream Mach number (default: the case's)")),
+        ("--amplitude-deg", dict(required=True, help="start:stop:step (deg, > 0), e.g. 0.1:2.0:0.1")),
+        ("--harmonics", dict(default="1", help="comma list of harmonic counts H (n = 2H+1), e.g. 1,2,3")), _MESH,
+        *_COUPLED, _OUT("lco"))
+    from .eigen import cli as eig_cli
+
+    eig_cli.add_parser(sub).set_defaults(func=eig_cli.run)
     return parser
+
+
+def _option_error(parser, command: str, exc: Exception) -> str:
+    """The error message with its leading field shown as the command's option where it has one."""
+    msg = str(exc)
+    m = re.match(r"([a-z_][a-z0-9_]*):", msg)
+    if m:
+        flag = "--" + m.group(1).replace("_", "-")
+        sub = parser._subparsers._group_actions[0].choices[command]
+        if any(flag in a.option_strings for a in sub._actions):
+            msg = flag + msg[len(m.group(1)):]
+    return msg
+
+
+def print_result(result, as_json: bool, out: str | None):
+    s = result.summary
+    if as_json:
+        json.dump(jsonable(s), sys.stdout, indent=2)
+        sys.stdout.write("\n")
+        return
+    for k in ("converged",) + SHOWN.get(s["analysis"], ()) + ("wall_time_s",):
+        if k in s:
+            print(f"{k:>26}: {s[k]}")
+    if s.get("message"):
+        print(f"{'message':>26}: {s['message']}")
+    if result.comparison:
+        print("\n" + result.table())
+    if out:
+        console.print(f"results in {out}/")
 
 
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        if hasattr(args, "func"):  # eig-derivs: its own runner
+            return int(args.func(args) or 0)
+        from . import analyses
+
+        result = args.run(args, analyses)
     except ValueError as exc:  # bad input: name the field, exit non-zero, write nothing
-        print(f"tsaero {args.command}: error: {exc}", file=sys.stderr)
+        print(f"tsaero {args.command}: error: {_option_error(parser, args.command, exc)}", file=sys.stderr)
         return 2
-
-
-def print_summary(summary: dict, as_json: bool, keys=()):
-    if as_json:
-        from .io.results import _jsonable
-
-        json.dump(_jsonable(summary), sys.stdout, indent=2)
-        sys.stdout.write("\n")
-    else:
-        for k in keys:
-            if k in summary:
-                print(f"{k:>22}: {summary[k]}")
+    except SolverError as exc:  # a solve the analysis could not go on without
+        print(f"tsaero {args.command}: not converged: {exc}", file=sys.stderr)
+        return 1
+    print_result(result, args.json, getattr(args, "out", None) if not args.json else None)
+    return 0 if result.converged else 1
 
 
 if __name__ == "__main__":

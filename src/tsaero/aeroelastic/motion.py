@@ -13,10 +13,12 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
+from ..timespectral import instance_times
+
 
 def _first_harmonic_rows(n: int):
     """Rows (cos, sin) with C_c = cos_row·x and C_s = sin_row·x (eq. 2.4 from the DFT of eq. 2.2)."""
-    phase = 2.0 * np.pi * np.arange(n) / n
+    phase = instance_times(n, 1.0)
     # c_{±1} = (1/n) Σ_j x_j e^{∓iφ_j}; C_c = Re c₁ + Re c₋₁ = (2/n) Σ x_j cos φ_j, C_s = −Im c₁ + Im c₋₁ = (2/n) Σ x_j sin φ_j
     return 2.0 / n * np.cos(phase), 2.0 / n * np.sin(phase)
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import hankel2
 
-from .typical_section import TypicalSection
+from ..structure import TypicalSection
 
 
 def theodorsen_C(k):
@@ -63,5 +63,5 @@ def theodorsen_estimate(section: TypicalSection, mach: float, k_range=(0.02, 2.0
         prev = (lam.real, g, k)
     if best is None:
         raise ValueError(f"{section.name}: the linear estimate found no flutter crossing for k in {k_range}; "
-                         "give --vf and --omega-ratio")
+                         "give vf and omega_ratio (CLI: --vf, --omega-ratio)")
     return best

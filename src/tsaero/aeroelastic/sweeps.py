@@ -21,20 +21,21 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from ..flow.solve import LEVELS, prolong_cells, restrict_cells, solve_flow
-from ..flow.timespectral import trigonometric_interpolation
-from ..io.results import _jsonable
-from ..mesh import make_ogrid
-from ..solvers.ptc import PseudoTransientNewtonKrylov
-from ..solvers.solution import Solution
+from ..flow.solve import prolong_cells, restrict_cells, solve_flow
+from ..io.results import jsonable
+from ..mesh import MESH_LEVELS, coarser_level
+from ..solvers.newton import NewtonKrylov
+from ..solvers.solution import Solution, SolverError
+from ..timespectral import instance_times, trigonometric_interpolation
+from .motion import first_harmonic, magnitude_phase
 from .newton import CoupledNewtonKrylov, CoupledProblem
 from .start import theodorsen_estimate
-from .system import AeroelasticState, AeroelasticSystem, build_system, initial_state
+from .system import AeroelasticState, AeroelasticSystem, initial_state
 
 
 def flow_only(system: AeroelasticSystem, q: AeroelasticState, rtol: float = 1e-6, progress=None):
     """Converge A_TS(ζ; V_f, ω̄, uⁿ) = 0 with the structure frozen (the flow-only step of the warm start)."""
-    solver = PseudoTransientNewtonKrylov(rtol=rtol)
+    solver = NewtonKrylov(rtol=rtol)
     sol = solve_flow(system.flow, system.motion(q), q0=q.flow, solver=solver)
     if progress:
         progress(f"  flow-only solve at M = {system.mach:.3f}: {sol.message} ({sol.stats['wall_time']:.1f} s)")
@@ -49,7 +50,7 @@ def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: Coupled
     fs = flow_only(system, q0, flow_rtol, progress)
     t_flow = time.perf_counter() - t0
     q = q0._replace(flow=jnp.asarray(fs.value)) if fs.converged or np.isfinite(fs.history[-1]["residual"]) else q0
-    problem = problem or CoupledProblem(system)
+    problem = problem or solver.problem(system)
     sol = solver.solve(problem, q)
     sol.stats.update(flow_only_time=t_flow, flow_only_converged=fs.converged, flow_only_steps=len(fs.history) - 1,
                      total_time=time.perf_counter() - t0)
@@ -58,8 +59,9 @@ def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: Coupled
 
 def rescale_amplitude(q: AeroelasticState, factor: float) -> AeroelasticState:
     """Scale the motion about its mean (for continuation in amplitude): α ↦ ᾱ + f(α − ᾱ), the same for h."""
-    a, h = np.asarray(q.alpha), np.asarray(q.h)
-    return q._replace(alpha=jnp.asarray(a.mean() + factor * (a - a.mean())), h=jnp.asarray(h.mean() + factor * (h - h.mean())))
+    a, h = np.asarray(q.alpha), np.asarray(q.plunge_b)
+    return q._replace(alpha=jnp.asarray(a.mean() + factor * (a - a.mean())),
+                      plunge_b=jnp.asarray(h.mean() + factor * (h - h.mean())))
 
 
 def resample_instances(q: AeroelasticState, n_new: int) -> AeroelasticState:
@@ -67,24 +69,33 @@ def resample_instances(q: AeroelasticState, n_new: int) -> AeroelasticState:
     n = q.alpha.shape[0]
     if n_new == n:
         return q
-    t = 2 * np.pi * np.arange(n_new) / n_new  # in units where ω = 1
+    t = instance_times(n_new, 1.0)  # in units where ω = 1
     f = lambda v: jnp.asarray(trigonometric_interpolation(np.asarray(v), 1.0, t))  # noqa: E731
-    return q._replace(h=f(q.h), alpha=f(q.alpha), flow=f(q.flow))
+    return q._replace(plunge_b=f(q.plunge_b), alpha=f(q.alpha), flow=f(q.flow))
 
 
-def cold_start(system: AeroelasticSystem, vf=None, omega=None, plunge_ratio=None, progress=None):
-    """q0 from the user's (V_f, ω̄) or, where they are missing, the linear Theodorsen estimate (see `start`)."""
+def cold_start(system: AeroelasticSystem, vf=None, omega_ratio=None, plunge_ratio=None, progress=None):
+    """q0 from the user's (V_f, ω̄) or, where they are missing, the linear Theodorsen estimate (see `start`).
+
+    With both given, the estimate only supplies the plunge/pitch ratio of the starting mode, and a start in pure
+    pitch is used where it finds no flutter crossing."""
     info = dict(method="user")
-    if vf is None or omega is None or plunge_ratio is None:
-        est = theodorsen_estimate(system.section, system.mach)
+    if vf is None or omega_ratio is None or plunge_ratio is None:
+        try:
+            est = theodorsen_estimate(system.section, system.mach)
+        except ValueError:
+            if vf is None or omega_ratio is None:
+                raise
+            est = dict(vf=vf, omega=omega_ratio, plunge_ratio=0j, method="user (no linear estimate: pure pitch)")
         info = dict(est, plunge_ratio=[est["plunge_ratio"].real, est["plunge_ratio"].imag])
         vf = est["vf"] if vf is None else vf
-        omega = est["omega"] if omega is None else omega
+        omega_ratio = est["omega"] if omega_ratio is None else omega_ratio
         plunge_ratio = est["plunge_ratio"] if plunge_ratio is None else plunge_ratio
-        info["method"] = est["method"] + (" (V_f/ω̄ from the user)" if info.get("vf") != vf or info.get("omega") != omega else "")
+        user = info.get("vf") != vf or info.get("omega") != omega_ratio
+        info["method"] = est["method"] + (" (V_f/ω̄ from the user)" if user else "")
         if progress:
-            progress(f"  starting point: {info['method']}: V_f = {vf:.4f}, ω/ω_α = {omega:.4f}")
-    return initial_state(system, vf, omega, plunge_ratio), info
+            progress(f"  starting point: {info['method']}: V_f = {vf:.4f}, ω/ω_α = {omega_ratio:.4f}")
+    return initial_state(system, vf, omega_ratio, plunge_ratio), info
 
 
 def point_record(system: AeroelasticSystem, sol: Solution, extra=None) -> dict:
@@ -92,39 +103,36 @@ def point_record(system: AeroelasticSystem, sol: Solution, extra=None) -> dict:
     loads = np.asarray(system.loads(s))
     rec = dict(
         mach=system.mach, amplitude_deg=float(np.degrees(system.amplitude)), instances=system.n,
-        vf=float(s.vf), omega_ratio=float(s.omega),
-        reduced_frequency=float(s.omega / (s.vf * np.sqrt(system.section.mu))),
-        plunge_amplitude=float(np.hypot(*[float(c) for c in _harm(s.h)])),
+        vf=float(s.vf), omega_ratio=float(s.omega_ratio),
+        reduced_frequency=float(s.omega_ratio / (s.vf * np.sqrt(system.section.mu))),
+        plunge_b_amplitude=float(np.hypot(*[float(c) for c in first_harmonic(jnp.asarray(s.plunge_b))])),
         converged=bool(sol.converged), message=sol.message,
         newton_steps=len(sol.history) - 1, gmres_total=int(sum(h["gmres"] for h in sol.history)),
         orders=float(np.log10(sol.history[0]["residual"] / sol.history[-1]["residual"])),
         wall_time_s=float(sol.stats.get("total_time", sol.stats["wall_time"])),
         newton_time_s=float(sol.stats["wall_time"]), flow_only_time_s=float(sol.stats.get("flow_only_time", 0.0)),
         cl=loads[:, 0].tolist(), cm=loads[:, 2].tolist(), alpha_deg=np.degrees(np.asarray(s.alpha)).tolist(),
-        h_over_b=np.asarray(s.h).tolist(),
+        plunge_b=np.asarray(s.plunge_b).tolist(),
         history=[{k: v for k, v in h.items()} for h in sol.history],
     )
     rec.update(extra or {})
     return rec
 
 
-def _harm(x):
-    from .motion import first_harmonic
-
-    return first_harmonic(jnp.asarray(x))
-
-
 def save_state(path, q: AeroelasticState):
-    np.savez(path, vf=np.asarray(q.vf), omega=np.asarray(q.omega), h=np.asarray(q.h), alpha=np.asarray(q.alpha),
-             flow=np.asarray(q.flow))
+    np.savez(path, **{k: np.asarray(v) for k, v in q._asdict().items()})
 
 
 def load_state(path) -> AeroelasticState:
-    d = np.load(path)
-    return AeroelasticState(*(jnp.asarray(d[k]) for k in ("vf", "omega", "h", "alpha", "flow")))
+    """A state saved by `save_state` (an .npz file with the fields of `AeroelasticState`)."""
+    try:
+        d = np.load(path)
+        return AeroelasticState(*(jnp.asarray(d[k]) for k in AeroelasticState._fields))
+    except (OSError, KeyError, ValueError) as exc:
+        raise ValueError(f"start_from: {str(path)!r} is not a saved aeroelastic state ({exc})") from None
 
 
-CSV_FIELDS = ["key", "mach", "amplitude_deg", "instances", "vf", "omega_ratio", "reduced_frequency", "plunge_amplitude",
+CSV_FIELDS = ["key", "mach", "amplitude_deg", "instances", "vf", "omega_ratio", "reduced_frequency", "plunge_b_amplitude",
               "converged", "newton_steps", "gmres_total", "orders", "wall_time_s"]
 
 
@@ -151,17 +159,16 @@ class Checkpoint:
         rec = dict(rec, key=key)
         if q is not None and rec.get("converged"):
             save_state(self.folder / (self._name(key) + ".npz"), q)
-        (self.folder / (self._name(key) + ".json")).write_text(json.dumps(_jsonable(rec), indent=1))
+        (self.folder / (self._name(key) + ".json")).write_text(json.dumps(jsonable(rec), indent=1))
         new = not self.csv.exists()
         with open(self.csv, "a", newline="") as f:
             w = csv.writer(f)
             if new:
                 w.writerow(CSV_FIELDS)
-            w.writerow([_jsonable(rec.get(k)) for k in CSV_FIELDS])
+            w.writerow([jsonable(rec.get(k)) for k in CSV_FIELDS])
 
 
-def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress,
-               problem_cache=None):
+def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress):
     """Generic continuation: for each key build the system, start from the last converged state, solve, record."""
     records, last_q, last_sys = [], None, None
     for key in keys:
@@ -172,7 +179,7 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
             if q is not None:
                 if progress:
                     progress(f"[{key}] already done: V_f = {rec['vf']:.4f}, ω/ω_α = {rec['omega_ratio']:.4f} (resumed)")
-                records.append(rec)
+                records.append(dict(rec, state=q))
                 last_q, last_sys = q, system
                 continue
         if last_q is None:
@@ -183,24 +190,23 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
                         + (f", {info['method']}" if "method" in info else ""))
         if progress:
             progress(f"[{key}] M = {system.mach:.3f}, |α₁| = {np.degrees(system.amplitude):.3f}°, n = {system.n}: "
-                     f"start V_f = {float(q0.vf):.4f}, ω/ω_α = {float(q0.omega):.4f} ({info['method']})")
-        problem = problem_cache(system) if problem_cache else None
-        sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, problem=problem, progress=progress)
+                     f"start V_f = {float(q0.vf):.4f}, ω/ω_α = {float(q0.omega_ratio):.4f} ({info['method']})")
+        sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, progress=progress)
         rec = point_record(system, sol, dict(start=info))
         if progress:
             progress(f"[{key}] {sol.message}; V_f = {rec['vf']:.4f}, ω/ω_α = {rec['omega_ratio']:.4f}, "
                      f"{rec['wall_time_s']:.1f} s")
         if checkpoint:
             checkpoint.write(key, rec, sol.value)
-        records.append(dict(rec, key=key))
+        records.append(dict(rec, key=key, state=sol.value if sol.converged else None))
         if sol.converged:
             last_q, last_sys = sol.value, system
     return records
 
 
-def flutter_boundary(section, machs, grid, n=3, amplitude_deg=0.1, solver=None, checkpoint_dir=None, vf=None,
-                     omega=None, flow_rtol=1e-6, progress=None, warm_start: str = "two-level"):
-    """V_f(M) at a small prescribed amplitude, Mach ascending, warm-started point to point (§6.1.3).
+def flutter_boundary(system: AeroelasticSystem, machs, solver=None, checkpoint_dir=None, vf=None, omega_ratio=None,
+                     flow_rtol=1e-6, progress=None, warm_start: str = "two-level"):
+    """V_f(M) of `system` (small prescribed amplitude) over Mach ascending, warm-started point to point (§6.1.3).
 
     ``warm_start``: "single" is §3.2 as written (the neighbour's state, flow-only, coupled); "two-level" passes
     through the next coarser nested grid first (`two_level_warm_start`).
@@ -209,23 +215,14 @@ def flutter_boundary(section, machs, grid, n=3, amplitude_deg=0.1, solver=None, 
     machs = [float(m) for m in machs]
     if any(b <= a for a, b in zip(machs, machs[1:])):
         raise ValueError(f"mach: the Mach numbers of a flutter boundary must increase, got {machs}")
-    amp = np.radians(amplitude_deg)
-    systems = {}
-
-    def make(key):
-        if key not in systems:
-            systems[key] = build_system(section, float(key), grid, n, amp)
-        return systems[key]
-
-    keys = [f"{m:.4f}" for m in machs]
-    ck = Checkpoint(checkpoint_dir) if checkpoint_dir else None
     solver = solver or CoupledNewtonKrylov()
     if warm_start == "two-level":
         nxt = lambda q, old, new: two_level_warm_start(q, new, solver, flow_rtol, progress)  # noqa: E731
     else:
         nxt = lambda q, old, new: (q, {})  # noqa: E731
-    return _run_sweep(keys, make, lambda s: first_start(s, vf, omega, solver, progress), nxt, solver, ck, flow_rtol,
-                      progress)
+    return _run_sweep([f"{m:.4f}" for m in machs], lambda key: system.at(mach=float(key)),
+                      lambda s: first_start(s, vf, omega_ratio, solver, progress), nxt, solver,
+                      Checkpoint(checkpoint_dir) if checkpoint_dir else None, flow_rtol, progress)
 
 
 WARM_STARTS = ("single", "two-level")
@@ -236,35 +233,26 @@ def check_warm_start(name, field: str = "warm_start"):
         raise ValueError(f"{field}: must be one of {', '.join(WARM_STARTS)}, got {name!r}")
 
 
-def lco_curve(section, mach, amplitudes_deg, grid, n=3, solver=None, checkpoint_dir=None, vf=None, omega=None,
+def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint_dir=None, vf=None, omega_ratio=None,
               start_state=None, flow_rtol=1e-6, progress=None):
-    """V_f and ω̄ along |α₁| at one Mach number, by continuation in amplitude (§6.1.2)."""
+    """V_f and ω̄ of `system` along |α₁| at its Mach number, by continuation in amplitude (§6.1.2)."""
     amps = [float(a) for a in amplitudes_deg]
     if any(a <= 0 for a in amps):
-        raise ValueError(f"amplitude-deg: amplitudes must be > 0, got {amps}")
+        raise ValueError(f"amplitude_deg: amplitudes must be > 0, got {amps}")
     solver = solver or CoupledNewtonKrylov()
-    grid_flow = {}
 
-    def make(key):
-        if key not in grid_flow:
-            grid_flow[key] = build_system(section, mach, grid, n, np.radians(float(key)))
-        return grid_flow[key]
-
-    def first(system):
+    def first(s):
         if start_state is not None:
-            q = resample_instances(start_state, system.n)
-            from .motion import magnitude_phase
-
+            q = resample_instances(start_state, s.n)
             mag = float(magnitude_phase(q.alpha)[0])
-            return rescale_amplitude(q, system.amplitude / mag), dict(method="from a lower-harmonic solution")
-        return first_start(system, vf, omega, solver, progress)
+            return rescale_amplitude(q, s.amplitude / mag), dict(method="from a lower-harmonic solution")
+        return first_start(s, vf, omega_ratio, solver, progress)
 
     def nxt(q, old, new):
         return rescale_amplitude(q, new.amplitude / old.amplitude), {}
 
-    keys = [f"{a:.4f}" for a in amps]
-    ck = Checkpoint(checkpoint_dir) if checkpoint_dir else None
-    return _run_sweep(keys, make, first, nxt, solver, ck, flow_rtol, progress)
+    return _run_sweep([f"{a:.4f}" for a in amps], lambda key: system.at(amplitude=np.radians(float(key))), first,
+                      nxt, solver, Checkpoint(checkpoint_dir) if checkpoint_dir else None, flow_rtol, progress)
 
 
 def prolong_state(q: AeroelasticState) -> AeroelasticState:
@@ -282,87 +270,70 @@ def two_level_warm_start(q_prev: AeroelasticState, system: AeroelasticSystem, so
     solution keeps the detail the coarse grid cannot represent. The fine point then still goes through
     `solve_point`. Returns (state, info); on the coarsest grid, or if the coarse point fails, q_prev unchanged.
     """
-    level = getattr(system.flow.grid, "level", None)
-    if level not in LEVELS or LEVELS.index(level) == 0:
+    coarse = coarser_level(system.definition.mesh)
+    if coarse is None:
         return q_prev, dict(method="warm start (single level)")
-    coarse = LEVELS[LEVELS.index(level) - 1]
-    csys = build_system(system.section, system.mach, make_ogrid(system.section.airfoil, coarse), system.n,
-                        system.amplitude, system.phase)
     rz = restrict_cells(q_prev.flow)
     t0 = time.perf_counter()
     if progress:
         progress(f"  two-level warm start: the point on {coarse} first")
-    sol, _ = solve_point(csys, q_prev._replace(flow=rz), solver, flow_rtol=flow_rtol, progress=progress)
+    sol, _ = solve_point(system.at(mesh=coarse), q_prev._replace(flow=rz), solver, flow_rtol=flow_rtol,
+                         progress=progress)
     info = dict(method=f"two-level warm start through {coarse}", coarse_converged=bool(sol.converged),
                 coarse_newton_steps=len(sol.history) - 1, coarse_gmres=int(sum(h["gmres"] for h in sol.history)),
                 coarse_vf=float(sol.value.vf), coarse_time_s=time.perf_counter() - t0)
     if not sol.converged:
         return q_prev, dict(info, method="warm start (single level: the coarse point did not converge)")
     qc = sol.value
-    return AeroelasticState(qc.vf, qc.omega, qc.h, qc.alpha, q_prev.flow + prolong_cells(qc.flow - rz)), info
+    return qc._replace(flow=q_prev.flow + prolong_cells(qc.flow - rz)), info
 
 
-def sequenced_cold_start(section, mach, level, n, amplitude_rad, vf=None, omega=None, solver=None, start_level="coarse",
-                         progress=None):
-    """Grid sequencing of the coupled solve for a first point on a fine mesh: solve it on `start_level` from the
-    cold start, prolong (V_f, ω̄, uⁿ, ζⁿ) level by level, and return the target level's (system, starting state).
-
-    The starting state still goes through `solve_point` (a flow-only solve, then the coupled solve) on the target.
-    """
-    chain = LEVELS[LEVELS.index(start_level) : LEVELS.index(level) + 1]
-    q, info = None, None
+def first_start(system: AeroelasticSystem, vf=None, omega_ratio=None, solver=None, progress=None,
+                start_level: str = "tiny"):
+    """The start of a sweep's first point: the cold start (user's (V_f, ω̄) or the linear estimate, carried up in
+    Mach where needed: `mach_continuation_start`) on `start_level`, then a coupled solve on each coarser nested
+    level up to the system's, each prolonged to the next (grid sequencing). The linear estimate alone can be far
+    off (Isogai at M = 0.7: 2.08 against ≈1.34); on the tiny grid Newton recovers from it in ~15 cheap steps, and
+    every finer level then starts next to its solution. Raises `SolverError` if a coarser level fails."""
+    level = system.definition.mesh
+    chain = MESH_LEVELS[MESH_LEVELS.index(start_level) : MESH_LEVELS.index(level) + 1] or (level,)
+    q = info = None
     for lvl in chain:
-        system = build_system(section, mach, make_ogrid(section.airfoil, lvl), n, amplitude_rad)
+        s = system.at(mesh=lvl)
         if q is None:
-            q, info = mach_continuation_start(system, vf, omega, solver, progress=progress)
+            q, info = mach_continuation_start(s, vf, omega_ratio, solver, progress=progress)
         else:
             q = prolong_state(q)
         if lvl == level:
-            return system, q, dict(info, sequenced_from=list(chain[:-1]))
+            return q, dict(info, sequenced_from=list(chain[:-1]))
         if progress:
             progress(f"  grid sequencing: coupled solve on {lvl}")
-        sol, _ = solve_point(system, q, solver, progress=progress)
+        sol, _ = solve_point(s, q, solver, progress=progress)
         if not sol.converged:
-            raise RuntimeError(f"grid sequencing: the {lvl} level did not converge: {sol.message}")
+            raise SolverError(f"grid sequencing: the {lvl} level did not converge: {sol.message}", sol.history)
         q = sol.value
-    raise ValueError(f"mesh: {level!r} is coarser than the start level {start_level!r}")
 
 
-def first_start(system: AeroelasticSystem, vf=None, omega=None, solver=None, progress=None, sequence: bool = True):
-    """The start of a sweep's first point: the cold start (user's (V_f, ω̄) or the linear estimate), carried
-    through coupled solves on the coarser nested grids first (from "tiny") when `sequence` and the grid is finer.
-    The linear estimate alone can be far off (Isogai at M = 0.7: 2.08 against ≈1.34); on the tiny grid Newton
-    recovers from it in ~15 cheap steps, and every finer level then starts next to its solution."""
-    lvl = getattr(system.flow.grid, "level", "tiny")
-    if not sequence or lvl == "tiny":
-        return mach_continuation_start(system, vf, omega, solver, progress=progress)
-    _, q, info = sequenced_cold_start(system.section, system.mach, lvl, system.n, system.amplitude, vf, omega,
-                                      solver, start_level="tiny", progress=progress)
-    return q, info
-
-
-def mach_continuation_start(system: AeroelasticSystem, vf=None, omega=None, solver=None, subsonic_mach: float = 0.6,
-                            dmach: float = 0.05, progress=None):
+def mach_continuation_start(system: AeroelasticSystem, vf=None, omega_ratio=None, solver=None,
+                            subsonic_mach: float = 0.6, dmach: float = 0.05, progress=None):
     """A cold start for a transonic Mach number: the user's (V_f, ω̄) are used as given; otherwise the linear
     estimate at `subsonic_mach` (where it is close: no shocks) is converged on this grid and carried up in Mach
     steps of `dmach` by warm starts (§3.2) to the system's Mach number. Returns (state, info)."""
-    if (vf is not None and omega is not None) or system.mach <= subsonic_mach + 1e-9:
-        return cold_start(system, vf, omega, progress=progress)
+    if (vf is not None and omega_ratio is not None) or system.mach <= subsonic_mach + 1e-9:
+        return cold_start(system, vf, omega_ratio, progress=progress)
     solver = solver or CoupledNewtonKrylov()
-    grid = system.flow.grid
-    machs = list(np.arange(subsonic_mach, system.mach - 1e-9, dmach))
     q, path = None, []
-    for m in machs:
-        sm = build_system(system.section, float(m), grid, system.n, system.amplitude, system.phase)
-        q0 = cold_start(sm, vf, omega, progress=progress)[0] if q is None else q
+    for m in np.arange(subsonic_mach, system.mach - 1e-9, dmach):
+        sm = system.at(mach=float(m))
+        q0 = cold_start(sm, vf, omega_ratio, progress=progress)[0] if q is None else q
         sol, _ = solve_point(sm, q0, solver, progress=progress)
         if progress:
-            progress(f"  Mach continuation on {getattr(grid, 'level', '?')}: M = {m:.3f}: {sol.message}; "
+            progress(f"  Mach continuation on {system.definition.mesh}: M = {m:.3f}: {sol.message}; "
                      f"V_f = {float(sol.value.vf):.4f}")
         if not sol.converged:
             break
         q = sol.value
         path.append(float(m))
     if q is None:
-        return cold_start(system, vf, omega, progress=progress)
+        return cold_start(system, vf, omega_ratio, progress=progress)
     return q, dict(method=f"linear estimate at M = {subsonic_mach}, continued in Mach through {path}")

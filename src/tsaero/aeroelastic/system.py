@@ -6,94 +6,97 @@
       A_TS      the time-spectral Euler residual (eq. 2.29) on the grid moved by αⁿ, hⁿ.
 
 Units: the flow is nondimensionalized by the free stream (ρ∞ = a∞ = c = 1, U∞ = M); the structure by ω_α. The
-frequency unknown is ω̄ = ω/ω_α. V_f reaches the flow only through the reduced frequency
-k = ω b/U∞ = ω̄/(V_f √μ), i.e. the flow's ω c/a∞ = 2kM, and the structure through the load factor V_f²/π (eq. 2.8).
-The plunge unknown is h/b (positive down); the grid moves by h/b · b = h/(2c) chords.
+frequency unknown is ω̄ = ω/ω_α (`omega_ratio`). V_f reaches the flow only through the reduced frequency
+k = ω b/U∞ = ω̄/(V_f √μ), i.e. the flow's ω c/a∞ = ω̄ · ω_α c/a∞, and the structure through the load factor
+V_f²/π (eq. 2.8). The plunge unknown is h/b (`plunge_b`, positive down). Both conversions are the structure's
+(`tsaero.structure.typical_section`).
 
 The state and the residual are the same pytree, `AeroelasticState`, with the residual's slots holding
 (R_m, R_p, S_TS[h], S_TS[α], A_TS); `Flattener` turns it into the one flat vector Newton works on.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
-from ..flow.euler import FlowConditions
 from ..flow.problem import Motion, TimeSpectralFlow
+from ..problem import ProblemDefinition
+from ..structure import TypicalSection, plunge_chords, structural_residual
+from ..timespectral import instance_times
 from .motion import prescribed_motion_residual
-from .typical_section import TypicalSection, structural_residual
 
 
 class AeroelasticState(NamedTuple):
-    """q of eq. (3.2): V_f, ω̄ = ω/ω_α, h/b (n,), α (n,) rad, flow ζⁿ (n, 4, ni, nj). Also the residual's layout."""
+    """q of eq. (3.2): V_f, ω/ω_α, h/b (n,), α (n,) rad, flow ζⁿ (n, 4, ni, nj). Also the residual's layout."""
 
     vf: jnp.ndarray
-    omega: jnp.ndarray
-    h: jnp.ndarray
+    omega_ratio: jnp.ndarray
+    plunge_b: jnp.ndarray
     alpha: jnp.ndarray
     flow: jnp.ndarray
 
 
 @dataclass(frozen=True, eq=False)
 class AeroelasticSystem:
-    """Static description of one coupled problem: section, flow problem, prescribed pitch magnitude and phase."""
+    """One coupled problem: the section, the flow problem with n instances, the prescribed pitch magnitude/phase."""
 
     section: TypicalSection
-    flow: TimeSpectralFlow
+    definition: ProblemDefinition
+    n: int
     amplitude: float  # ε₀ of eq. (2.7), rad
     phase: float = 0.0  # θ₀ of eq. (2.7), rad
+    flow: TimeSpectralFlow = field(init=False, repr=False)
 
     def __post_init__(self):
         if not (self.amplitude > 0 and np.isfinite(self.amplitude)):
             raise ValueError(f"amplitude: the prescribed pitch magnitude must be > 0, got {self.amplitude}")
-        n = self.flow.n
-        if n < 3 or n % 2 == 0:
-            raise ValueError(f"instances: the coupled system needs an odd number of instances n = 2H+1 ≥ 3, got {n}")
+        if not isinstance(self.n, (int, np.integer)) or self.n < 3 or self.n % 2 == 0:
+            raise ValueError(f"instances: the coupled system needs an odd number of instances n = 2H+1 ≥ 3, got {self.n}")
+        if abs(self.definition.pivot_x - self.section.pivot_x) > 1e-12:
+            raise ValueError(f"pivot_x: the flow's pivot {self.definition.pivot_x} must be the elastic axis "
+                             f"{self.section.pivot_x}")
+        object.__setattr__(self, "flow", self.definition.time_spectral(self.n))
 
-    @property
-    def n(self) -> int:
-        return self.flow.n
+    def at(self, **changes) -> AeroelasticSystem:
+        """The same system at another Mach number or mesh level (`ProblemDefinition.at`), or amplitude / n."""
+        own = {k: changes.pop(k) for k in ("n", "amplitude", "phase") if k in changes}
+        return AeroelasticSystem(self.section, self.definition.at(**changes), own.get("n", self.n),
+                                 float(own.get("amplitude", self.amplitude)), own.get("phase", self.phase))
 
     @property
     def mach(self) -> float:
-        return self.flow.cond.mach
-
-    def flow_omega(self, vf, omega_bar):
-        """ω c/a∞ = 2 k M with k = ω̄/(V_f √μ)."""
-        return 2.0 * self.mach * omega_bar / (vf * np.sqrt(self.section.mu))
+        return self.definition.mach
 
     def motion(self, s: AeroelasticState) -> Motion:
-        return Motion(self.flow_omega(s.vf, s.omega), s.alpha, 0.5 * s.h)
+        omega_flow = s.omega_ratio * self.section.omega_alpha_flow(self.mach, s.vf)
+        return Motion(omega_flow, s.alpha, plunge_chords(s.plunge_b))
 
-    def structure_residual(self, vf, omega, h, alpha, cl, cm):
+    def structure_residual(self, vf, omega_ratio, plunge_b, alpha, cl, cm):
         """(R_m, R_p, S_h (n,), S_α (n,)) for given loads: the rows the motion/CSD preconditioner block inverts."""
         rm, rp = prescribed_motion_residual(alpha, self.amplitude, self.phase)
-        S = structural_residual(self.section, vf, omega, jnp.stack([h, alpha]), cl, cm)
+        S = structural_residual(self.section, vf, omega_ratio, jnp.stack([plunge_b, alpha]), cl, cm)
         return rm, rp, S[0], S[1]
 
-    def loads(self, s: AeroelasticState):
+    def loads(self, s: AeroelasticState, nodes0=None):
         """(n, 3) Cl, Cd, Cm (Cm about the elastic axis) per instance."""
-        return self.flow.loads(s.flow, self.motion(s))
+        return self.flow.loads(s.flow, self.motion(s), nodes0)
 
-    def residual(self, s: AeroelasticState) -> AeroelasticState:
-        """R(q), eq. (3.1)."""
+    def residual(self, s: AeroelasticState, nodes0=None) -> AeroelasticState:
+        """R(q), eq. (3.1); ``nodes0`` the undeformed grid (default: the problem's), an input for shape derivatives."""
         m = self.motion(s)
-        A = self.flow.residual(s.flow, m)
-        loads = self.flow.loads(s.flow, m)
-        rm, rp, sh, sa = self.structure_residual(s.vf, s.omega, s.h, s.alpha, loads[:, 0], loads[:, 2])
+        A = self.flow.residual(s.flow, m, nodes0)
+        loads = self.flow.loads(s.flow, m, nodes0)
+        rm, rp, sh, sa = self.structure_residual(s.vf, s.omega_ratio, s.plunge_b, s.alpha, loads[:, 0], loads[:, 2])
         return AeroelasticState(rm, rp, sh, sa, A)
 
 
-def build_system(section: TypicalSection, mach: float, grid, n: int, amplitude_rad: float, phase: float = 0.0,
-                 gcl: bool = False, order: int = 2) -> AeroelasticSystem:
-    """The coupled system of a section at Mach `mach` on `grid` with n instances (order 1: first-order flow)."""
-    cond = FlowConditions(mach, float(np.radians(section.alpha_mean_deg)), order=order)
-    p = section.pivot_x
-    flow = TimeSpectralFlow(grid, cond, n=n, pivot_x=p, moment_ref=(p, 0.0), gcl=gcl)
-    return AeroelasticSystem(section, flow, float(amplitude_rad), float(phase))
+def build_system(section: TypicalSection, definition: ProblemDefinition, n: int, amplitude_rad: float,
+                 phase: float = 0.0) -> AeroelasticSystem:
+    """The coupled system of a section on a flow problem with n instances (order 1 in `definition`: first-order)."""
+    return AeroelasticSystem(section, definition, n, float(amplitude_rad), float(phase))
 
 
 class Flattener:
@@ -106,28 +109,34 @@ class Flattener:
         self.size = self.n_struct + int(np.prod(flow_shape))
 
     def flatten(self, s: AeroelasticState):
-        return jnp.concatenate([jnp.reshape(s.vf, (1,)), jnp.reshape(s.omega, (1,)), s.h, s.alpha, s.flow.reshape(-1)])
+        return jnp.concatenate([jnp.reshape(s.vf, (1,)), jnp.reshape(s.omega_ratio, (1,)), s.plunge_b, s.alpha,
+                                s.flow.reshape(-1)])
 
     def unflatten(self, x) -> AeroelasticState:
         n = self.n
         return AeroelasticState(x[0], x[1], x[2 : 2 + n], x[2 + n : 2 + 2 * n], x[self.n_struct :].reshape(self.flow_shape))
 
+    def split(self, x):
+        """(structure part, flow part) of a flat vector or residual."""
+        return x[: self.n_struct], x[self.n_struct :]
+
 
 def harmonic_motion(n: int, amplitude: float, phase: float = 0.0, plunge_ratio: complex = 0.0):
     """αⁿ = ε sin(φᵢ + θ₀), φᵢ = 2πi/n, and h/bⁿ = Im(ĥ e^{i(φᵢ+θ₀)})·ε with ĥ the complex plunge/pitch ratio."""
-    phi = 2.0 * np.pi * np.arange(n) / n + phase
+    phi = instance_times(n, 1.0) + phase
     alpha = amplitude * np.sin(phi)
-    h = amplitude * np.imag(complex(plunge_ratio) * np.exp(1j * phi))
-    return alpha, h
+    plunge_b = amplitude * np.imag(complex(plunge_ratio) * np.exp(1j * phi))
+    return alpha, plunge_b
 
 
-def initial_state(system: AeroelasticSystem, vf: float, omega_bar: float, plunge_ratio: complex = 0.0,
+def initial_state(system: AeroelasticSystem, vf: float, omega_ratio: float, plunge_ratio: complex = 0.0,
                   flow_state=None) -> AeroelasticState:
     """A starting q: the prescribed pitch, the plunge from a complex ratio ĥ/α̂, and a flow state (free stream if None)."""
     if not (vf > 0):
         raise ValueError(f"vf: the starting speed index must be > 0, got {vf}")
-    if not (omega_bar > 0):
-        raise ValueError(f"omega: the starting frequency ratio ω/ω_α must be > 0, got {omega_bar}")
-    alpha, h = harmonic_motion(system.n, system.amplitude, system.phase, plunge_ratio)
+    if not (omega_ratio > 0):
+        raise ValueError(f"omega_ratio: the starting frequency ratio ω/ω_α must be > 0, got {omega_ratio}")
+    alpha, plunge_b = harmonic_motion(system.n, system.amplitude, system.phase, plunge_ratio)
     q = system.flow.freestream() if flow_state is None else jnp.asarray(flow_state)
-    return AeroelasticState(jnp.asarray(float(vf)), jnp.asarray(float(omega_bar)), jnp.asarray(h), jnp.asarray(alpha), q)
+    return AeroelasticState(jnp.asarray(float(vf)), jnp.asarray(float(omega_ratio)), jnp.asarray(plunge_b),
+                            jnp.asarray(alpha), q)

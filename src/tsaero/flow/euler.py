@@ -23,6 +23,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..mesh import cell_areas
 from .gas import GAMMA, freestream_primitive, primitive
 
 LIMITER_EPS = 1e-8
@@ -70,9 +71,7 @@ def face_geometry(nodes, node_velocity) -> FaceGeometry:
     vj = 0.5 * (jnp.roll(v, -1, axis=0) + v)
     ni_vg = vi[..., 0] * ni_normal[0] + vi[..., 1] * ni_normal[1]
     nj_vg = vj[..., 0] * nj_normal[0] + vj[..., 1] * nj_normal[1]
-    d1 = xr[:, 1:] - x[:, :-1]
-    d2 = x[:, 1:] - xr[:, :-1]
-    area = 0.5 * (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0])
+    area = cell_areas(x)
     far_mid = (0.5 * (x[:, -1] + xr[:, -1])).T
     return FaceGeometry(ni_normal, nj_normal, ni_vg, nj_vg, area, far_mid)
 

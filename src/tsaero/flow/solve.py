@@ -1,8 +1,8 @@
-"""Solve the time-spectral (or steady, n = 1) flow problem for a given motion.
+"""Solve the time-spectral (or steady, n = 1) flow problem for a given motion, with grid sequencing.
 
-`FlowSystem` adapts a `TimeSpectralFlow` and a `Motion` to the flat-vector protocol of the generic
-pseudo-transient Newton–Krylov solver: jitted residual, jitted Jacobian-vector products, local pseudo time steps, and the block-diagonal
-first-order preconditioner assembled by colouring.
+`FlowSystem` adapts a `TimeSpectralFlow` and a `Motion` to the flat-vector protocol of the Newton–Krylov driver
+(`tsaero.solvers.newton`, pseudo-transient mode): jitted residual and Jacobian-vector products, local pseudo time
+steps, and the first-order preconditioner assembled by colouring.
 """
 from __future__ import annotations
 
@@ -12,66 +12,80 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..solvers.jacobian import StructuredJacobian
-from ..solvers.ptc import PseudoTransientNewtonKrylov
+from ..mesh import MESH_LEVELS, check_level
+from ..solvers.jacobian import StructuredJacobian, block_diagonal_solver, circulant_kronecker_solver
+from ..solvers.newton import NewtonKrylov
 from .problem import Motion, TimeSpectralFlow
 
 
 class FlowSystem:
+    """Flat-vector adapter of a `TimeSpectralFlow` at a given motion for the Newton–Krylov driver.
+
+    The undeformed grid ``nodes0`` is an argument of every jitted function, not a constant folded into it.
+    ``time_coupling``: "spectral" keeps the time-spectral coupling in the preconditioner (P = I ⊗ J̄ + D ⊗ diag(Ā),
+    J̄ and Ā the instance means, solved over the DFT of the instances: for small motions close to the full
+    Jacobian); "block_jacobi" drops D, which stalls GMRES once the pseudo time step is large (measured in
+    benchmarks/flow_core.py).
+    """
+
     def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str = "nested_dissection",
                  max_relative_change: float = 0.2, time_coupling: str = "spectral"):
         if time_coupling not in ("spectral", "block_jacobi"):
             raise ValueError(f"time_coupling must be 'spectral' or 'block_jacobi', got {time_coupling!r}")
         self.time_coupling = time_coupling
-        self._geometry = jax.jit(flow.geometry)
-        self.flow = flow
-        self.motion = motion
+        self.flow, self.motion, self.nodes0 = flow, motion, flow.nodes0
         self.shape = flow.shape
         self.ordering = ordering
+        self._geometry = jax.jit(flow.geometry)
         self._residual = jax.jit(flow.residual)
         # A plain jitted jvp: it costs ~2× a residual here, and compiles in half the time `jax.linearize` does.
-        self._jvp = jax.jit(lambda q, v, m: jax.jvp(lambda x: flow.residual(x, m), (q,), (v,))[1])
+        self._jvp = jax.jit(lambda q, v, m, x0: jax.jvp(lambda x: flow.residual(x, m, x0), (q,), (v,))[1])
         self._scale = jax.jit(flow.pseudo_time_scale)
-        self._admissible = jax.jit(lambda q: _admissible(q, flow.cond.gamma))
-        self._step_limit = jax.jit(lambda q, dq: _step_limit(q, dq, flow.cond.gamma, max_relative_change))
+        self.is_physical = jax.jit(lambda q: is_physical(q, flow.cond.gamma))
+        self.step_fraction_limit = jax.jit(lambda q, dq: step_fraction_limit(q, dq, flow.cond.gamma, max_relative_change))
         self.jacobian = StructuredJacobian(flow.local_residual, self.shape)
 
     def _q(self, u):
         return jnp.asarray(u).reshape(self.shape)
 
     def residual(self, u):
-        return np.asarray(self._residual(self._q(u), self.motion)).reshape(-1)
+        return np.asarray(self._residual(self._q(u), self.motion, self.nodes0)).reshape(-1)
 
     def linearize(self, u):
         q = self._q(u)
-        return lambda v: np.asarray(self._jvp(q, self._q(v), self.motion)).reshape(-1)
+        return lambda v: np.asarray(self._jvp(q, self._q(v), self.motion, self.nodes0)).reshape(-1)
 
     def time_scale(self, u):
-        s = np.asarray(self._scale(self._q(u), self.motion))  # (n, ni, nj)
+        s = np.asarray(self._scale(self._q(u), self.motion, self.nodes0))  # (n, ni, nj)
         return np.broadcast_to(s[:, None], self.shape).reshape(-1)
 
-    def preconditioner(self, u, diag):
-        diag = diag.reshape(self.shape[0], -1)
-        if self.flow.n > 1 and self.time_coupling == "spectral":
-            _, geom, D = self._geometry(self.motion)
-            return self.jacobian.factor_time_spectral(self._q(u), self.motion, diag=diag, area=np.asarray(geom.area),
-                                                      D=np.asarray(D), ordering=self.ordering)
-        return self.jacobian.factor(self._q(u), self.motion, diag=diag, ordering=self.ordering)
+    def preconditioner(self, u, shift, reuse=None):
+        if reuse is not None:
+            return reuse
+        n, nvar, ni, nj = self.shape
+        diag = None if shift is None else shift.reshape(n, -1)
+        mats = self.jacobian.matrices(self._q(u), self.motion, self.nodes0, diag=diag)
+        perm, timings = self.jacobian.permutation(self.ordering), self.jacobian.timings
+        if n > 1 and self.time_coupling == "spectral":
+            _, geom, D = self._geometry(self.motion, self.nodes0)
+            area = np.broadcast_to(np.asarray(geom.area).mean(axis=0)[None], (nvar, ni, nj)).reshape(-1)
+            return circulant_kronecker_solver(sum(mats) / n, area, np.asarray(D)[:, 0], perm, timings)
+        return block_diagonal_solver(mats, perm, timings)
 
     def step_limit(self, u, du):
-        return float(self._step_limit(self._q(u), self._q(du)))
+        return float(self.step_fraction_limit(self._q(u), self._q(du)))
 
     def admissible(self, u):
-        return bool(self._admissible(self._q(u)))
+        return bool(self.is_physical(self._q(u)))
 
 
-def _admissible(q, gamma):
+def is_physical(q, gamma):
     rho = q[:, 0]
     p = (gamma - 1.0) * (q[:, 3] - 0.5 * (q[:, 1] ** 2 + q[:, 2] ** 2) / rho)
     return jnp.all(rho > 0) & jnp.all(p > 0) & jnp.all(jnp.isfinite(q))
 
 
-def _step_limit(q, dq, gamma, max_change):
+def step_fraction_limit(q, dq, gamma, max_change):
     """Largest λ ≤ 1 keeping the linearized relative change of ρ and p in every cell within `max_change`."""
     rho = q[:, 0]
     u, v = q[:, 1] / rho, q[:, 2] / rho
@@ -81,12 +95,12 @@ def _step_limit(q, dq, gamma, max_change):
     return jnp.minimum(1.0, max_change / jnp.maximum(worst, 1e-300))
 
 
-def solve_flow(flow: TimeSpectralFlow, motion: Motion, q0=None, solver: PseudoTransientNewtonKrylov | None = None,
+def solve_flow(flow: TimeSpectralFlow, motion: Motion, q0=None, solver: NewtonKrylov | None = None,
                system: FlowSystem | None = None):
     """Converge A_TS(ζ; motion) = 0 from q0 (free stream if None). Returns a `Solution` whose value is (n,4,ni,nj)."""
     system = system or FlowSystem(flow, motion)
     system.motion = motion
-    solver = solver or PseudoTransientNewtonKrylov()
+    solver = solver or NewtonKrylov()
     u0 = np.asarray(flow.freestream() if q0 is None else q0).reshape(-1)
     sol = solver.solve(system, u0)
     sol.value = sol.value.reshape(flow.shape)
@@ -107,10 +121,7 @@ def restrict_cells(q):
     return q.reshape(*lead, ni // 2, 2, nj // 2, 2).mean(axis=(-3, -1))
 
 
-LEVELS = ("tiny", "coarse", "medium", "fine")
-
-
-def solve_flow_sequenced(make_flow, level: str, motion: Motion, solver: PseudoTransientNewtonKrylov | None = None,
+def solve_flow_sequenced(make_flow, level: str, motion: Motion, solver: NewtonKrylov | None = None,
                          start_level: str = "coarse", coarse_rtol: float = 1e-8, progress=None,
                          refined_cfl_initial: float | None = None):
     """Grid sequencing: solve from free stream on `start_level`, then prolong and converge on each finer level.
@@ -119,10 +130,9 @@ def solve_flow_sequenced(make_flow, level: str, motion: Motion, solver: PseudoTr
     (Newton is cheap there); the returned `Solution` is the target level's, with every stage's history in
     ``stats["stages"]``.
     """
-    if level not in LEVELS or start_level not in LEVELS:
-        raise ValueError(f"mesh: level must be one of {', '.join(LEVELS)}, got {level!r} / {start_level!r}")
-    chain = LEVELS[LEVELS.index(min(start_level, level, key=LEVELS.index)) : LEVELS.index(level) + 1]
-    solver = solver or PseudoTransientNewtonKrylov()
+    L = MESH_LEVELS
+    chain = L[L.index(min(check_level(start_level), check_level(level), key=L.index)) : L.index(level) + 1]
+    solver = solver or NewtonKrylov()
     q, stages, sol = None, [], None
     for k, lvl in enumerate(chain):
         flow = make_flow(lvl)

@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 
-def _jsonable(x):
+def jsonable(x):
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, (np.floating, float)):
         return float(x) if np.isfinite(x) else None
     if isinstance(x, (np.integer,)):
@@ -28,7 +28,7 @@ def _jsonable(x):
     if isinstance(x, np.bool_):
         return bool(x)
     if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
+        return jsonable(x.tolist())
     return x
 
 
@@ -59,7 +59,7 @@ class ResultsFolder:
 
     def json(self, name: str, data) -> Path:
         p = self.path(name)
-        p.write_text(json.dumps(_jsonable(data), indent=2))
+        p.write_text(json.dumps(jsonable(data), indent=2))
         return p
 
     def csv(self, name: str, header, rows) -> Path:
@@ -68,7 +68,7 @@ class ResultsFolder:
             w = csv.writer(f)
             w.writerow(header)
             for r in rows:
-                w.writerow([_jsonable(v) for v in r])
+                w.writerow([jsonable(v) for v in r])
         return p
 
 

@@ -11,36 +11,30 @@ h is the plunge, positive downward, in chords.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import jax.numpy as jnp
-import numpy as np
 
 
-@dataclass(frozen=True)
-class RigidMotion:
-    """Section motion at the n time instances: pitch αⁿ (rad) about (pivot_x, 0) and plunge hⁿ (chords, down)."""
+def blending_weight(nodes, inner: float = 1.0, outer: float = 7.0):
+    """s(d) ∈ [0, 1] per node: 1 within `inner` chords of the wall, 0 beyond `outer`, C¹ in between.
 
-    alpha: np.ndarray
-    plunge: np.ndarray
-    pivot_x: float = 0.25
-
-
-def blending_weight(nodes: np.ndarray, inner: float = 1.0, outer: float = 7.0) -> np.ndarray:
-    """s(d) ∈ [0, 1] per node: 1 within `inner` chords of the wall, 0 beyond `outer`, C¹ in between."""
-    d = np.linalg.norm(nodes - nodes[:, :1], axis=-1)
-    z = np.clip((d - inner) / (outer - inner), 0.0, 1.0)
+    A jnp function of the undeformed nodes, so shape derivatives see how the blending moves with the grid.
+    """
+    r = nodes - nodes[:, :1]
+    d = jnp.sqrt(jnp.maximum(jnp.sum(r * r, axis=-1), 1e-30))  # floored: the wall nodes' d = 0 has no derivative
+    z = jnp.clip((d - inner) / (outer - inner), 0.0, 1.0)
     return 1.0 - z * z * (3.0 - 2.0 * z)
 
 
-def deform_grid(nodes0, weight, alpha, plunge, pivot_x: float = 0.25):
-    """Node coordinates at every instance, (n, ni, nj+1, 2), for pitch αⁿ and plunge hⁿ (pure jnp, differentiable).
+def deform_grid(nodes0, alpha, plunge_c, pivot_x: float = 0.25):
+    """Node coordinates at every instance, (n, ni, nj+1, 2), for pitch αⁿ (rad) and plunge hⁿ (chords, down).
 
     Each node turns by s·α about the pivot and drops by s·h, so the wall moves rigidly and the far field not at all.
+    Pure jnp in the undeformed nodes as well as in the motion.
     """
     nodes0 = jnp.asarray(nodes0)
+    weight = blending_weight(nodes0)
     a = jnp.asarray(alpha)[:, None, None] * weight[None]
-    h = jnp.asarray(plunge)[:, None, None] * weight[None]
+    h = jnp.asarray(plunge_c)[:, None, None] * weight[None]
     dx = nodes0[None, ..., 0] - pivot_x
     dy = nodes0[None, ..., 1]
     ca, sa = jnp.cos(a), jnp.sin(a)

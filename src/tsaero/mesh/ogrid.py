@@ -15,9 +15,13 @@ from functools import lru_cache
 
 import numpy as np
 
+import jax.numpy as jnp
+
 from ..geometry import get_airfoil
 
-MESH_SIZES = {"coarse": (96, 32), "medium": (192, 64), "fine": (384, 128)}
+# The Table 6.2 family plus a tiny level for tests, coarsest first: the one list of mesh levels.
+MESH_SIZES = {"tiny": (48, 16), "coarse": (96, 32), "medium": (192, 64), "fine": (384, 128)}
+MESH_LEVELS = tuple(MESH_SIZES)
 # Fine-grid wall spacing (chords). Coarsening by 2 and 4 gives ≈ 1e-3 c and 2.3e-3 c on medium and coarse.
 FINE_WALL_SPACING = 4.5e-4
 FAR_FIELD_DISTANCE = 10.0
@@ -40,14 +44,23 @@ class OGrid:
         return self.nodes.shape[1] - 1
 
 
-def cell_areas(nodes: np.ndarray) -> np.ndarray:
-    """Signed quadrilateral areas (ni, nj) by the cross product of the diagonals."""
-    x00 = nodes[:, :-1]
-    x10 = np.roll(nodes, -1, axis=0)[:, :-1]
-    x11 = np.roll(nodes, -1, axis=0)[:, 1:]
-    x01 = nodes[:, 1:]
-    d1 = x11 - x00
-    d2 = x01 - x10
+def check_level(level: str, field: str = "mesh") -> str:
+    if level not in MESH_LEVELS:
+        raise ValueError(f"{field}: unknown level {level!r}; allowed: {', '.join(MESH_LEVELS)}")
+    return level
+
+
+def coarser_level(level: str) -> str | None:
+    """The next coarser nested level, None on the coarsest."""
+    k = MESH_LEVELS.index(check_level(level))
+    return MESH_LEVELS[k - 1] if k else None
+
+
+def cell_areas(nodes):
+    """Signed quadrilateral areas (ni, nj) by the cross product of the diagonals (jnp: also inside residuals)."""
+    xr = jnp.roll(nodes, -1, axis=0)
+    d1 = xr[:, 1:] - nodes[:, :-1]
+    d2 = nodes[:, 1:] - xr[:, :-1]
     return 0.5 * (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0])
 
 
@@ -56,7 +69,7 @@ def check_grid(nodes: np.ndarray, name: str = "grid", max_neighbour_ratio: float
 
     Raises ValueError naming the first offending cell. Returns quality statistics.
     """
-    area = cell_areas(nodes)
+    area = np.asarray(cell_areas(jnp.asarray(nodes)))
     if not np.all(np.isfinite(area)):
         raise ValueError(f"{name}: non-finite node coordinates")
     bad = np.argwhere(area <= 0.0)
@@ -136,11 +149,9 @@ def _fine_nodes(airfoil: str) -> np.ndarray:
 
 def make_ogrid(airfoil: str = "naca0012", level: str = "medium") -> OGrid:
     """The O-grid of Table 6.2 at the given level ("coarse", "medium", "fine", or "tiny" for tests)."""
-    sizes = dict(MESH_SIZES, tiny=(48, 16))
-    if level not in sizes:
-        raise ValueError(f"mesh: unknown level {level!r}; allowed: {', '.join(sizes)}")
+    check_level(level)
     fine = _fine_nodes(airfoil.lower())
-    step = MESH_SIZES["fine"][0] // sizes[level][0]
+    step = MESH_SIZES["fine"][0] // MESH_SIZES[level][0]
     nodes = np.ascontiguousarray(fine[::step, ::step])
     check_grid(nodes, name=f"{airfoil} {level} O-grid")
     return OGrid(nodes=nodes, airfoil=airfoil.lower(), level=level)

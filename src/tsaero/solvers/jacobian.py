@@ -105,10 +105,10 @@ def structured_colouring(nvar: int, ni: int, nj: int) -> ColouringPattern:
 
 
 class StructuredJacobian:
-    """Assemble and factorize the per-instance Jacobians of a stencil-local residual f(q), q of shape (n, nvar, ni, nj).
+    """Assemble the per-instance Jacobians of a stencil-local residual f(q), q of shape (n, nvar, ni, nj).
 
-    ``factor(q, diag)`` builds J_k + diag(diag_k) for every instance k and factorizes it with SuperLU; the returned
-    callable applies the block-diagonal inverse to a flat vector. Timings of the last build are kept in `timings`.
+    ``matrices(q, …, diag)`` builds J_k + diag(diag_k) for every instance k; `block_diagonal_solver` and
+    `circulant_kronecker_solver` factorize what a problem makes of them. Timings of the last build: `timings`.
     """
 
     def __init__(self, local_residual, shape):
@@ -140,88 +140,81 @@ class StructuredJacobian:
         self.timings.update(jvp_s=t1 - t0, assemble_s=time.perf_counter() - t1)
         return mats
 
-    def factor_time_spectral(self, q, *args, diag=None, area=None, D=None, ordering="nested_dissection"):
-        """A preconditioner that keeps the time-spectral coupling: P = J̄ ⊗ I + (diag Ā) ⊗ D, solved in frequency.
-
-        D(ω) is circulant, so the discrete Fourier transform over the instances diagonalizes it (eigenvalues
-        ≈ iωk). With the instance Jacobians replaced by their mean J̄ (and the cell areas by their mean Ā), P splits
-        into one sparse system per harmonic, J̄ + λ_k diag(Ā), solved for k = 0 … ⌊n/2⌋ (the negative harmonics are
-        the complex conjugates). For small motions the instances differ little and P is close to the full
-        Jacobian; the block-Jacobi preconditioner instead drops D entirely, which stalls GMRES once the pseudo
-        time step is large (measured in benchmarks/flow_core.py).
-        """
-        mats = self.matrices(q, *args, diag=diag)
-        n, nvar, ni, nj = self.shape
-        m = nvar * ni * nj
-        t0 = time.perf_counter()
-        Jbar = sum(mats) / n
-        Abar = np.broadcast_to(np.asarray(area).mean(axis=0)[None], (nvar, ni, nj)).reshape(-1)
-        lam = np.fft.fft(np.asarray(D)[:, 0])  # eigenvalues of the circulant D, in numpy's FFT order
-        cells = nested_dissection_order(ni, nj)
-        perm = (np.arange(nvar)[None, :] * (ni * nj) + cells[:, None]).reshape(-1)
-        Jp = Jbar[perm][:, perm].tocsc()
-        Ap = Abar[perm]
-        n_half = n // 2 + 1
-        lus, real = [], []
-        for k in range(n_half):
-            is_real = abs(lam[k].imag) <= 1e-12 * max(1.0, abs(lam).max())
-            Ak = Jp + sp.diags((lam[k].real if is_real else lam[k]) * Ap)
-            lus.append(spla.splu(Ak.tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
-                                 options=dict(SymmetricMode=True)))
-            real.append(is_real)
-        self.timings["factor_s"] = time.perf_counter() - t0
-        self.timings["fill"] = sum(lu.L.nnz + lu.U.nnz for lu in lus) / (Jp.nnz * n_half)
-
-        def solve(v):
-            # v is real, so its k = 0 (and Nyquist) transforms are real and the negative harmonics conjugate.
-            vh = np.fft.fft(np.asarray(v).reshape(n, m), axis=0)[:, perm]
-            out = np.empty((n, m), dtype=complex)
-            for k in range(n_half):
-                if real[k]:  # k = 0 (and the Nyquist term of even n): real matrix and, for real v, real data
-                    x = lus[k].solve(np.ascontiguousarray(vh[k].real))
-                else:
-                    x = lus[k].solve(vh[k])
-                out[k, perm] = x
-                if 0 < k < n - k:
-                    out[n - k, perm] = np.conj(x)
-            return np.fft.ifft(out, axis=0).real.reshape(-1)
-
-        return solve
-
-    def factor(self, q, *args, diag=None, ordering="nested_dissection"):
-        """Factorize every instance's matrix; return v ↦ P⁻¹v on flat vectors.
-
-        ordering="nested_dissection" permutes symmetrically by `nested_dissection_order` (cell-major, the 4
-        variables of a cell together) and factorizes without further reordering, pivoting on the diagonal;
-        "colamd" leaves the ordering to SuperLU.
-        """
-        if ordering not in ("nested_dissection", "colamd"):
-            raise ValueError(f"ordering must be 'nested_dissection' or 'colamd', got {ordering!r}")
-        mats = self.matrices(q, *args, diag=diag)
-        n, nvar, ni, nj = self.shape
-        t0 = time.perf_counter()
+    def permutation(self, ordering: str = "nested_dissection"):
+        """Symmetric permutation of the unknowns for the LU: nested dissection of the cells (cell-major, the
+        variables of a cell together; factorized without further reordering), or None for SuperLU's COLAMD."""
+        if ordering not in ORDERINGS:
+            raise ValueError(f"ordering must be one of {', '.join(ORDERINGS)}, got {ordering!r}")
         if ordering == "colamd":
-            perm = None
-            lus = [spla.splu(A, permc_spec="COLAMD") for A in mats]
-        else:
-            cells = nested_dissection_order(ni, nj)
-            perm = (np.arange(nvar)[None, :] * (ni * nj) + cells[:, None]).reshape(-1)
-            lus = [
-                spla.splu(A[perm][:, perm].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
-                          options=dict(SymmetricMode=True))
-                for A in mats
-            ]
-        self.timings["factor_s"] = time.perf_counter() - t0
-        self.timings["fill"] = sum(lu.L.nnz + lu.U.nnz for lu in lus) / sum(A.nnz for A in mats)
-        m = nvar * ni * nj
+            return None
+        _, nvar, ni, nj = self.shape
+        cells = nested_dissection_order(ni, nj)
+        return (np.arange(nvar)[None, :] * (ni * nj) + cells[:, None]).reshape(-1)
 
-        def solve(v):
-            v = np.asarray(v).reshape(n, m)
-            if perm is None:
-                return np.concatenate([lus[k].solve(v[k]) for k in range(n)])
-            out = np.empty_like(v)
-            for k in range(n):
-                out[k, perm] = lus[k].solve(v[k, perm])
-            return out.reshape(-1)
 
-        return solve
+ORDERINGS = ("nested_dissection", "colamd")
+
+
+def sparse_lu(A, perm=None):
+    """SuperLU of A: with COLAMD when perm is None, else of A[perm][:, perm] pivoting on the diagonal."""
+    if perm is None:
+        return spla.splu(A.tocsc(), permc_spec="COLAMD")
+    return spla.splu(A[perm][:, perm].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                     options=dict(SymmetricMode=True))
+
+
+def _lu_solve(lu, perm, v):
+    if perm is None:
+        return lu.solve(v)
+    out = np.empty_like(v)
+    out[perm] = lu.solve(np.ascontiguousarray(v[perm]))
+    return out
+
+
+def block_diagonal_solver(mats, perm=None, timings=None):
+    """v ↦ blockdiag(A_0 … A_{n−1})⁻¹ v on flat vectors, one sparse LU per block."""
+    t0 = time.perf_counter()
+    lus = [sparse_lu(A, perm) for A in mats]
+    if timings is not None:
+        timings.update(factor_s=time.perf_counter() - t0,
+                       fill=sum(lu.L.nnz + lu.U.nnz for lu in lus) / sum(A.nnz for A in mats))
+    n, m = len(mats), mats[0].shape[0]
+
+    def solve(v):
+        v = np.asarray(v).reshape(n, m)
+        return np.concatenate([_lu_solve(lus[k], perm, v[k]) for k in range(n)])
+
+    return solve
+
+
+def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=None):
+    """v ↦ P⁻¹v for P = I_n ⊗ J + C ⊗ diag(mass), with C an n×n circulant matrix given by its first column.
+
+    The discrete Fourier transform over the block index diagonalizes C (eigenvalues λ_k = FFT of its column), so
+    P splits into one sparse system J + λ_k diag(mass) per frequency, solved for k = 0 … ⌊n/2⌋; the negative
+    frequencies are the complex conjugates, as v is real.
+    """
+    n, m = len(circulant_column), J.shape[0]
+    t0 = time.perf_counter()
+    lam = np.fft.fft(np.asarray(circulant_column))
+    n_half = n // 2 + 1
+    lus, real = [], []
+    for k in range(n_half):
+        is_real = abs(lam[k].imag) <= 1e-12 * max(1.0, abs(lam).max())
+        lus.append(sparse_lu(J + sp.diags((lam[k].real if is_real else lam[k]) * mass), perm))
+        real.append(is_real)
+    if timings is not None:
+        timings.update(factor_s=time.perf_counter() - t0,
+                       fill=sum(lu.L.nnz + lu.U.nnz for lu in lus) / (J.nnz * n_half))
+
+    def solve(v):
+        vh = np.fft.fft(np.asarray(v).reshape(n, m), axis=0)
+        out = np.empty((n, m), dtype=complex)
+        for k in range(n_half):
+            # k = 0 (and the Nyquist term of even n): a real matrix and, for real v, real data
+            out[k] = _lu_solve(lus[k], perm, np.ascontiguousarray(vh[k].real) if real[k] else vh[k])
+            if 0 < k < n - k:
+                out[n - k] = np.conj(out[k])
+        return np.fft.ifft(out, axis=0).real.reshape(-1)
+
+    return solve

@@ -15,14 +15,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bdf import DualTimeStepper, TimeAccurateFlow
-from .newmark import Newmark, TypicalSection
+from ..flow.bdf import TimeAccurateFlow
+from ..structure import Newmark, TypicalSection, plunge_chords
+from .dualtime import DualTimeStepper
 
 
 @dataclass
 class CoupledHistory:
     tau: list = field(default_factory=list)  # ω_α t
-    h_b: list = field(default_factory=list)
+    plunge_b: list = field(default_factory=list)
     alpha: list = field(default_factory=list)  # rad
     cl: list = field(default_factory=list)
     cm: list = field(default_factory=list)
@@ -46,8 +47,10 @@ class AeroelasticMarcher:
             raise ValueError(f"pivot_x: the flow's pivot {flow.pivot_x} must be the elastic axis {section.pivot_x}")
         self.section, self.flow, self.mach, self.vf = section, flow, float(mach), float(vf)
         self.dtau = float(dtau)
-        self.omega_alpha_nd = section.omega_alpha_nd(mach, vf)
-        self.dt_flow = self.dtau / self.omega_alpha_nd
+        if not vf > 0:
+            raise ValueError(f"vf: speed index must be > 0, got {vf}")
+        self.omega_alpha_flow = section.omega_alpha_flow(mach, vf)
+        self.dt_flow = self.dtau / self.omega_alpha_flow
         self.stepper = DualTimeStepper(flow, self.dt_flow, **(stepper_kwargs or {}))
         self.newmark = Newmark(section.mass, section.stiffness, self.dtau)
         self.coupling_tol, self.max_sub = float(coupling_tol), int(max_subiterations)
@@ -55,8 +58,8 @@ class AeroelasticMarcher:
 
     @staticmethod
     def _flow_position(u):
-        """(α rad, plunge in chords) of the flow grid from u = (h/b, α): h/c = ½ h/b."""
-        return float(u[1]), 0.5 * float(u[0])
+        """(α rad, plunge in chords) of the flow grid from u = (h/b, α)."""
+        return float(u[1]), float(plunge_chords(u[0]))
 
     def start(self, q0, u0, v0=(0.0, 0.0), previous=None):
         """State at τ = 0: flow q0, u0 = (h/b, α), v0 = du/dτ. ``previous = (q, u)`` at τ = −Δτ gives the flow a
@@ -76,7 +79,7 @@ class AeroelasticMarcher:
     def _record(self, u, cl, cm, nsub, cconv, fconv, newton):
         H = self.history
         H.tau.append(self.tau)
-        H.h_b.append(float(u[0]))
+        H.plunge_b.append(float(u[0]))
         H.alpha.append(float(u[1]))
         H.cl.append(float(cl))
         H.cm.append(float(cm))

@@ -4,27 +4,12 @@ Average-acceleration variant (β = 1/4, γ = 1/2, the trapezoidal rule): uncondi
 accurate, no numerical damping, and for the free undamped linear structure it conserves the energy
 ½u̇ᵀMu̇ + ½uᵀKu exactly (up to round-off) — checked in tests. Other (β, γ) are accepted for experiments.
 
-The typical-section parameters are the time-spectral solver's (`tsaero.aeroelastic`), so both marchers see one case.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
-
-from ..aeroelastic.cases import get_case
-from ..aeroelastic.typical_section import TypicalSection
-
-__all__ = ["Newmark", "NewmarkState", "TypicalSection", "get_section", "THOMAS_LCO", "ISOGAI_A"]
-
-
-def get_section(name: str) -> TypicalSection:
-    """The typical section of a built-in aeroelastic case (thomas-lco, isogai) or of a TOML case file."""
-    return get_case(name).section
-
-
-THOMAS_LCO = get_section("thomas-lco")
-ISOGAI_A = get_section("isogai")
 
 
 @dataclass

@@ -5,7 +5,10 @@ from the leading edge:
 
     [1  x_α; x_α  r_α²] [h''/b; α''] + [(ω_h/ω_α)²  0; 0  r_α²] [h/b; α] = (V_f²/π) [−C_l; 2C_m],
 
-with V_f = U∞/(b ω_α √μ), C_l and C_m (about the elastic axis, per chord c = 2b) from the flow. The time-spectral
+with V_f = U∞/(b ω_α √μ), C_l and C_m (about the elastic axis, per chord c = 2b) from the flow.
+
+Units: h/b (`plunge_b`) and ω/ω_α (`omega_ratio`) here; the flow's chords and a∞/c. The two conversions live in
+this module only: `plunge_chords` (h/c = ½ h/b) and `TypicalSection.omega_alpha_flow` (ω_α c/a∞ = 2M/(V_f √μ)). The time-spectral
 form (eq. 2.12) replaces d²/dτ² by D(ω̄)², ω̄ = ω/ω_α, at the n instances:
 
     S_TS = Mⁿ D_Q(ω̄) uⁿ + Kⁿ uⁿ − (V_f²/π) f̄ⁿ,   D_Q = Qᵀ diag(D², D²) Q   (eqs. 2.13–2.14).
@@ -17,12 +20,19 @@ matrices of eqs. (2.13)–(2.14) for the tests.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import jax.numpy as jnp
 import numpy as np
 
-from ..flow.timespectral import spectral_derivative_matrix
+from ..timespectral import spectral_derivative_matrix
+
+SEMICHORD = 0.5  # b/c
+
+
+def plunge_chords(plunge_b):
+    """h/c from h/b: the one conversion of the plunge between the structure and the flow grid."""
+    return SEMICHORD * plunge_b
 
 
 @dataclass(frozen=True)
@@ -33,15 +43,12 @@ class TypicalSection:
     a: float  # elastic axis at x = b(1 + a) from the leading edge
     x_alpha: float  # static unbalance S_α/(m b)
     r_alpha2: float  # squared radius of gyration I_α/(m b²)
-    omega_ratio: float  # ω_h/ω_α
+    omega_h_ratio: float  # ω_h/ω_α
     mu: float  # mass ratio m/(π ρ∞ b²)
-    alpha_mean_deg: float = 0.0  # free-stream angle of attack
-    airfoil: str = "naca64a010"
-    omega_alpha: float = 100.0  # rad/s, only for reporting dimensional frequencies
-    reference: dict = field(default=None, compare=False, hash=False)
+    omega_alpha: float = 100.0  # rad/s, only for reporting dimensional frequencies and time steps
 
     def __post_init__(self):
-        for key in ("a", "x_alpha", "r_alpha2", "omega_ratio", "mu", "alpha_mean_deg", "omega_alpha"):
+        for key in ("a", "x_alpha", "r_alpha2", "omega_h_ratio", "mu", "omega_alpha"):
             v = getattr(self, key)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise ValueError(f"{self.name}: {key} must be a finite number, got {v!r}")
@@ -49,8 +56,8 @@ class TypicalSection:
             raise ValueError(f"{self.name}: mu (mass ratio) must be > 0, got {self.mu}")
         if self.r_alpha2 <= 0:
             raise ValueError(f"{self.name}: r_alpha2 (squared radius of gyration) must be > 0, got {self.r_alpha2}")
-        if self.omega_ratio <= 0:
-            raise ValueError(f"{self.name}: omega_ratio (ω_h/ω_α) must be > 0, got {self.omega_ratio}")
+        if self.omega_h_ratio <= 0:
+            raise ValueError(f"{self.name}: omega_h_ratio (ω_h/ω_α) must be > 0, got {self.omega_h_ratio}")
         if self.omega_alpha <= 0:
             raise ValueError(f"{self.name}: omega_alpha must be > 0, got {self.omega_alpha}")
         if self.r_alpha2 - self.x_alpha**2 <= 0:
@@ -60,7 +67,7 @@ class TypicalSection:
     @property
     def pivot_x(self) -> float:
         """Elastic axis in chords from the leading edge: b(1 + a) with b = 1/2."""
-        return 0.5 * (1.0 + self.a)
+        return SEMICHORD * (1.0 + self.a)
 
     @property
     def mass(self) -> np.ndarray:
@@ -70,13 +77,13 @@ class TypicalSection:
     @property
     def stiffness(self) -> np.ndarray:
         """K of eq. (2.10)."""
-        return np.array([[self.omega_ratio**2, 0.0], [0.0, self.r_alpha2]])
+        return np.array([[self.omega_h_ratio**2, 0.0], [0.0, self.r_alpha2]])
 
-    def omega_alpha_nd(self, mach: float, vf: float) -> float:
-        """ω_α in flow units a∞/c: V_f = U∞/(b ω_α √μ), U∞ = M a∞, b = c/2 ⇒ ω_α c/a∞ = 2M/(V_f √μ)."""
-        if not vf > 0:
-            raise ValueError(f"vf: speed index must be > 0, got {vf}")
-        return 2.0 * mach / (vf * np.sqrt(self.mu))
+    def omega_alpha_flow(self, mach, vf):
+        """ω_α in flow units a∞/c: V_f = U∞/(b ω_α √μ), U∞ = M a∞, b = c/2 ⇒ ω_α c/a∞ = 2M/(V_f √μ).
+
+        (jnp-traceable: the coupled residual calls it with the unknown V_f.)"""
+        return mach / (SEMICHORD * vf * np.sqrt(self.mu))
 
     def force(self, vf: float, cl: float, cm: float) -> np.ndarray:
         """Right-hand side of eq. (2.8) at one instant: (V_f²/π)[−Cl, 2Cm] (Cm about the elastic axis, nose-up)."""
@@ -94,10 +101,10 @@ def load_vector(cl, cm):
     return jnp.stack([-cl, 2.0 * cm])
 
 
-def structural_residual(section: TypicalSection, vf, omega_bar, u, cl, cm):
+def structural_residual(section: TypicalSection, vf, omega_ratio, u, cl, cm):
     """S_TS of eq. (2.12) for u = [h/b; α] of shape (2, n) (degree of freedom first), ω̄ = ω/ω_α; returns (2, n)."""
     n = u.shape[1]
-    D = spectral_derivative_matrix(n, omega_bar)
+    D = spectral_derivative_matrix(n, omega_ratio)
     udd = u @ (D @ D).T  # D² applied along the instances of each dof: (Q uⁿ) ↦ diag(D², D²) Q uⁿ
     M, K = jnp.asarray(section.mass), jnp.asarray(section.stiffness)
     return M @ udd + K @ u - vf**2 / jnp.pi * load_vector(cl, cm)
@@ -114,9 +121,9 @@ def permutation_q(n: int) -> np.ndarray:
     return Q
 
 
-def ts_structural_matrix(section: TypicalSection, n: int, omega_bar: float) -> np.ndarray:
+def ts_structural_matrix(section: TypicalSection, n: int, omega_ratio: float) -> np.ndarray:
     """Mⁿ D_Q(ω̄) + Kⁿ in the instance-major ordering of eq. (2.13)."""
-    D = np.asarray(spectral_derivative_matrix(n, omega_bar))
+    D = np.asarray(spectral_derivative_matrix(n, omega_ratio))
     Q = permutation_q(n)
     DQ = Q.T @ np.kron(np.eye(2), D @ D) @ Q
     return np.kron(np.eye(n), section.mass) @ DQ + np.kron(np.eye(n), section.stiffness)

@@ -1,141 +1,34 @@
-"""Time-accurate Euler flow: BDF2 in physical time with dual (pseudo) time stepping, on the moving grid.
+"""Dual (pseudo) time stepping of the time-accurate Euler reference (`tsaero.flow.bdf`): the march in physical time.
 
-The semi-discrete ALE equations of §2.3 per cell, d(A q)/dt + R(q) = 0 (the same spatial residual R, eqs.
-2.35–2.37, that the time-spectral residual eq. 2.29 uses), are discretized in physical time by the backward
-difference formula
-
-    (c₀ A^{m+1} q^{m+1} + c₁ A^m q^m + c₂ A^{m−1} q^{m−1}) / Δt + R(q^{m+1}; x^{m+1}, ẋ^{m+1}) = 0,
-
-BDF2: (c₀, c₁, c₂) = (3/2, −2, 1/2); the very first step (one level of history only) is BDF1, (1, −1, 0). The
-node velocities ẋ^{m+1} are the same BDF of the node positions, so grid and flow are advanced by one formula.
-
-With ``gcl=True`` the time term is written as A^{m+1}·(BDF of q) + q^{m+1}·Ȧ, with the area rate Ȧ the sum of the
-areas swept by the cell's edges at the face grid speeds (eq. 2.42) — the same choice the time-spectral residual
-makes for its GCL option — so a uniform flow stays exactly uniform on the moving grid.
-
-Each physical step is a nonlinear system in q^{m+1}, solved by the core's pseudo-transient Newton–Krylov
-(`tsaero.solvers.ptc`) with the colouring-assembled first-order Jacobian (plus c₀A/Δt) as preconditioner; its
-factorization can be reused over several physical steps (``reuse_preconditioner``).
+Each physical step is a nonlinear system in q^{m+1}, solved by the core's Newton–Krylov driver in pseudo-transient
+mode (`tsaero.solvers.newton`) with the colouring-assembled first-order Jacobian (plus c₀A/Δt) as preconditioner;
+its factorization can be reused over several physical steps (``reuse_preconditioner``).
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..flow.euler import FlowConditions, face_geometry, gcl_area_rate, spatial_residual, spectral_radius_sum, surface_loads
-from ..flow.solve import _admissible, _step_limit
-from ..mesh.motion import blending_weight, deform_grid
-from ..mesh.ogrid import OGrid
-from ..solvers.jacobian import StructuredJacobian
-from ..solvers.ptc import PseudoTransientNewtonKrylov
+from ..flow.bdf import TimeAccurateFlow, bdf_coefficients
+from ..flow.solve import is_physical, step_fraction_limit
+from ..solvers.jacobian import StructuredJacobian, block_diagonal_solver
+from ..solvers.newton import NewtonKrylov
 from ..solvers.solution import Solution
 
-BDF1 = (1.0, -1.0, 0.0)
-BDF2 = (1.5, -2.0, 0.5)
 
-
-def bdf_coefficients(order: int) -> tuple:
-    """(c₀, c₁, c₂) of d(·)/dt ≈ (c₀ y^{m+1} + c₁ y^m + c₂ y^{m−1})/Δt for BDF1 or BDF2."""
-    if order == 1:
-        return BDF1
-    if order == 2:
-        return BDF2
-    raise ValueError(f"order: BDF order must be 1 or 2, got {order!r}")
-
-
-def bdf_derivative(coef, dt, y_new, y_prev, y_prev2):
-    """(c₀ y^{m+1} + c₁ y^m + c₂ y^{m−1}) / Δt — the one BDF formula used for states, areas×states and nodes."""
-    return (coef[0] * y_new + coef[1] * y_prev + coef[2] * y_prev2) / dt
-
-
-def bdf_time_term(coef, dt, area_new, q_new, area_prev, q_prev, area_prev2, q_prev2, area_rate=None):
-    """The physical-time term of one cell equation.
-
-    Conservative: BDF of (A q). With ``area_rate`` (the GCL option): A^{m+1}·BDF(q) + q^{m+1}·Ȧ.
-    """
-    if area_rate is None:
-        return bdf_derivative(coef, dt, area_new * q_new, area_prev * q_prev, area_prev2 * q_prev2)
-    return area_new * bdf_derivative(coef, dt, q_new, q_prev, q_prev2) + q_new * area_rate
-
-
-def _cell_area(x):
-    xr = jnp.roll(x, -1, axis=0)
-    d1 = xr[:, 1:] - x[:, :-1]
-    d2 = x[:, 1:] - xr[:, :-1]
-    return 0.5 * (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0])
-
-
-@dataclass(frozen=True, eq=False)
-class TimeAccurateFlow:
-    """Static description of the time-accurate Euler problem on a rigidly pitching/plunging O-grid.
-
-    The grid motion uses the core's `deform_grid` (same blending as the time-spectral problem), so the
-    time-accurate and time-spectral solutions see the same moving grids. α nose-up (rad), plunge in chords, down.
-    """
-
-    grid: OGrid
-    cond: FlowConditions
-    pivot_x: float = 0.25
-    moment_ref: tuple = (0.25, 0.0)
-    gcl: bool = False
-    nodes0: np.ndarray = field(init=False, repr=False)
-    weight: np.ndarray = field(init=False, repr=False)
-
-    def __post_init__(self):
-        object.__setattr__(self, "nodes0", np.asarray(self.grid.nodes, dtype=float))
-        object.__setattr__(self, "weight", jnp.asarray(blending_weight(self.grid.nodes)))
-
-    @property
-    def shape(self):
-        return (4, self.grid.ni, self.grid.nj)
-
-    def nodes(self, alpha, plunge):
-        """Nodes for a vector of section positions: (k, ni, nj+1, 2)."""
-        return deform_grid(self.nodes0, self.weight, jnp.atleast_1d(alpha), jnp.atleast_1d(plunge), self.pivot_x)
-
-    def _levels(self, alpha3, plunge3, coef, dt):
-        x = self.nodes(alpha3, plunge3)  # levels m+1, m, m−1
-        vel = bdf_derivative(coef, dt, x[0], x[1], x[2])
-        return x, face_geometry(x[0], vel)
-
-    def step_residual(self, q, q_prev, alpha3, plunge3, coef, dt, order=None, freeze_circulation=False):
-        """R*(q^{m+1}) of one physical step, (4, ni, nj).
-
-        q_prev (2, 4, ni, nj): q^m, q^{m−1}; alpha3, plunge3 (3,): the section at m+1, m, m−1; coef (3,): BDF
-        coefficients; dt: the physical step (a traced scalar, so one compiled function serves every step).
-        """
-        cond = self.cond if order is None or order == self.cond.order else replace(self.cond, order=order)
-        x, geom = self._levels(alpha3, plunge3, coef, dt)
-        R = spatial_residual(q, geom, cond, x[0], freeze_circulation=freeze_circulation)
-        rate = gcl_area_rate(geom) if self.gcl else None
-        T = bdf_time_term(coef, dt, geom.area, q, _cell_area(x[1]), q_prev[0], _cell_area(x[2]), q_prev[1], rate)
-        return T + R
-
-    def local_residual(self, qn, q_prev, alpha3, plunge3, coef, dt):
-        """First-order, circulation-frozen step residual on a (1, 4, ni, nj) state: the preconditioner's source."""
-        return self.step_residual(qn[0], q_prev, alpha3, plunge3, coef, dt, order=1, freeze_circulation=True)[None]
-
-    def pseudo_time_scale(self, q, alpha3, plunge3, coef, dt):
-        _, geom = self._levels(alpha3, plunge3, coef, dt)
-        return spectral_radius_sum(q, geom, self.cond)
-
-    def loads(self, q, alpha, plunge):
-        """[Cl, Cd, Cm] at one position; Cm about the moment reference carried with the section."""
-        x = self.nodes(alpha, plunge)[0]
-        geom = face_geometry(x, jnp.zeros_like(x))  # wall pressure and normals do not depend on grid speed
-        mx, my = self.moment_ref
-        dx = mx - self.pivot_x
-        ref = jnp.stack([self.pivot_x + jnp.cos(alpha) * dx + jnp.sin(alpha) * my,
-                         -jnp.sin(alpha) * dx + jnp.cos(alpha) * my - plunge])
-        return surface_loads(q, geom, x, self.cond, ref)
+def step_solver(rtol: float = 1e-6, max_steps: int = 30) -> NewtonKrylov:
+    """The pseudo-time solver of one physical step (see `DualTimeStepper`)."""
+    if not (0 < rtol < 1):
+        raise ValueError(f"step_rtol: per-step residual reduction must be in (0, 1), got {rtol}")
+    return NewtonKrylov(rtol=rtol, cfl_initial=1e3, max_steps=max_steps, refresh_every=10**6, cfl_matters=0.0)
 
 
 class _StepSystem:
-    """One physical step as the flat-vector problem of `PseudoTransientNewtonKrylov` (see tsaero.solvers.ptc)."""
+    """One physical step as the flat-vector problem of the Newton–Krylov driver (see tsaero.solvers.newton)."""
 
     def __init__(self, stepper: "DualTimeStepper"):
         self.s = stepper
@@ -156,15 +49,18 @@ class _StepSystem:
     def time_scale(self, u):
         return np.broadcast_to(np.asarray(self.s._scale(self._q(u), *self.args[1:]))[None], self.s.flow.shape).reshape(-1)
 
-    def preconditioner(self, u, diag):
+    def preconditioner(self, u, shift, reuse=None):
         s = self.s
+        if reuse is not None:
+            return reuse
         if self.first_call and s._pc is not None and s._pc_age < s.reuse_preconditioner:
             self.first_call = False
             self.reused = True
             return s._pc
         self.first_call = False
         t0 = time.perf_counter()
-        s._pc = s.jacobian.factor(self._q(u)[None], *self.args, diag=diag.reshape(1, -1))
+        mats = s.jacobian.matrices(self._q(u)[None], *self.args, diag=shift.reshape(1, -1))
+        s._pc = block_diagonal_solver(mats, s.jacobian.permutation(), s.jacobian.timings)
         s._pc_age = 0
         s.stats["factorizations"] += 1
         s.stats["t_factor"] += time.perf_counter() - t0
@@ -199,7 +95,7 @@ class DualTimeStepper:
     says whether every step did.
     """
 
-    def __init__(self, flow: TimeAccurateFlow, dt: float, solver: PseudoTransientNewtonKrylov | None = None,
+    def __init__(self, flow: TimeAccurateFlow, dt: float, solver: NewtonKrylov | None = None,
                  reuse_preconditioner: int = 1, extrapolate: bool = True, max_relative_change: float = 0.2):
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt: physical time step must be > 0, got {dt!r}")
@@ -212,15 +108,14 @@ class DualTimeStepper:
         # (refresh only on a rejected/capped step or a slow GMRES). cfl_matters = 0 turns off the refresh on CFL
         # growth meant for steady solves: it refactorized every step (CT6 N = 256, coarse: 0.288 → 0.133 s per
         # step, loads equal to 4e-9).
-        self.solver = solver or PseudoTransientNewtonKrylov(rtol=1e-6, cfl_initial=1e3, max_steps=30,
-                                                            refresh_every=10**6, cfl_matters=0.0)
+        self.solver = solver or step_solver()
         self.reuse_preconditioner = int(reuse_preconditioner)
         self.extrapolate = extrapolate
         self._res = jax.jit(flow.step_residual)
         self._jvp = jax.jit(lambda q, v, *a: jax.jvp(lambda x: flow.step_residual(x, *a), (q,), (v,))[1])
         self._scale = jax.jit(flow.pseudo_time_scale)
-        self._adm = jax.jit(lambda q: _admissible(q, flow.cond.gamma))
-        self._limit = jax.jit(lambda q, dq: _step_limit(q, dq, flow.cond.gamma, max_relative_change))
+        self._adm = jax.jit(lambda q: is_physical(q, flow.cond.gamma))
+        self._limit = jax.jit(lambda q, dq: step_fraction_limit(q, dq, flow.cond.gamma, max_relative_change))
         self._loads = jax.jit(flow.loads)
         self.jacobian = StructuredJacobian(flow.local_residual, (1,) + flow.shape)
         self._pc, self._pc_age = None, 0

@@ -1,0 +1,12 @@
+"""The library API: one function per analysis, each returning a `Result` and writing a results folder if asked.
+
+    import tsaero
+    r = tsaero.flutter("isogai", mach=0.70, mesh="coarse")
+    print(r.converged, r["vf"], r.table())
+"""
+from .aeroelastic import flutter, flutter_boundary, lco
+from .flow import forced, steady
+from .result import Result
+from .timeaccurate import forced_time_accurate, simulate
+
+__all__ = ["steady", "forced", "forced_time_accurate", "simulate", "flutter", "flutter_boundary", "lco", "Result"]

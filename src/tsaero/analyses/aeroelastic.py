@@ -1,0 +1,237 @@
+"""`flutter`, `flutter_boundary` and `lco` (thesis §6.1.2–6.1.4): the coupled Newton–Krylov analyses of a typical
+section, from the case to the results folder, with the warm-start orchestration of §3.2."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from .. import checks
+from ..aeroelastic.newton import PRECONDITIONERS, CoupledNewtonKrylov
+from ..aeroelastic.sweeps import (check_warm_start, first_start, flutter_boundary as _boundary,
+                                  lco_curve, point_record, solve_point, two_level_warm_start)
+from ..aeroelastic.system import AeroelasticSystem, build_system
+from ..io import ResultsFolder
+from ..problem import ProblemDefinition
+from ..timespectral import instance_times, trigonometric_interpolation
+from . import plots
+from .flow import wall_x, write_flow_files
+from .result import Result, compare, progress_printer, resolve_case
+
+
+def coupled_solver(precond: str = "direct", rtol: float = 1e-10, max_steps: int = 40, refresh_every: int = 10,
+                   diagonal_correction: float = 0.0, progress=None) -> CoupledNewtonKrylov:
+    """The coupled solver from user settings (validated, each error naming its field)."""
+    checks.one_of(precond, PRECONDITIONERS, "precond")
+    checks.number(diagonal_correction, "diag_corr", 0.0, open_low=False)
+    checks.integer(max_steps, "max_steps", 1)
+    checks.number(rtol, "rtol", 0.0)
+    checks.integer(refresh_every, "flow_refresh", 1)
+    cb = None
+    if progress is not None:
+        cb = lambda h: progress(  # noqa: E731
+            f"    Newton {h['step']:3d}  ‖R‖ {h['residual']:.3e}  GMRES {h['gmres']:3d}  θ {h['step_length']:.3f}  "
+            f"V_f {h['vf']:.5f}  ω/ω_α {h['omega_ratio']:.5f}  {h['time']:.1f} s")
+    return CoupledNewtonKrylov(rtol=rtol, precond=precond, diagonal_correction=diagonal_correction,
+                               max_steps=max_steps, refresh_every=refresh_every, callback=cb)
+
+
+def _system(case, mach, mesh, instances, amplitude_deg) -> AeroelasticSystem:
+    checks.odd_instances(instances)
+    checks.positive(amplitude_deg, "amplitude_deg")
+    if mach is not None:
+        checks.mach(mach)
+    definition = ProblemDefinition.from_case(case, mach, mesh)
+    return build_system(case.section, definition, instances, np.radians(amplitude_deg))
+
+
+def _start_checks(vf, omega_ratio):
+    if vf is not None:
+        checks.positive(vf, "vf")
+    if omega_ratio is not None:
+        checks.positive(omega_ratio, "omega_ratio")
+
+
+def _thesis_vf(case, mach) -> list:
+    ref = case.reference.get("vf", {}).get(f"{mach:.2f}")
+    return [compare(f"V_f at M = {mach:.2f}", None, ref, case.reference.get("source", ""))] if ref else []
+
+
+def write_motion(rf: ResultsFolder, system: AeroelasticSystem, q, title: str):
+    """The motion found: α and h/b over one period, the C_l–α loop, C_p per instance, and the flow per instance."""
+    n, om = system.n, float(q.omega_ratio)
+    motion = system.motion(q)
+    loads = np.asarray(system.loads(q))
+    tau_i = instance_times(n, om)
+    tau = np.linspace(0.0, 2 * np.pi / om, 241)
+    u = trigonometric_interpolation(np.stack([np.asarray(q.alpha), np.asarray(q.plunge_b)], 1), om, tau)
+    loads_fine = trigonometric_interpolation(loads, om, tau)
+    alpha_i = np.degrees(np.asarray(q.alpha))
+    rf.csv("motion.csv", ["tau", "alpha_deg", "plunge_b", "cl", "cd", "cm"],
+           [(tau[k], np.degrees(u[k, 0]), u[k, 1], *loads_fine[k]) for k in range(len(tau))])
+    plots.motion(rf.path("motion.png"), tau, np.degrees(u[:, 0]), u[:, 1], tau_i, alpha_i, np.asarray(q.plunge_b), title)
+    plots.load_loops(rf.path("cl_alpha_loop.png"), np.degrees(u[:, 0]), loads_fine, alpha_i, loads, "interpolant", title)
+    x, _ = wall_x(system.flow)
+    cp = np.asarray(system.flow.wall_cp(jnp.asarray(q.flow), motion))
+    plots.surface_cp(rf.path("cp_instances.png"), x, cp, title, labels=[f"instance {k}" for k in range(n)])
+    write_flow_files(rf, system.flow, jnp.asarray(q.flow), motion)
+
+
+def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", amplitude_deg: float | None = None,
+            instances: int = 3, precond="direct", vf: float | None = None, omega_ratio: float | None = None,
+            warm_start_from: float | None = None, warm_start: str = "two-level", rtol: float = 1e-10,
+            max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0, out=None,
+            progress=None) -> Result:
+    """One flutter/LCO point of a typical-section case by coupled Newton–Krylov (ch. 3, §6.1.4).
+
+    The start: the user's (V_f, ω/ω_α), else the linear estimate (carried up in Mach and through the coarser
+    nested grids: `first_start`); with ``warm_start_from`` = M₀ the point at M₀ is solved first and the requested
+    Mach warm-started from it (§3.2; "two-level" through the next coarser grid first). ``precond`` may be a list:
+    the same start is then solved with each preconditioner (the Fig. 6.15 comparison).
+    """
+    progress = progress_printer(progress)
+    case = resolve_case(case, "section")
+    preconds = [precond] if isinstance(precond, str) else list(precond)
+    amp = case.amplitude_deg if amplitude_deg is None else amplitude_deg
+    target = _system(case, mach, mesh, instances, amp)
+    _start_checks(vf, omega_ratio)
+    check_warm_start(warm_start)
+    solvers = {pc: coupled_solver(pc, rtol, max_steps, refresh_every, diagonal_correction, progress) for pc in preconds}
+    solver = solvers[preconds[0]]
+    t0 = time.perf_counter()
+    summary = dict(analysis="flutter", case=case.name, airfoil=case.airfoil, alpha_mean_deg=case.alpha_mean_deg,
+                   mesh=mesh, grid=[target.flow.grid.ni, target.flow.grid.nj], mach=target.mach, amplitude_deg=amp,
+                   instances=instances, warm_start=warm_start if warm_start_from is not None else None)
+    if warm_start_from is not None:
+        prev = target.at(mach=checks.mach(warm_start_from, "warm_start_from"))
+        q0, info = first_start(prev, vf, omega_ratio, solver, progress)
+        if progress:
+            progress(f"warm-start point M = {warm_start_from}")
+        sol_prev, _ = solve_point(prev, q0, solver, progress=progress)
+        summary["warm_start_point"] = point_record(prev, sol_prev, dict(start=info))
+        if not sol_prev.converged and progress:
+            progress(f"the warm-start point M = {warm_start_from} did not converge: {sol_prev.message}")
+        start, info = sol_prev.value, dict(method=f"warm start from M = {warm_start_from} (§3.2)")
+        if warm_start == "two-level":
+            start, tl = two_level_warm_start(start, target, solver, progress=progress)
+            info = dict(tl, method=f"{info['method']}, {tl['method']}")
+    else:
+        start, info = first_start(target, vf, omega_ratio, solver, progress)
+    runs, sols, problem = {}, {}, solver.problem(target)
+    for pc in preconds:
+        if progress:
+            progress(f"M = {target.mach}: precond {pc}")
+        sols[pc], _ = solve_point(target, start, solvers[pc], problem=problem, progress=progress)
+        runs[pc] = point_record(target, sols[pc], dict(start=info, precond=pc))
+        if progress:
+            r = runs[pc]
+            progress(f"  {pc}: {r['message']}; V_f = {r['vf']:.5f}, ω/ω_α = {r['omega_ratio']:.5f}, "
+                     f"{r['newton_steps']} steps, {r['gmres_total']} GMRES, {r['wall_time_s']:.1f} s")
+    main = runs[preconds[0]]
+    summary.update(vf=main["vf"], omega_ratio=main["omega_ratio"], reduced_frequency=main["reduced_frequency"],
+                   converged=main["converged"], message=main["message"], newton_steps=main["newton_steps"],
+                   gmres_total=main["gmres_total"], wall_time_s=time.perf_counter() - t0, point=main,
+                   preconditioners={k: {kk: v[kk] for kk in ("converged", "vf", "omega_ratio", "newton_steps",
+                                                             "gmres_total", "orders", "wall_time_s", "newton_time_s",
+                                                             "history")} for k, v in runs.items()})
+    summary["comparison"] = [dict(r, ours=main["vf"]) for r in _thesis_vf(case, target.mach)]
+    q = sols[preconds[0]].value
+    if out is not None:
+        title = f"{case.name}, M = {target.mach}, {mesh}, n = {instances}, |α₁| = {amp}°"
+        with ResultsFolder(out) as rf:
+            rf.json("summary.json", summary)
+            rf.csv("convergence.csv", ["precond", "step", "residual", "gmres", "step_length", "vf", "omega_ratio",
+                                       "time_s"],
+                   [(k, h["step"], h["residual"], h["gmres"], h["step_length"], h["vf"], h["omega_ratio"], h["time"])
+                    for k, v in runs.items() for h in v["history"]])
+            plots.convergence(rf.path("convergence.png"), {k: v["history"] for k, v in runs.items()}, title)
+            write_motion(rf, target, q, f"{title}: V_f = {main['vf']:.4f}, ω/ω_α = {main['omega_ratio']:.4f}")
+    return Result(summary, main["history"], q)
+
+
+def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", amplitude_deg: float | None = None,
+                     instances: int = 3, precond: str = "direct", vf: float | None = None,
+                     omega_ratio: float | None = None, warm_start: str = "two-level", rtol: float = 1e-10,
+                     max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0, out=None,
+                     progress=None) -> Result:
+    """V_f over ascending Mach numbers at a small amplitude (the transonic dip, §6.1.3); each point is written to
+    ``<out>.checkpoint/`` as it finishes and a rerun resumes from there."""
+    progress = progress_printer(progress)
+    case = resolve_case(case, "section")
+    machs = [checks.mach(float(m)) for m in machs]
+    amp = case.boundary_amplitude_deg if amplitude_deg is None else amplitude_deg
+    system = _system(case, machs[0], mesh, instances, amp)
+    _start_checks(vf, omega_ratio)
+    solver = coupled_solver(precond, rtol, max_steps, refresh_every, diagonal_correction, progress)
+    t0 = time.perf_counter()
+    ck = Path(str(out).rstrip("/") + ".checkpoint") if out is not None else None
+    recs = _boundary(system, machs, solver=solver, checkpoint_dir=ck, vf=vf, omega_ratio=omega_ratio,
+                     progress=progress, warm_start=warm_start)
+    ok = [r for r in recs if r["converged"]]
+    best = min(ok, key=lambda r: r["vf"]) if ok else None
+    summary = dict(analysis="flutter-boundary", case=case.name, mesh=mesh, grid=[system.flow.grid.ni, system.flow.grid.nj],
+                   amplitude_deg=amp, instances=instances, precond=precond, machs=machs, warm_start=warm_start,
+                   converged=len(ok) == len(recs), n_converged=len(ok),
+                   min_vf=best["vf"] if best else None, min_vf_mach=best["mach"] if best else None,
+                   points=[{k: v for k, v in r.items() if k not in ("history", "state")} for r in recs],
+                   comparison=[dict(row, ours=r["vf"]) for r in ok for row in _thesis_vf(case, r["mach"])],
+                   checkpoint=None if ck is None else str(ck), wall_time_s=time.perf_counter() - t0)
+    if out is not None:
+        with ResultsFolder(out) as rf:
+            rf.json("summary.json", summary)
+            rf.csv("flutter_boundary.csv", ["mach", "vf", "omega_ratio", "reduced_frequency", "converged",
+                                            "newton_steps", "gmres_total", "wall_time_s"],
+                   [(r["mach"], r["vf"], r["omega_ratio"], r["reduced_frequency"], r["converged"], r["newton_steps"],
+                     r["gmres_total"], r["wall_time_s"]) for r in recs])
+            plots.flutter_boundary(rf.path("flutter_boundary.png"), recs, case.reference,
+                                   f"{case.name}, {mesh}, n = {instances}, |α₁| = {amp}°")
+    return Result(summary, recs)
+
+
+def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), harmonics=(1,), mesh: str = "coarse",
+        precond: str = "direct", vf: float | None = None, omega_ratio: float | None = None, rtol: float = 1e-10,
+        max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0, out=None,
+        progress=None) -> Result:
+    """LCO curves |α₁|–V_f by continuation in amplitude (§6.1.2), one per harmonic count H (n = 2H + 1); a higher
+    H starts from the first converged point of the lower one. Checkpoints in ``<out>.checkpoint/H<h>/``."""
+    progress = progress_printer(progress)
+    case = resolve_case(case, "section")
+    amps = [checks.positive(float(a), "amplitude_deg") for a in amplitudes_deg]
+    Hs = sorted(checks.integer(h, "harmonics", 1) for h in harmonics)
+    _start_checks(vf, omega_ratio)
+    solver = coupled_solver(precond, rtol, max_steps, refresh_every, diagonal_correction, progress)
+    t0 = time.perf_counter()
+    curves, start, system = {}, None, None
+    for H in Hs:
+        system = _system(case, mach, mesh, 2 * H + 1, amps[0])
+        ck = Path(str(out).rstrip("/") + f".checkpoint/H{H}") if out is not None else None
+        recs = lco_curve(system, amps, solver=solver, checkpoint_dir=ck, vf=vf, omega_ratio=omega_ratio,
+                         start_state=start, progress=progress)
+        curves[H] = recs
+        first_ok = next((r for r in recs if r["converged"]), None)
+        if first_ok is not None:
+            start = first_ok["state"]
+    summary = dict(analysis="lco", case=case.name, mesh=mesh, grid=[system.flow.grid.ni, system.flow.grid.nj],
+                   mach=system.mach, amplitudes_deg=amps, harmonics=Hs, precond=precond,
+                   converged=all(r["converged"] for rs in curves.values() for r in rs),
+                   curves={str(H): [{k: v for k, v in r.items() if k not in ("history", "state")} for r in rs]
+                           for H, rs in curves.items()},
+                   comparison=[], wall_time_s=time.perf_counter() - t0)
+    if out is not None:
+        with ResultsFolder(out) as rf:
+            rf.json("summary.json", summary)
+            rf.csv("lco.csv", ["harmonics", "instances", "amplitude_deg", "vf", "omega_ratio", "plunge_b_amplitude",
+                               "converged", "newton_steps", "gmres_total", "wall_time_s"],
+                   [(H, r["instances"], r["amplitude_deg"], r["vf"], r["omega_ratio"], r["plunge_b_amplitude"],
+                     r["converged"], r["newton_steps"], r["gmres_total"], r["wall_time_s"]) for H, rs in curves.items()
+                    for r in rs])
+            plots.lco_curves(rf.path("lco_alpha_vf.png"), rf.path("lco_omega_vf.png"), curves,
+                             f"{case.name}, M = {system.mach}, {mesh}")
+            last = next((r for r in reversed(curves[Hs[-1]]) if r["converged"]), None)
+            if last is not None:
+                write_motion(rf, system.at(amplitude=np.radians(last["amplitude_deg"])), last["state"],
+                             f"{case.name}, M = {system.mach}, {mesh}, H = {Hs[-1]}: |α₁| = {last['amplitude_deg']}°, "
+                             f"V_f = {last['vf']:.4f}")
+    return Result(summary, [r for rs in curves.values() for r in rs])

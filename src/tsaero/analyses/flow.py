@@ -1,0 +1,176 @@
+"""`steady` and `forced`: set up from the problem definition, solve with grid sequencing, post-process, write."""
+from __future__ import annotations
+
+import time
+
+import jax.numpy as jnp
+import numpy as np
+
+from .. import checks
+from ..flow.gas import primitive
+from ..flow.problem import Motion, TimeSpectralFlow, sinusoidal_pitch, steady_motion
+from ..flow.solve import solve_flow, solve_flow_sequenced
+from ..io import ResultsFolder, write_vts
+from ..problem import ProblemDefinition
+from ..solvers.newton import NewtonKrylov
+from ..timespectral import instance_times, trigonometric_interpolation
+from . import plots
+from .result import Result, compare, progress_printer, resolve_case
+
+# Initial CFL on a grid started from the prolonged solution of the coarser one (measured on CT6 TS1 medium:
+# 58 s → 48 s warm against restarting at CFL 5; 500 gave no further gain).
+REFINED_CFL = 50.0
+
+
+def flow_fields(flow: TimeSpectralFlow, q, motion: Motion):
+    """(nodes, cell fields) per instance for the VTK files."""
+    nodes = np.asarray(flow.nodes(motion.alpha, motion.plunge_c))
+    g = flow.cond.gamma
+    out = []
+    for k in range(flow.n):
+        rho, u, v, p = (np.asarray(a) for a in primitive(np.asarray(q[k]), g))
+        out.append((nodes[k], dict(density=rho, velocity=np.stack([u, v, 0 * u], -1), pressure=p,
+                                   mach=np.sqrt(u * u + v * v) / np.sqrt(g * p / rho),
+                                   cp=(p - 1 / g) / (0.5 * flow.cond.mach**2))))
+    return out
+
+
+def write_flow_files(rf: ResultsFolder, flow: TimeSpectralFlow, q, motion: Motion):
+    """flow_instanceK.vts per instance (ParaView)."""
+    for k, (nodes, f) in enumerate(flow_fields(flow, q, motion)):
+        write_vts(rf.path(f"flow_instance{k}.vts"), nodes, f)
+
+
+def wall_x(flow: TimeSpectralFlow):
+    """x/c and y/c of the wall faces' midpoints of the undeformed grid."""
+    w = np.asarray(flow.grid.nodes[:, 0])
+    mid = 0.5 * (w + np.roll(w, -1, axis=0))
+    return mid[:, 0], mid[:, 1]
+
+
+def flow_solver(rtol: float, progress=None, **kw) -> NewtonKrylov:
+    checks.number(rtol, "rtol", 0.0, 1.0)
+    cb = None
+    if progress is not None:
+        cb = lambda h: progress(f"  step {h['step']:3d}  residual {h['residual']:.3e}  CFL {h['cfl']:.1e}  "  # noqa: E731
+                                f"GMRES {h['gmres']}")
+    return NewtonKrylov(rtol=rtol, callback=cb, **kw)
+
+
+def _solve_summary(sol) -> dict:
+    h = sol.history
+    return dict(converged=sol.converged, message=sol.message, residual_history=[e["residual"] for e in h],
+                orders_of_reduction=float(np.log10(h[0]["residual"] / h[-1]["residual"])),
+                stages=[{k: v for k, v in s.items() if k != "history"} for s in sol.stats["stages"]])
+
+
+def _residual_csv(rf, history):
+    rf.csv("residual_history.csv", ["step", "residual", "cfl", "gmres_iterations"],
+           [(h["step"], h["residual"], h["cfl"], h["gmres"]) for h in history])
+
+
+def steady(airfoil: str = "naca0012", mach: float = 0.8, alpha_deg: float = 0.0, mesh: str = "medium",
+           farfield: str = "vortex", rtol: float = 1e-10, out=None, progress=None) -> Result:
+    """Steady Euler solution (n = 1) with grid sequencing from the tiny (48×16) grid; writes `out` if given.
+
+    Starting on the tiny grid cuts the coarse grid's pseudo-time steps from 39 to 15 for this case (the flow
+    develops where steps are cheap).
+    """
+    progress = progress_printer(progress)
+    checks.one_of(farfield, ("vortex", "characteristic"), "farfield")
+    definition = ProblemDefinition(airfoil, mach, mesh, alpha_deg, vortex_correction=farfield == "vortex")
+    motion = steady_motion()
+    t0 = time.perf_counter()
+    sol, flow = solve_flow_sequenced(lambda lvl: definition.at(mesh=lvl).time_spectral(1), mesh, motion,
+                                     solver=flow_solver(rtol, progress), start_level="tiny",
+                                     refined_cfl_initial=REFINED_CFL, progress=progress)
+    q = jnp.asarray(sol.value)
+    cl, cd, cm = (float(v) for v in np.asarray(flow.loads(q, motion))[0])
+    summary = dict(analysis="steady", airfoil=airfoil, mach=mach, alpha_deg=alpha_deg, mesh=mesh,
+                   grid=[flow.grid.ni, flow.grid.nj], farfield=farfield, cl=cl, cd=cd, cm=cm,
+                   moment_reference=[0.25, 0.0], **_solve_summary(sol), comparison=[],
+                   wall_time_s=time.perf_counter() - t0)
+    if out is not None:
+        x, y = wall_x(flow)
+        cp = np.asarray(flow.wall_cp(q, motion))[0]
+        with ResultsFolder(out) as rf:
+            rf.json("summary.json", summary)
+            rf.csv("surface_cp.csv", ["x", "y", "cp"], zip(x, y, cp))
+            _residual_csv(rf, sol.history)
+            write_vts(rf.path("flow.vts"), *flow_fields(flow, q, motion)[0])
+            plots.surface_cp(rf.path("cp.png"), x, cp, f"{airfoil} M={mach} α={alpha_deg}° {mesh} "
+                             f"({flow.grid.ni}×{flow.grid.nj}): Cl={cl:.4f} Cd={cd:.5f}")
+    return Result(summary, sol.history, q)
+
+
+def solve_forced(case, mesh: str, harmonics: int, gcl: bool = False, rtol: float = 1e-10, progress=None):
+    """The time-spectral solution of a forced case (n = 2h + 1 instances, eq. 2.29) with grid sequencing.
+
+    Returns (solution, flow problem, motion); the solution's value is the flow at the instances (n, 4, ni, nj).
+    """
+    case = resolve_case(case, "forcing")
+    n = 2 * checks.integer(harmonics, "harmonics", 1) + 1
+    definition = ProblemDefinition.from_case(case, mesh=mesh, gcl=gcl)
+    motion = sinusoidal_pitch(n, case.forcing.omega_flow(definition.mach), np.radians(case.forcing.alpha_amplitude_deg))
+    sol, flow = solve_flow_sequenced(lambda lvl: definition.at(mesh=lvl).time_spectral(n), mesh, motion,
+                                     solver=flow_solver(rtol, progress), start_level="tiny",
+                                     refined_cfl_initial=REFINED_CFL, progress=progress)
+    return sol, flow, motion
+
+
+def forced_reference(case, mesh: str, key: str, summary: dict) -> list:
+    """Comparison rows of max Cl / max Cm against the thesis's Table 6.3 entry `key` (TA, TS1, …) on `mesh`."""
+    ref, src = case.reference, case.reference.get("source", "")
+    return [compare(f"max {c} ({key}, {mesh})", summary[f"max_{c.lower()}"], ref[f"max_{c.lower()}"][mesh].get(key), src)
+            for c in ("Cl", "Cm") if mesh in ref.get(f"max_{c.lower()}", {})]
+
+
+def forced(case="ct6", mesh: str = "coarse", harmonics: int = 1, alpha_amplitude_deg: float | None = None,
+           gcl: bool = False, rtol: float = 1e-10, out=None, progress=None) -> Result:
+    """Time-spectral forced pitching (n = 2h + 1 instances) with grid sequencing; writes `out` if given."""
+    import dataclasses
+
+    progress = progress_printer(progress)
+    case = resolve_case(case, "forcing")
+    if alpha_amplitude_deg is not None:
+        case = dataclasses.replace(case, forcing=dataclasses.replace(case.forcing, alpha_amplitude_deg=alpha_amplitude_deg))
+    t0 = time.perf_counter()
+    sol, flow, motion = solve_forced(case, mesh, harmonics, gcl=gcl, rtol=rtol, progress=progress)
+    n, f, am = flow.n, case.forcing, case.alpha_mean_deg
+    omega = float(motion.omega_flow)
+    q = jnp.asarray(sol.value)
+    loads = np.asarray(flow.loads(q, motion))
+    t_inst, t_fine = instance_times(n, omega), np.linspace(0, 2 * np.pi / omega, 361)
+    loads_fine = trigonometric_interpolation(loads, omega, t_fine)
+    alpha_fine = am + f.alpha_amplitude_deg * np.sin(omega * t_fine)
+    summary = dict(
+        analysis="forced", case=case.name, airfoil=case.airfoil, mach=flow.cond.mach,
+        alpha_mean_deg=am, alpha_amplitude_deg=f.alpha_amplitude_deg, reduced_frequency=f.reduced_frequency,
+        mesh=mesh, grid=[flow.grid.ni, flow.grid.nj], harmonics=harmonics, instances=n, gcl=gcl,
+        alpha_deg=(am + np.degrees(np.asarray(motion.alpha))).tolist(),
+        cl=loads[:, 0].tolist(), cd=loads[:, 1].tolist(), cm=loads[:, 2].tolist(),
+        # The maxima are those of the periodic signal the instances represent (their trigonometric interpolant),
+        # which is what a time-accurate history is compared against; the instance maxima are kept beside them.
+        max_cl=float(loads_fine[:, 0].max()), max_cm=float(loads_fine[:, 2].max()),
+        max_cl_instances=float(loads[:, 0].max()), max_cm_instances=float(loads[:, 2].max()),
+        **_solve_summary(sol), wall_time_s=time.perf_counter() - t0)
+    summary["comparison"] = forced_reference(case, mesh, f"TS{harmonics}", summary)
+    if out is not None:
+        with ResultsFolder(out) as rf:
+            rf.json("summary.json", summary)
+            rf.csv("instances.csv", ["instance", "t", "alpha_deg", "cl", "cd", "cm"],
+                   [(k, t_inst[k], summary["alpha_deg"][k], *loads[k]) for k in range(n)])
+            rf.csv("loop.csv", ["t", "alpha_deg", "cl", "cd", "cm"],
+                   [(t_fine[k], alpha_fine[k], *loads_fine[k]) for k in range(len(t_fine))])
+            _residual_csv(rf, sol.history)
+            write_flow_files(rf, flow, q, motion)
+            plots.load_loops(rf.path("loops.png"), alpha_fine, loads_fine, summary["alpha_deg"], loads,
+                             f"TS{harmonics} interpolant",
+                             f"{case.name} M={flow.cond.mach} k={f.reduced_frequency} {mesh} ({flow.grid.ni}×"
+                             f"{flow.grid.nj}), n={n}: max Cl={summary['max_cl']:.5f}, max Cm={summary['max_cm']:.5f}")
+    return Result(summary, sol.history, q)
+
+
+def steady_start(definition: ProblemDefinition, alpha: float = 0.0, rtol: float = 1e-10):
+    """Steady flow around the section at rest at α (rad, about the mean angle): the initial condition of a march."""
+    return solve_flow(definition.time_spectral(1), steady_motion(alpha), solver=NewtonKrylov(rtol=rtol))

@@ -1,0 +1,159 @@
+"""Every figure an analysis writes (matplotlib, Agg backend, imported only when a figure is drawn)."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path, title=None, size=9):
+    if title:
+        fig.suptitle(title, fontsize=size)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    _plt().close(fig)
+
+
+def _axes_grid(axes):
+    for ax in np.atleast_1d(axes).ravel():
+        ax.grid(True, which="both", alpha=0.3)
+
+
+def surface_cp(path, x, cp, title, labels=None):
+    """C_p over x/c, lower and upper surface, for one or several instances (cp (k, ni))."""
+    plt = _plt()
+    cp = np.atleast_2d(cp)
+    ni = cp.shape[1]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for k, c in enumerate(cp):
+        lab = labels[k] if labels else None
+        line, = ax.plot(x[: ni // 2 + 1], c[: ni // 2 + 1], ".-", ms=3, lw=0.8, label=lab or "lower")
+        ax.plot(x[ni // 2 :], c[ni // 2 :], ".--" if labels else ".-", ms=3, lw=0.8, color=line.get_color(),
+                label=None if labels else "upper")
+    ax.invert_yaxis()
+    ax.set_xlabel("x/c")
+    ax.set_ylabel("Cp")
+    ax.legend(fontsize=7)
+    _axes_grid(ax)
+    _save(fig, path, title, 8)
+
+
+def load_loops(path, alpha_fine, loads_fine, alpha_inst, loads, label, title):
+    """C_l–α and C_m–α loops: the periodic signal (interpolant or history) and the time instances."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
+    for ax, col, name in ((axes[0], 0, "Cl"), (axes[1], 2, "Cm")):
+        ax.plot(alpha_fine, loads_fine[:, col], "k-", lw=1, label=label)
+        if loads is not None:
+            ax.plot(alpha_inst, loads[:, col], "ro", ms=6, label="time instances")
+        ax.set_xlabel("α (deg)")
+        ax.set_ylabel(name)
+    axes[0].legend(fontsize=8)
+    _axes_grid(axes)
+    _save(fig, path, title)
+
+
+def motion(path, tau, alpha_deg, plunge_b, tau_inst, alpha_inst, plunge_inst, title):
+    """α and h/b over one period of the motion found (interpolant through the instances)."""
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    for ax, y, yi, name in ((axes[0], alpha_deg, alpha_inst, "α (deg)"), (axes[1], plunge_b, plunge_inst, "h/b")):
+        ax.plot(tau, y, "k-", lw=1)
+        ax.plot(tau_inst, yi, "ro", ms=5)
+        ax.set_ylabel(name)
+    axes[-1].set_xlabel("ω_α t over one period")
+    _axes_grid(axes)
+    _save(fig, path, title)
+
+
+def convergence(path, runs: dict, title, reference: dict | None = None):
+    """‖R‖ per Newton step and per cumulative GMRES iteration; each history is divided by its first residual, or by
+    ``reference[name]`` where given (to draw runs that start from different states on one scale)."""
+    plt = _plt()
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    for name, hist in runs.items():
+        r = np.array([h["residual"] for h in hist])
+        r0 = (reference or {}).get(name, r[0])
+        ax[0].semilogy(np.arange(len(r)), r / r0, "o-", ms=3, label=name)
+        ax[1].semilogy(np.cumsum([h["gmres"] for h in hist]), r / r0, "o-", ms=3, label=name)
+    ax[0].set_xlabel("Newton step")
+    ax[1].set_xlabel("cumulative GMRES iterations")
+    for a in ax:
+        a.set_ylabel("‖R‖/‖R₀‖")
+        a.legend()
+    _axes_grid(ax)
+    _save(fig, path, title, 12)
+
+
+def curve_points(recs, key):
+    """The (V_f, key) pairs of the converged points only: a non-converged point never joins a curve."""
+    ok = [r for r in recs if r.get("converged")]
+    return np.array([r["vf"] for r in ok]), np.array([r[key] for r in ok])
+
+
+def flutter_boundary(path, recs, reference, title):
+    plt = _plt()
+    vf, mach = curve_points(recs, "mach")
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    if vf.size:
+        ax.plot(mach, vf, "o-", label="tsaero (converged points)")
+    bad = [r for r in recs if not r["converged"]]
+    for r in bad:
+        ax.axvline(r["mach"], color="r", alpha=0.2)
+    ref = (reference or {}).get("vf", {})
+    if ref:
+        ax.plot([float(k) for k in ref], list(ref.values()), "ks", label="thesis §6.1.4 (medium)")
+    ax.set_xlabel("Mach number")
+    ax.set_ylabel("flutter speed index V_f")
+    ax.legend()
+    ax.set_title(title + (f" ({len(bad)} not converged: red lines)" if bad else ""), fontsize=9)
+    _axes_grid(ax)
+    _save(fig, path)
+
+
+def lco_curves(path_alpha, path_omega, curves: dict, title):
+    plt = _plt()
+    for path, key, ylabel in ((path_alpha, "amplitude_deg", "|α₁| (deg)"), (path_omega, "omega_ratio", "ω/ω_α")):
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        for H, recs in curves.items():
+            x, y = curve_points(recs, key)
+            if x.size:
+                ax.plot(x, y, "o-", ms=3, label=f"TS, {H} harmonic(s)")
+        ax.set_xlabel("V_f")
+        ax.set_ylabel(ylabel)
+        ax.legend()
+        ax.set_title(title, fontsize=9)
+        _axes_grid(ax)
+        _save(fig, path)
+
+
+def histories(path, t, series, xlabel, title):
+    """Stacked time histories: series is a list of (values, label)."""
+    plt = _plt()
+    fig, axes = plt.subplots(len(series), 1, figsize=(8, 2 * len(series) + 1), sharex=True)
+    for ax, (y, name) in zip(axes, series):
+        ax.plot(t, y, "k-", lw=0.8)
+        ax.set_ylabel(name)
+    axes[-1].set_xlabel(xlabel)
+    _axes_grid(axes)
+    _save(fig, path, title)
+
+
+def envelope(path, peak_tau, peak_alpha_deg, growth_rate):
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(peak_tau, peak_alpha_deg, "ko-", ms=3)
+    ax.set_xlabel("ω_α t")
+    ax.set_ylabel("pitch peak (deg)")
+    ax.set_yscale("log")
+    gr = "—" if growth_rate is None else f"{growth_rate:.2e}"
+    ax.set_title(f"amplitude envelope: growth rate σ = {gr} per ω_α t", fontsize=9)
+    _axes_grid(ax)
+    _save(fig, path)

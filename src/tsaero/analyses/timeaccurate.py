@@ -1,0 +1,254 @@
+"""`forced_time_accurate` and `simulate`: the time-accurate reference (BDF2 dual time; Newmark-β coupled to it)
+marching the problem the time-spectral analyses solve (built from the same `ProblemDefinition`)."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from .. import checks
+from ..aeroelastic.motion import magnitude_phase
+from ..aeroelastic.sweeps import load_state
+from ..aeroelastic.system import AeroelasticState
+from ..io import ResultsFolder
+from ..problem import ProblemDefinition
+from ..timeaccurate.coupled import AeroelasticMarcher, analyse_response
+from ..timeaccurate.dualtime import DualTimeStepper, step_solver
+from ..timespectral import spectral_derivative_matrix, trigonometric_interpolation
+from . import plots
+from .flow import forced_reference, solve_forced, steady_start
+from .result import Result, compare, resolve_case
+
+
+class _Progress:
+    """A rich progress bar for a march (or nothing)."""
+
+    def __init__(self, total, label, enabled=True):
+        self.enabled = bool(enabled)
+        if self.enabled:
+            from rich.console import Console
+            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.p = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                              TimeRemainingColumn(), TextColumn("{task.fields[info]}"), console=Console(stderr=True))
+            self.p.start()
+            self.task = self.p.add_task(label, total=total, info="")
+
+    def update(self, info=""):
+        if self.enabled:
+            self.p.update(self.task, advance=1, info=info)
+
+    def stop(self):
+        if self.enabled:
+            self.p.stop()
+
+
+def _march(n_steps, label, progress, step):
+    """Run `step(k)` for k = 1 … n_steps under a progress bar; Ctrl-C ends the march early. Returns interrupted."""
+    bar = _Progress(n_steps, label, progress)
+    try:
+        for k in range(1, n_steps + 1):
+            bar.update(step(k))
+    except KeyboardInterrupt:
+        return True
+    finally:
+        bar.stop()
+    return False
+
+
+def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int = 64, periods: int = 6,
+                         alpha_amplitude_deg: float | None = None, gcl: bool = False, step_rtol: float = 1e-6,
+                         reuse_preconditioner: int = 8, start: str = "steady", start_harmonics: int = 3, out=None,
+                         progress=False) -> Result:
+    """Forced pitching, time accurate: α = α_m + α₁ sin(ωt) by BDF2 from one of two starts.
+
+    ``start="steady"``: the steady flow at α_m, released at t = 0 (first step BDF1) — the thesis's procedure,
+    whose start-up transient takes several periods to leave. ``start="time-spectral"``: the periodic
+    time-spectral solution with ``start_harmonics`` harmonics on the same mesh, its interpolant (eq. 2.38) at
+    t = 0 and t = −Δt as the BDF2 history; the march then only has to remove the (small) difference between the
+    two discretizations in time, which the per-period change of max Cl shows.
+    """
+    import dataclasses
+
+    case = resolve_case(case, "forcing")
+    if alpha_amplitude_deg is not None:
+        case = dataclasses.replace(case, forcing=dataclasses.replace(case.forcing, alpha_amplitude_deg=alpha_amplitude_deg))
+    checks.one_of(start, ("steady", "time-spectral"), "start")
+    N = checks.integer(steps_per_period, "steps_per_period", 4)
+    checks.integer(periods, "periods", 1)
+    t_start = time.perf_counter()
+    definition = ProblemDefinition.from_case(case, mesh=mesh, gcl=gcl)
+    flow = definition.time_accurate()
+    f = case.forcing
+    a1, w = np.radians(f.alpha_amplitude_deg), f.omega_flow(definition.mach)
+    dt = 2 * np.pi / w / N
+    stepper = DualTimeStepper(flow, dt, solver=step_solver(step_rtol), reuse_preconditioner=reuse_preconditioner)
+    if start == "steady":
+        st0 = steady_start(definition)
+        stepper.start(st0.value[0], 0.0, 0.0)
+    else:
+        st0, _, _ = solve_forced(case, mesh, start_harmonics, gcl=gcl)
+        q_prev = trigonometric_interpolation(np.asarray(st0.value), w, [-dt])[0]
+        stepper.start(st0.value[0], 0.0, 0.0, previous=(q_prev, a1 * np.sin(-w * dt), 0.0))
+    t_start_march = time.perf_counter()
+    loads0 = stepper.loads(stepper.q, 0.0, 0.0)
+
+    def step(k):
+        rec = stepper.step(a1 * np.sin(w * k * dt))
+        return f"Cl {rec.loads[0]:+.4f} Newton {rec.newton}"
+
+    interrupted = _march(N * periods, f"{case.name} {mesh} N={N}", progress, step)
+    recs = stepper.records
+    t = np.array([0.0] + [r.t for r in recs])
+    alpha = case.alpha_mean_deg + np.degrees(np.array([0.0] + [r.alpha for r in recs]))
+    L = np.vstack([loads0] + [r.loads for r in recs])
+    done = len(recs) // N
+    per_period = [dict(period=p + 1, max_cl=float(L[p * N + 1 : (p + 1) * N + 1, 0].max()),
+                       max_cm=float(L[p * N + 1 : (p + 1) * N + 1, 2].max()),
+                       min_cl=float(L[p * N + 1 : (p + 1) * N + 1, 0].min())) for p in range(done)]
+    last = slice(len(t) - N, len(t)) if done else slice(0, len(t))
+    change = (abs(per_period[-1]["max_cl"] - per_period[-2]["max_cl"]) / abs(per_period[-1]["max_cl"])
+              if len(per_period) >= 2 else None)
+    summary = dict(
+        analysis="forced-time-accurate", case=case.name, airfoil=case.airfoil, mach=definition.mach,
+        alpha_mean_deg=case.alpha_mean_deg, alpha_amplitude_deg=f.alpha_amplitude_deg,
+        reduced_frequency=f.reduced_frequency, mesh=mesh, grid=[flow.grid.ni, flow.grid.nj],
+        scheme="BDF2 (BDF1 first step), dual time / Newton–Krylov", gcl=gcl, steps_per_period=N, periods=periods,
+        periods_done=done, dt=dt, step_rtol=step_rtol, reuse_preconditioner=reuse_preconditioner,
+        max_cl=float(L[last, 0].max()), max_cm=float(L[last, 2].max()), last_period_max_cl_change=change,
+        per_period=per_period,
+        converged=bool(stepper.all_converged and not interrupted and done == periods),
+        steps_converged=int(sum(r.converged for r in recs)), steps=len(recs), interrupted=interrupted,
+        newton_per_step=float(np.mean([r.newton for r in recs])) if recs else None,
+        factorizations=stepper.stats["factorizations"], start=start,
+        start_harmonics=start_harmonics if start == "time-spectral" else None, start_converged=st0.converged,
+        start_wall_time_s=t_start_march - t_start, wall_time_s=time.perf_counter() - t_start,
+        wall_time_per_period_s=stepper.stats["wall_time"] / max(len(recs) / N, 1e-300))
+    summary["comparison"] = forced_reference(case, mesh, "TA", summary)
+    if out is not None:
+        with ResultsFolder(out) as rf:
+            rf.json("summary.json", summary)
+            rf.csv("history.csv", ["step", "t", "alpha_deg", "cl", "cd", "cm", "newton", "residual0", "residual",
+                                   "converged"],
+                   [(0, 0.0, alpha[0], *L[0], 0, 0.0, 0.0, True)]
+                   + [(k + 1, r.t, alpha[k + 1], *r.loads, r.newton, r.residual0, r.residual, r.converged)
+                      for k, r in enumerate(recs)])
+            rf.csv("loop.csv", ["t", "alpha_deg", "cl", "cd", "cm"], [(t[i], alpha[i], *L[i]) for i in range(len(t))[last]])
+            plots.load_loops(rf.path("loops.png"), alpha[last], L[last], None, None, f"TA N={N}, last period",
+                             f"{case.name} M={definition.mach} k={f.reduced_frequency} {mesh}, time accurate: "
+                             f"max Cl={summary['max_cl']:.5f}, max Cm={summary['max_cm']:.5f}")
+            plots.histories(rf.path("history.png"), t * w / (2 * np.pi), [(alpha, "α (deg)"), (L[:, 0], "Cl"),
+                                                                        (L[:, 2], "Cm")], "t / T", None)
+    return Result(summary, [r.__dict__ for r in recs], stepper.q)
+
+
+def periodic_start(state: AeroelasticState, flow_shape, dtau: float):
+    """Initial data of a march from a time-spectral aeroelastic state q = (V_f, ω̄, hⁿ, αⁿ, ζⁿ) (eq. 3.2).
+
+    Returns (flow at τ = 0, u(0) = (h/b, α), du/dτ(0), (flow, u) at τ = −Δτ, info). The instances sit at
+    τ_i = 2π i/(ω̄ n); values between them come from the trigonometric interpolant (eq. 2.38).
+    """
+    om = float(np.asarray(state.omega_ratio))
+    zeta = np.asarray(state.flow)
+    if zeta.ndim != 4 or tuple(zeta.shape[1:]) != tuple(flow_shape):
+        raise ValueError(f"start_state: its flow has shape {zeta.shape[1:]}, the mesh needs {tuple(flow_shape)} "
+                         "(was it solved on another mesh?)")
+    u_inst = np.stack([np.asarray(state.plunge_b), np.asarray(state.alpha)], axis=1)  # (n, 2)
+    D = np.asarray(spectral_derivative_matrix(len(u_inst), om))
+    u_prev = trigonometric_interpolation(u_inst, om, [-dtau])[0]
+    q_prev = trigonometric_interpolation(zeta, om, [-dtau])[0]
+    mag, _ = magnitude_phase(jnp.asarray(state.alpha))
+    info = dict(method="time-spectral", vf=float(np.asarray(state.vf)), omega_ratio=om, instances=len(u_inst),
+                alpha1_deg=float(np.degrees(float(mag))))
+    return jnp.asarray(zeta[0]), u_inst[0], (D @ u_inst)[0], (jnp.asarray(q_prev), u_prev), info
+
+
+def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = None, mesh: str = "coarse",
+             dtau: float = 0.08, periods: float = 60, alpha0_deg: float = 0.5, start_from=None,
+             step_rtol: float = 1e-6, coupling_tol: float = 1e-8, reuse_preconditioner: int = 8, gcl: bool = False,
+             out=None, progress=False) -> Result:
+    """Free response of a typical-section case for `periods` pitch natural periods 2π/ω_α; Δτ = ω_α Δt.
+
+    Start: from α(0) = α₀ at rest with the flow steady at α₀; or, with ``start_from`` (an `AeroelasticState` of
+    the time-spectral system or the .npz file of one, e.g. an LCO point saved by `lco`), from that periodic motion:
+    section position and velocity from its interpolant at τ = 0 (velocity = D(ω̄)·u, eq. 2.30), the flow at τ = 0
+    and τ = −Δτ as the BDF2 history; its V_f is the default `vf`. The march then shows whether, and how fast, the
+    time-accurate motion leaves the time-spectral one.
+    """
+    case = resolve_case(case, "section")
+    section = case.section
+    state, label = start_from, None
+    if isinstance(start_from, (str, Path)):
+        label = str(start_from)
+        if not Path(start_from).is_file():
+            raise ValueError(f"start_from: no such state file {label!r}")
+        state = load_state(start_from)
+    if vf is None and state is not None:
+        vf = float(state.vf)
+    if vf is None:
+        raise ValueError("vf: give the speed index V_f (> 0), or start_from a state that carries one")
+    checks.positive(vf, "vf")
+    checks.positive(dtau, "dt")
+    checks.positive(periods, "periods")
+    checks.number(alpha0_deg, "alpha0")
+    t_start = time.perf_counter()
+    definition = ProblemDefinition.from_case(case, mach, mesh, gcl=gcl)
+    flow = definition.time_accurate()
+    a0 = np.radians(alpha0_deg)
+    m = AeroelasticMarcher(section, flow, definition.mach, vf, dtau, coupling_tol=coupling_tol,
+                           stepper_kwargs=dict(solver=step_solver(step_rtol), reuse_preconditioner=reuse_preconditioner))
+    start_info = dict(method="rest", alpha0_deg=alpha0_deg)
+    if state is None:
+        m.start(steady_start(definition, a0).value[0], (0.0, a0))
+    else:
+        q0, u0, v0, prev, start_info = periodic_start(state, flow.shape, dtau)
+        start_info["source"] = label
+        m.start(q0, u0, v0, previous=prev)
+
+    def step(k):
+        H = m.step()
+        return f"α {np.degrees(H.alpha[-1]):+.3f}° sub {H.subiterations[-1]}"
+
+    interrupted = _march(int(np.ceil(periods * 2 * np.pi / dtau)), f"{case.name} M={definition.mach} Vf={vf} {mesh}",
+                         progress, step)
+    H = m.history.arrays()
+    resp, resp_h = analyse_response(H["tau"], H["alpha"]), analyse_response(H["tau"], H["plunge_b"])
+    ref = case.reference.get("simulate", {})
+    summary = dict(
+        analysis="simulate", case=case.name, airfoil=case.airfoil, alpha_mean_deg=case.alpha_mean_deg,
+        mach=definition.mach, vf=vf, mesh=mesh, grid=[flow.grid.ni, flow.grid.nj],
+        structure={k: getattr(section, k) for k in ("a", "x_alpha", "r_alpha2", "omega_h_ratio", "mu", "omega_alpha")},
+        integrator="Newmark-β average acceleration (β=1/4, γ=1/2), strongly coupled sub-iterations; flow BDF2 dual time",
+        dtau=dtau, dt_s=dtau / section.omega_alpha, dt_flow=m.dt_flow, omega_alpha_flow=m.omega_alpha_flow,
+        periods=periods, steps=len(H["tau"]) - 1, alpha0_deg=alpha0_deg if state is None else None, start=start_info,
+        state=resp["state"], periodic=resp["periodic"], alpha1_deg=resp["alpha1_deg"],
+        frequency_ratio=resp["frequency_ratio"], growth_rate=resp["growth_rate"], damping=resp["damping"],
+        peak_spread=resp.get("peak_spread"),
+        plunge=dict(state=resp_h["state"], plunge_b_1=None if resp_h["alpha1_deg"] is None
+                    else float(np.radians(resp_h["alpha1_deg"]))),
+        peaks=dict(tau=resp["peak_tau"], alpha_deg=resp["peak_alpha_deg"]),
+        comparison=[compare(f"|α₁| (deg) at V_f = {ref['vf']}", resp["alpha1_deg"], ref["alpha1_deg"], ref["source"])]
+        if ref and abs(vf - ref["vf"]) < 1e-3 else [],
+        coupling_converged_steps=int(np.sum(H["coupling_converged"][1:])),
+        flow_converged_steps=int(np.sum(H["flow_converged"][1:])),
+        converged=bool(np.all(H["coupling_converged"]) and np.all(H["flow_converged"])),
+        mean_subiterations=float(np.mean(H["subiterations"][1:])) if len(H["tau"]) > 1 else None,
+        interrupted=interrupted, wall_time_s=time.perf_counter() - t_start)
+    if out is not None:
+        with ResultsFolder(out) as rf:
+            rf.json("summary.json", summary)
+            rf.csv("history.csv", ["tau", "t_s", "plunge_b", "alpha_deg", "cl", "cm", "subiterations",
+                                   "coupling_converged", "flow_converged", "newton"],
+                   [(H["tau"][i], H["tau"][i] / section.omega_alpha, H["plunge_b"][i], np.degrees(H["alpha"][i]),
+                     H["cl"][i], H["cm"][i], H["subiterations"][i], H["coupling_converged"][i], H["flow_converged"][i],
+                     H["newton"][i]) for i in range(len(H["tau"]))])
+            a1 = "—" if summary["alpha1_deg"] is None else f"{summary['alpha1_deg']:.3f}°"
+            fr = "—" if summary["frequency_ratio"] is None else f"{summary['frequency_ratio']:.4f}"
+            plots.histories(rf.path("history.png"), H["tau"], [(np.degrees(H["alpha"]), "α (deg)"),
+                                                               (H["plunge_b"], "h/b"), (H["cl"], "Cl"), (H["cm"], "Cm")],
+                            "ω_α t", f"{case.name} M={definition.mach} V_f={vf:.4f} {mesh}: {resp['state']}, "
+                                     f"|α₁|={a1}, ω/ω_α={fr}")
+            plots.envelope(rf.path("envelope.png"), resp["peak_tau"], resp["peak_alpha_deg"], resp["growth_rate"])
+    return Result(summary, [dict(zip(H, vals)) for vals in zip(*H.values())], m.stepper.q)

@@ -1,0 +1,76 @@
+"""The one problem definition: a case, a Mach number and a mesh level become the flow problem every analysis solves.
+
+`ProblemDefinition` holds what fixes the flow problem — airfoil, Mach number, mean angle (the free-stream angle;
+the section pitches and plunges about it), pivot, moment reference, mesh level and the discretization options —
+and builds from it the time-spectral problem (`time_spectral(n)`: steady, forced, coupled) and the time-accurate
+one (`time_accurate()`: the BDF2 reference), so that the verification marches the problem the time-spectral
+solver solved. `at(...)` gives the same problem at another Mach number or mesh level (sweeps, grid sequencing).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cases import Case
+from .flow.bdf import TimeAccurateFlow
+from .flow.euler import FlowConditions
+from .flow.problem import TimeSpectralFlow
+from .geometry import get_airfoil
+from .mesh import OGrid, check_level, make_ogrid
+
+
+@dataclass(frozen=True)
+class ProblemDefinition:
+    """The flow problem of an analysis; validated on construction (the error names the field)."""
+
+    airfoil: str
+    mach: float
+    mesh: str = "coarse"
+    alpha_mean_deg: float = 0.0
+    pivot_x: float = 0.25
+    moment_ref: tuple | None = None  # body frame, moving with the section; None: (pivot_x, 0)
+    gcl: bool = False
+    order: int = 2
+    vortex_correction: bool = False
+
+    def __post_init__(self):
+        get_airfoil(self.airfoil)
+        check_level(self.mesh)
+        if not (isinstance(self.mach, (int, float)) and 0.0 < self.mach < 1.0):
+            raise ValueError(f"mach: must be in (0, 1) (subsonic free stream), got {self.mach}")
+        if not np.isfinite(self.alpha_mean_deg):
+            raise ValueError(f"alpha_mean_deg: must be finite, got {self.alpha_mean_deg}")
+
+    @classmethod
+    def from_case(cls, case: Case, mach: float | None = None, mesh: str = "coarse", **options) -> ProblemDefinition:
+        """The case's flow problem at Mach `mach` (default: the case's) on mesh level `mesh`."""
+        mach = case.mach if mach is None else mach
+        if mach is None:
+            raise ValueError(f"mach: the case {case.name!r} gives no default Mach number; pass one")
+        return cls(case.airfoil, float(mach), mesh, case.alpha_mean_deg, case.pivot, **options)
+
+    def at(self, **changes) -> ProblemDefinition:
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def grid(self) -> OGrid:
+        return make_ogrid(self.airfoil, self.mesh)
+
+    @property
+    def conditions(self) -> FlowConditions:
+        return FlowConditions(self.mach, float(np.radians(self.alpha_mean_deg)), order=self.order,
+                              vortex_correction=self.vortex_correction)
+
+    def _shared(self) -> dict:
+        ref = (self.pivot_x, 0.0) if self.moment_ref is None else tuple(self.moment_ref)
+        return dict(grid=self.grid, cond=self.conditions, pivot_x=self.pivot_x, moment_ref=ref, gcl=self.gcl)
+
+    def time_spectral(self, n: int = 1) -> TimeSpectralFlow:
+        """The time-spectral problem with n instances (n = 1: steady)."""
+        return TimeSpectralFlow(n=n, **self._shared())
+
+    def time_accurate(self) -> TimeAccurateFlow:
+        """The physical-time step problem of the BDF2 reference on the same grid, conditions and motion."""
+        return TimeAccurateFlow(**self._shared())

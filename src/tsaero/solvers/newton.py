@@ -1,0 +1,227 @@
+"""The one Newton–Krylov driver of tsaero: the flow solves and the coupled aeroelastic solve (thesis §3.2–3.3).
+
+Each step solves (S + J) δ = −R(u) by restarted FGMRES, right-preconditioned, to the Eisenstat–Walker forcing
+tolerance (choice 2 with its safeguard, never tighter than the target needs), with J·v the exact Jacobian-vector
+product of the problem's residual. The step is then globalized one of two ways:
+
+* ``globalization="pseudo-transient"`` (the flow; ANK [148]): S = diag(A/Δt) at a CFL number that grows as the
+  residual falls (switched evolution relaxation), so the iteration turns into Newton's method and converges
+  quadratically at the end; the step backtracks only to stay admissible and to keep the residual from blowing up,
+  and a rejected step lowers the CFL number.
+* ``globalization="line-search"`` (the coupled system, eq. 3.3): S = 0 and backtracking on ½‖R(u + θδ)‖² with
+  the Armijo condition, quadratic then cubic interpolation.
+
+The preconditioner is rebuilt every ``refresh_every`` steps, after a GMRES solve that took more than
+``refresh_krylov_iterations`` iterations or failed, after a rejected or capped step, and (pseudo time) when the
+CFL number grew 10× since the build while still below ``cfl_matters``. The loop lives on the host; the residual
+and jvp are the problem's (jitted). The problem object supplies, on flat NumPy vectors:
+
+  residual(u); linearize(u) -> (v -> J v); admissible(u) -> bool;
+  preconditioner(u, shift, reuse) -> (v -> P⁻¹ v), where ``reuse`` is the previous preconditioner when no rebuild
+  is due (a problem may return it as is or keep its expensive part) and None when it must be rebuilt;
+  time_scale(u) -> A/Δt at CFL 1 per unknown (pseudo-transient only); optionally step_limit(u, du) -> the largest
+  fraction (≤ 1) of the step it allows, and monitor(u, r) -> a dict added to each history entry.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .krylov import eisenstat_walker, fgmres
+from .solution import Solution
+
+GLOBALIZATIONS = ("pseudo-transient", "line-search")
+
+
+@dataclass(frozen=True)
+class NewtonKrylov:
+    """Settings of a Newton–Krylov solve (the solver holds no data; the problem goes into `solve`)."""
+
+    rtol: float = 1e-10
+    atol: float = 0.0
+    max_steps: int = 200
+    globalization: str = "pseudo-transient"
+    # pseudo-transient continuation
+    cfl_initial: float = 5.0
+    cfl_max: float = 1e12
+    cfl_growth: float = 1.5  # factor per step while the residual falls
+    cfl_growth_rising: float = 1.2  # factor per step while it rises by less than 1/cfl_hold_ratio
+    cfl_hold_ratio: float = 0.5
+    cfl_growth_capped: float = 1.1  # factor per step when the problem capped the step length
+    cfl_matters: float = 1e4
+    # line search
+    armijo: float = 1e-4
+    max_backtracks: int = 10
+    # linear solves
+    forcing_initial: float = 0.1
+    forcing_max: float = 0.1
+    forcing_min: float = 1e-4
+    ew_gamma: float = 0.9
+    ew_alpha: float = 2.0
+    restart: int = 30
+    krylov_maxiter: int = 90
+    refresh_every: int = 3
+    refresh_krylov_iterations: int = 30
+    callback: object = None
+
+    def __post_init__(self):
+        if self.globalization not in GLOBALIZATIONS:
+            raise ValueError(f"globalization: must be one of {', '.join(GLOBALIZATIONS)}, got {self.globalization!r}")
+        if not (self.rtol > 0 or self.atol > 0):
+            raise ValueError("rtol or atol must be positive")
+        if self.max_steps < 1:
+            raise ValueError(f"max_steps must be ≥ 1, got {self.max_steps}")
+        if self.cfl_initial <= 0 or self.cfl_max < self.cfl_initial:
+            raise ValueError(f"need 0 < cfl_initial ≤ cfl_max, got {self.cfl_initial}, {self.cfl_max}")
+        if self.refresh_every < 1:
+            raise ValueError(f"refresh_every must be ≥ 1, got {self.refresh_every}")
+
+    @property
+    def pseudo_transient(self) -> bool:
+        return self.globalization == "pseudo-transient"
+
+    def solve(self, problem, u0) -> Solution:
+        t_start = time.perf_counter()
+        u = np.array(u0, dtype=float)
+        if not problem.admissible(u):
+            raise ValueError("initial state: not admissible (non-finite, or a non-physical flow or motion)")
+        monitor = getattr(problem, "monitor", lambda u, r: {})
+        r = problem.residual(u)
+        rnorm = r0 = float(np.linalg.norm(r))
+        target = max(self.rtol * r0, self.atol)
+        cfl = self.cfl_initial if self.pseudo_transient else None
+        eta = self.forcing_initial
+        history = [dict(step=0, residual=rnorm, gmres=0, step_length=None, eta=None, cfl=cfl, time=0.0, **monitor(u, r))]
+        stats = dict(matvecs=0, factorizations=0, t_residual=0.0, t_krylov=0.0, t_precond=0.0, rejected=0, backtracks=0)
+        P, age, cfl_built, last_krylov = None, 0, cfl, 0
+        message = None
+        for step in range(1, self.max_steps + 1):
+            if rnorm <= target:
+                break
+            shift = problem.time_scale(u) / cfl if self.pseudo_transient else None
+            tp = time.perf_counter()
+            refresh = (P is None or age >= self.refresh_every or last_krylov > self.refresh_krylov_iterations
+                       or (self.pseudo_transient and cfl > 10.0 * cfl_built and cfl_built < self.cfl_matters))
+            if refresh:
+                stats["factorizations"] += 1
+                age, cfl_built = 0, cfl
+            P = problem.preconditioner(u, shift, None if refresh else P)
+            age += 1
+            stats["t_precond"] += time.perf_counter() - tp
+            jv = problem.linearize(u)
+            matvec = jv if shift is None else (lambda v: shift * v + jv(v))
+            tk = time.perf_counter()
+            kr = fgmres(matvec, -r, P, rtol=eta, restart=self.restart, maxiter=self.krylov_maxiter)
+            stats["t_krylov"] += time.perf_counter() - tk
+            stats["matvecs"] += kr.iterations
+            last_krylov = kr.iterations if kr.converged else 10**9
+            tr = time.perf_counter()
+            if self.pseudo_transient:
+                lam_cap = float(problem.step_limit(u, kr.x)) if hasattr(problem, "step_limit") else 1.0
+                lam, u_new, r_new, rn_new, nbt = self._backtrack(problem, u, rnorm, kr.x, lam_cap)
+            else:
+                lam_cap = 1.0
+                lam, u_new, r_new, rn_new, nbt = self._line_search(problem, u, r, rnorm, kr.x, jv)
+            stats["t_residual"] += time.perf_counter() - tr
+            stats["backtracks"] += nbt
+            entry = dict(step=step, gmres=kr.iterations, eta=eta, linear_residual=kr.residual_norm / rnorm,
+                         gmres_converged=kr.converged)
+            if u_new is None:
+                history.append(dict(entry, residual=rnorm, step_length=0.0, cfl=cfl, rejected=True,
+                                    time=time.perf_counter() - t_start, **monitor(u, r)))
+                if not self.pseudo_transient:
+                    message = (f"not converged: line search failed at step {step} (residual {rnorm:.3e}, "
+                               f"{rnorm / r0:.1e} of the initial; GMRES {kr.iterations} its, linear residual "
+                               f"{kr.residual_norm / max(rnorm, 1e-300):.1e})")
+                    break
+                stats["rejected"] += 1
+                cfl, P = max(cfl * 0.1, 1e-2), None
+                continue
+            ratio, prev = rnorm / rn_new, rnorm
+            u, r, rnorm = u_new, r_new, rn_new
+            if self.pseudo_transient:
+                cfl, keep = self._next_cfl(cfl, ratio, lam, lam_cap)
+                P = P if keep else None
+            eta = eisenstat_walker(eta, rnorm, prev, self.forcing_min, self.forcing_max, self.ew_gamma, self.ew_alpha)
+            eta = min(self.forcing_max, max(eta, 0.5 * target / max(rnorm, 1e-300)))
+            history.append(dict(entry, residual=rnorm, step_length=lam, cfl=cfl, time=time.perf_counter() - t_start,
+                                **monitor(u, r)))
+            if self.callback is not None:
+                self.callback(history[-1])
+        converged = bool(np.isfinite(rnorm) and rnorm <= target)
+        if message is None:
+            steps = len(history) - 1
+            message = (f"converged: residual {rnorm:.3e} ≤ {target:.3e} ({rnorm / r0:.1e} of the initial) in {steps} steps"
+                       if converged else
+                       f"not converged: residual {rnorm:.3e} after {self.max_steps} steps ({rnorm / r0:.1e} of the "
+                       f"initial; target {self.rtol:.0e})"
+                       + ("; raise max_steps or lower cfl_initial" if self.pseudo_transient else ""))
+        stats.update(wall_time=time.perf_counter() - t_start, initial_residual=r0, steps=len(history) - 1,
+                     gmres_total=int(sum(h["gmres"] for h in history)))
+        return Solution(value=u, converged=converged, message=message, history=history, stats=stats)
+
+    def _next_cfl(self, cfl, ratio, lam, lam_cap):
+        """The CFL number after an accepted step, and whether the preconditioner may be kept."""
+        if lam < lam_cap:
+            return max(cfl * 0.5, self.cfl_initial * 0.1), False
+        if lam_cap < 1.0:
+            return cfl * self.cfl_growth_capped, True  # a capped step: the pseudo time step is near what the flow takes
+        # Grow geometrically while the residual falls (faster once it falls fast: SER), hold it while the residual
+        # rises a little, halve it when it rises a lot.
+        if ratio >= 1.0:
+            cfl *= min(max(self.cfl_growth, ratio), 10.0)
+        elif ratio >= self.cfl_hold_ratio:
+            cfl *= self.cfl_growth_rising
+        else:
+            cfl *= 0.5
+        return float(np.clip(cfl, self.cfl_initial, self.cfl_max)), True
+
+    @staticmethod
+    def _backtrack(problem, u, rnorm, du, lam_cap):
+        """Halve the (capped) step until the state is admissible and the residual has not grown 10×."""
+        lam, k = lam_cap, 0
+        while lam >= lam_cap / 16:
+            u_new = u + lam * du
+            if problem.admissible(u_new):
+                r_new = problem.residual(u_new)
+                rn_new = float(np.linalg.norm(r_new))
+                if np.isfinite(rn_new) and rn_new < 10.0 * rnorm:
+                    return lam, u_new, r_new, rn_new, k
+            lam *= 0.5
+            k += 1
+        return lam, None, None, rnorm, k
+
+    def _line_search(self, problem, x, r, rnorm, dx, J):
+        """Backtracking on φ(θ) = ½‖R(x + θΔx)‖² with the Armijo condition, quadratic then cubic interpolation."""
+        phi0 = 0.5 * rnorm**2
+        dphi0 = float(r @ J(dx))
+        if not dphi0 < 0:  # not a descent direction for ‖R‖ (an inaccurate linear solve): try it anyway
+            dphi0 = -rnorm**2 * 1e-3
+        lam, lam_prev, phi_prev = 1.0, None, None
+        for k in range(self.max_backtracks + 1):
+            xn = x + lam * dx
+            phi = np.inf
+            if problem.admissible(xn):
+                rn = problem.residual(xn)
+                nrm = float(np.linalg.norm(rn))
+                if np.isfinite(nrm):
+                    phi = 0.5 * nrm**2
+                    if phi <= phi0 + self.armijo * lam * dphi0:
+                        return lam, xn, rn, nrm, k
+            if not np.isfinite(phi):
+                lam_new = 0.25 * lam
+            elif lam_prev is None:
+                lam_new = -dphi0 * lam**2 / (2.0 * (phi - phi0 - dphi0 * lam))
+            else:
+                m = np.array([[1 / lam**2, -1 / lam_prev**2], [-lam_prev / lam**2, lam / lam_prev**2]]) / (lam - lam_prev)
+                a, b = m @ np.array([phi - phi0 - dphi0 * lam, phi_prev - phi0 - dphi0 * lam_prev])
+                if abs(a) < 1e-300:
+                    lam_new = -dphi0 / (2 * b)
+                else:
+                    disc = max(b * b - 3 * a * dphi0, 0.0)
+                    lam_new = (-b + np.sqrt(disc)) / (3 * a)
+            lam_prev, phi_prev = (lam, phi) if np.isfinite(phi) else (None, None)
+            lam = float(np.clip(lam_new if np.isfinite(lam_new) else 0.5 * lam, 0.1 * lam, 0.5 * lam))
+        return lam, None, None, rnorm, self.max_backtracks + 1
