@@ -12,9 +12,10 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/tsaero forced --case ct6 --mesh coarse --harmonics 1 --out results/demo
+	$(VENV)/bin/tsaero flutter --case isogai --mach 0.6 --mesh coarse --out results/demo
 
 test: $(STAMP)
+	$(VENV)/bin/ruff check src tests benchmarks
 	$(PY) -m pytest -q
 
 bench: $(STAMP)

@@ -9,8 +9,8 @@ import argparse
 import json
 from pathlib import Path
 
+import tsaero
 from tsaero.cases import CT6
-from tsaero.flow.analysis import run_forced
 
 
 def main():
@@ -27,7 +27,7 @@ def main():
             if (out / "summary.json").exists():
                 s = json.loads((out / "summary.json").read_text())
             else:
-                s = run_forced(CT6, mesh, h, out=out, gcl=args.gcl)
+                s = tsaero.forced(CT6, mesh, h, gcl=args.gcl, out=out).summary
             ref = CT6.reference
             row = dict(mesh=mesh, harmonics=h, converged=s["converged"], orders=s["orders_of_reduction"],
                        max_cl=s["max_cl"], max_cm=s["max_cm"],

@@ -24,10 +24,9 @@ import numpy as np  # noqa: E402
 
 import tsaero  # noqa: E402,F401
 from tsaero.cases import CT6  # noqa: E402
-from tsaero.flow.euler import FlowConditions  # noqa: E402
-from tsaero.flow.problem import TimeSpectralFlow, sinusoidal_pitch  # noqa: E402
+from tsaero.flow.problem import sinusoidal_pitch  # noqa: E402
 from tsaero.flow.solve import FlowSystem  # noqa: E402
-from tsaero.mesh import make_ogrid  # noqa: E402
+from tsaero.problem import ProblemDefinition  # noqa: E402
 
 TARGETS = dict(residual_ms=3.0, jvp_ms=10.0, steady_medium_s=60.0, ct6_ts1_medium_s=60.0)
 THESIS_TS1_MEDIUM_S = 22.313  # Table 6.5, on the thesis's cluster
@@ -41,10 +40,10 @@ def timeit(f, reps=20):
     return (time.perf_counter() - t0) / reps
 
 
-def kernel_costs(n):
-    grid = make_ogrid("naca64a010", "medium")
-    flow = TimeSpectralFlow(grid, FlowConditions(CT6.mach), n=n)
-    motion = sinusoidal_pitch(n, CT6.omega, np.radians(CT6.alpha_amplitude_deg))
+def kernel_costs(n, mesh="medium"):
+    definition = ProblemDefinition.from_case(CT6, mesh=mesh)
+    flow = definition.time_spectral(n)
+    motion = sinusoidal_pitch(n, CT6.forcing.omega_flow(definition.mach), np.radians(CT6.forcing.alpha_amplitude_deg))
     q = flow.freestream() * (1 + 0.01 * jax.random.uniform(jax.random.PRNGKey(0), flow.shape))
     v = jnp.ones(flow.shape)
     res = jax.jit(flow.residual)

@@ -25,17 +25,26 @@ from pathlib import Path
 import numpy as np
 
 import tsaero  # noqa: F401
-from tsaero.aeroelastic.cases import get_case
-from tsaero.aeroelastic.cli import plot_convergence
 from tsaero.aeroelastic.newton import CoupledNewtonKrylov, CoupledProblem
-from tsaero.aeroelastic.sweeps import (flow_only, load_state, point_record, prolong_state, save_state,  # noqa: E501
-                                      sequenced_cold_start, solve_point, two_level_warm_start)
+from tsaero.aeroelastic.sweeps import (
+    first_start,
+    flow_only,
+    load_state,
+    point_record,
+    prolong_state,
+    save_state,
+    solve_point,
+    two_level_warm_start,
+)
 from tsaero.aeroelastic.system import build_system
-from tsaero.io.results import _jsonable
-from tsaero.mesh import make_ogrid
+from tsaero.analyses.plots import convergence as plot_convergence
+from tsaero.cases import ISOGAI
+from tsaero.io.results import jsonable
+from tsaero.problem import ProblemDefinition
 
-THESIS = dict(vf_070=1.32, vf_083=0.56, steps=dict(direct=15, schur=15, sps=30, none=200),
-              wall_s_4cores=dict(direct=95.18, schur=98.33, sps=300.21, none=3011.27))
+REF = ISOGAI.reference  # thesis §6.1.4
+THESIS = dict(vf_070=REF["vf"]["0.70"], vf_083=REF["vf"]["0.83"], steps=REF["newton_steps"],
+              wall_s_4cores=REF["wall_time_s_4_cores"])
 
 
 def log(msg):
@@ -75,37 +84,36 @@ def main(argv=None):
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    case = get_case("isogai")
+    case = ISOGAI
     amp = np.radians(args.amplitude_deg)
     cb = lambda h: log(f"    {h['step']:3d} ‖R‖ {h['residual']:.3e} GMRES {h['gmres']:3d} θ {h['step_length']:.2f} "  # noqa: E731
-                       f"V_f {h['vf']:.5f} ω/ω_α {h['omega']:.5f} {h['time']:.1f} s")
+                       f"V_f {h['vf']:.5f} ω/ω_α {h['omega_ratio']:.5f} {h['time']:.1f} s")
     base = CoupledNewtonKrylov(rtol=1e-10, max_steps=args.max_steps, callback=cb)
     cache = out / f"state_M0.70_{args.mesh}_n{args.instances}_{args.amplitude_deg}.npz"
     summary = dict(mesh=args.mesh, instances=args.instances, amplitude_deg=args.amplitude_deg, thesis=THESIS)
-    grid = make_ogrid("naca64a010", args.mesh)
+    sys70 = build_system(case.section, ProblemDefinition.from_case(case, 0.70, args.mesh), args.instances, amp)
+    grid = sys70.flow.grid
     summary["grid"] = [grid.ni, grid.nj]
-    sys70 = build_system(case.section, 0.70, grid, args.instances, amp)
     if args.reuse and cache.exists():
         q70 = load_state(cache)
-        summary["m070"] = dict(cached=str(cache), vf=float(q70.vf), omega_ratio=float(q70.omega))
+        summary["m070"] = dict(cached=str(cache), vf=float(q70.vf), omega_ratio=float(q70.omega_ratio))
     else:
         t0 = time.perf_counter()
         if args.coarse_state:
             q0, info = prolong_state(load_state(args.coarse_state)), dict(method=f"prolonged from {args.coarse_state}")
         else:
-            sys70, q0, info = sequenced_cold_start(case.section, 0.70, args.mesh, args.instances, amp, solver=base,
-                                                   start_level="tiny", progress=log)
+            q0, info = first_start(sys70, solver=base, progress=log, start_level="tiny")
         sol70, _ = solve_point(sys70, q0, base, progress=log)
         summary["m070"] = point_record(sys70, sol70, dict(start=info, total_with_sequencing_s=time.perf_counter() - t0))
         if not sol70.converged:
             log(f"M = 0.70 did not converge: {sol70.message}")
-            (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
+            (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=1))
             return 1
         q70 = sol70.value
         save_state(cache, q70)
-    log(f"M = 0.70: V_f = {float(q70.vf):.4f} (thesis {THESIS['vf_070']}), ω/ω_α = {float(q70.omega):.4f}")
+    log(f"M = 0.70: V_f = {float(q70.vf):.4f} (thesis {THESIS['vf_070']}), ω/ω_α = {float(q70.omega_ratio):.4f}")
 
-    sys83 = build_system(case.section, 0.83, grid, args.instances, amp)
+    sys83 = sys70.at(mach=0.83)
     problem = CoupledProblem(sys83)
     # §3.2 warm start: one flow-only solve at M = 0.83 with the M = 0.70 motion (shared by every preconditioner)
     inter = out / f"state_inter_M0.83_{args.mesh}_n{args.instances}_{args.amplitude_deg}.npz"
@@ -121,10 +129,10 @@ def main(argv=None):
         save_state(inter, q_inter)
         summary["flow_only_083"] = dict(wall_s=t_flow, converged=fs.converged, steps=len(fs.history) - 1,
                                         message=fs.message)
-        (out / "flow_only_083.json").write_text(json.dumps(_jsonable(summary["flow_only_083"])))
+        (out / "flow_only_083.json").write_text(json.dumps(jsonable(summary["flow_only_083"])))
     runs = {}
     for pc in [p.strip() for p in args.precond.split(",") if p.strip()]:
-        solver = CoupledNewtonKrylov(rtol=1e-10, precond=pc, callback=cb, flow_refresh_every=args.flow_refresh,
+        solver = CoupledNewtonKrylov(rtol=1e-10, precond=pc, callback=cb, refresh_every=args.flow_refresh,
                                      max_steps=args.max_steps_none if pc == "none" else args.max_steps)
         runs[pc] = []
         for rep in range(args.repeat if pc == "direct" else 1):
@@ -139,7 +147,7 @@ def main(argv=None):
             rec = point_record(sys83, sol, dict(precond=pc, run=rep + 1, includes_compile=(rep == 0 and pc == "direct"),
                                                  newton_wall_s=wall, wall_s=t_flow + wall,
                                                  t_precond=st["t_precond"], t_krylov=st["t_krylov"],
-                                                 t_linesearch=st["t_linesearch"], matvecs=st["matvecs"]))
+                                                 t_linesearch=st["t_residual"], matvecs=st["matvecs"]))
             runs[pc].append(rec)
             log(f"  {pc}: {sol.message}; V_f = {rec['vf']:.4f}, {rec['newton_steps']} steps, "
                 f"{rec['gmres_total']} GMRES, Newton {wall:.1f} s + flow-only {t_flow:.1f} s")
@@ -148,7 +156,7 @@ def main(argv=None):
     r_single = float(np.linalg.norm(problem.residual(problem.fl.flatten(q_inter))))
     two = {}
     for pc in [p.strip() for p in args.two_level.split(",") if p.strip()]:
-        solver = CoupledNewtonKrylov(rtol=1e-10, precond=pc, callback=cb, flow_refresh_every=args.flow_refresh,
+        solver = CoupledNewtonKrylov(rtol=1e-10, precond=pc, callback=cb, refresh_every=args.flow_refresh,
                                      max_steps=args.max_steps)
         two[pc] = []
         for rep in range(2):  # the first compiles the coarse-grid problem at M = 0.83
@@ -174,12 +182,12 @@ def main(argv=None):
                 f"{len(fs.history) - 1} steps {t2 - t1:.1f} s; {sol.message}; V_f = {rec['vf']:.4f}, Newton {t3 - t2:.1f} s")
     summary["m083_two_level"] = two
     summary["m083"] = {pc: [{k: v for k, v in r.items()} for r in rs] for pc, rs in runs.items()}
-    (out / "summary.json").write_text(json.dumps(_jsonable(summary), indent=1))
+    (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=1))
     with open(out / "convergence.csv", "w") as f:
         f.write("precond,step,residual,gmres,step_length,vf,omega_ratio,time_s\n")
         for pc, rs in runs.items():
             for h in rs[-1]["history"]:
-                f.write(f"{pc},{h['step']},{h['residual']},{h['gmres']},{h['step_length']},{h['vf']},{h['omega']},{h['time']}\n")
+                f.write(f"{pc},{h['step']},{h['residual']},{h['gmres']},{h['step_length']},{h['vf']},{h['omega_ratio']},{h['time']}\n")
     plot_convergence(out / "convergence.png", {**{pc: rs[-1]["history"] for pc, rs in runs.items()},
                                                **{f"{pc}, two-level start": rs[-1]["history"] for pc, rs in two.items()}},
                      f"Isogai M = 0.83 from M = 0.70, {args.mesh} {grid.ni}×{grid.nj}, n = {args.instances}, "

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tsaero.flow.analysis import run_steady
+import tsaero
 
 REFERENCE = {"cl": (0.35, 0.36), "cd": (0.022, 0.023)}
 
@@ -34,8 +34,8 @@ def main():
     rows = []
     for level in args.levels.split(","):
         t0 = time.perf_counter()
-        s = run_steady("naca0012", 0.8, 1.25, level, out=out / level, farfield=args.farfield,
-                       progress=lambda m: print(m, file=sys.stderr) if m.startswith("level") else None)
+        s = tsaero.steady("naca0012", 0.8, 1.25, level, farfield=args.farfield, out=out / level,
+                          progress=lambda m: print(m, file=sys.stderr) if m.startswith("level") else None).summary
         rows.append(dict(level=level, grid=s["grid"], cl=s["cl"], cd=s["cd"], cm=s["cm"], converged=s["converged"],
                          orders=s["orders_of_reduction"], wall_time_s=time.perf_counter() - t0,
                          stages=[(st["level"], st["steps"], round(st["wall_time"], 1)) for st in s["stages"]]))

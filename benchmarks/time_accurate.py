@@ -23,11 +23,9 @@ import sys
 import time
 from pathlib import Path
 
-import tsaero  # noqa: F401
+import tsaero
 from tsaero.cases import CT6
-from tsaero.flow.analysis import run_forced
-from tsaero.io.results import _jsonable
-from tsaero.timeaccurate.analysis import run_forced_time_accurate
+from tsaero.io.results import jsonable
 
 OUT = Path(__file__).resolve().parent / "out"
 
@@ -53,13 +51,13 @@ def main(argv=None):
     res.setdefault("ts", {})
 
     def save():
-        res_path.write_text(json.dumps(_jsonable(res), indent=2))
+        res_path.write_text(json.dumps(jsonable(res), indent=2))
 
     for h in harms:
         if a.skip_ts and str(h) in res["ts"]:
             continue
         t0 = time.perf_counter()
-        s = run_forced(CT6, a.mesh, h, out=OUT / f"ts{h}_{a.mesh}")
+        s = tsaero.forced(CT6, a.mesh, h, out=OUT / f"ts{h}_{a.mesh}")
         res["ts"][str(h)] = dict(max_cl=s["max_cl"], max_cm=s["max_cm"], wall_time_s=time.perf_counter() - t0,
                                  converged=s["converged"])
         save()
@@ -68,8 +66,8 @@ def main(argv=None):
     tag = "" if a.start == "steady" else "_tsstart"
     ta = res.setdefault("ta" + tag, {})
     for N in steps:
-        s = run_forced_time_accurate(CT6, a.mesh, N, a.periods, out=OUT / f"ta{N}_{a.mesh}{tag}", rtol=a.step_rtol,
-                                     start=a.start, start_harmonics=3)
+        s = tsaero.forced_time_accurate(CT6, a.mesh, N, a.periods, step_rtol=a.step_rtol, start=a.start,
+                                        start_harmonics=3, out=OUT / f"ta{N}_{a.mesh}{tag}")
         ta[str(N)] = {k: s[k] for k in ("max_cl", "max_cm", "last_period_max_cl_change", "converged",
                                         "wall_time_s", "wall_time_per_period_s", "newton_per_step",
                                         "periods_done", "per_period", "start", "start_wall_time_s")}

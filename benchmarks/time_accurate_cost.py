@@ -16,13 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-import tsaero  # noqa: F401
+import tsaero
+from tsaero.analyses.flow import steady_start
 from tsaero.cases import CT6
-from tsaero.flow.analysis import run_forced
-from tsaero.flow.euler import FlowConditions
-from tsaero.mesh import make_ogrid
-from tsaero.timeaccurate.analysis import steady_start, step_solver
-from tsaero.timeaccurate.bdf import DualTimeStepper, TimeAccurateFlow
+from tsaero.problem import ProblemDefinition
+from tsaero.timeaccurate.dualtime import DualTimeStepper, step_solver
 
 OUT = Path(__file__).resolve().parent / "out"
 
@@ -39,21 +37,20 @@ def main(argv=None):
     res = dict(mesh=a.mesh, steps_per_period=a.steps_per_period)
     for rep in (1, 2):
         t0 = time.perf_counter()
-        s = run_forced(CT6, a.mesh, 1)
+        s = tsaero.forced(CT6, a.mesh, 1)
         res[f"ts1_run{rep}_s"] = time.perf_counter() - t0
         print(f"TS1 {a.mesh} run {rep}: {res[f'ts1_run{rep}_s']:.1f} s (max Cl {s['max_cl']:.6f})", flush=True)
-    grid = make_ogrid(CT6.airfoil, a.mesh)
-    cond = FlowConditions(CT6.mach, 0.0)
-    am, a1 = np.radians(CT6.alpha_mean_deg), np.radians(CT6.alpha_amplitude_deg)
-    flow = TimeAccurateFlow(grid, cond, pivot_x=CT6.pivot_x, moment_ref=(CT6.pivot_x, 0.0))
-    dt = 2 * np.pi / CT6.omega / a.steps_per_period
-    stepper = DualTimeStepper(flow, dt, solver=step_solver(1e-6), reuse_preconditioner=8)
-    stepper.start(steady_start(grid, cond, am, CT6.pivot_x).value[0], am, 0.0)
+    # α about the mean angle, which is the free-stream angle of the problem (as in tsaero.forced_time_accurate)
+    definition = ProblemDefinition.from_case(CT6, mesh=a.mesh)
+    a1, om = np.radians(CT6.forcing.alpha_amplitude_deg), CT6.forcing.omega_flow(definition.mach)
+    dt = 2 * np.pi / om / a.steps_per_period
+    stepper = DualTimeStepper(definition.time_accurate(), dt, solver=step_solver(1e-6), reuse_preconditioner=8)
+    stepper.start(steady_start(definition).value[0], 0.0, 0.0)
     for k in range(1, 5):
-        stepper.step(am + a1 * np.sin(CT6.omega * k * dt))
+        stepper.step(a1 * np.sin(om * k * dt))
     t0, n0 = time.perf_counter(), stepper.stats["newton"]
     for k in range(5, 5 + a.steps):
-        stepper.step(am + a1 * np.sin(CT6.omega * k * dt))
+        stepper.step(a1 * np.sin(om * k * dt))
     w = time.perf_counter() - t0
     res.update(ta_step_s=w / a.steps, ta_newton_per_step=(stepper.stats["newton"] - n0) / a.steps,
                ta_period_s=w / a.steps * a.steps_per_period, periods=a.periods)

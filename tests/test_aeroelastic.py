@@ -9,8 +9,7 @@ from tsaero.aeroelastic.motion import first_harmonic, magnitude_phase, prescribe
 from tsaero.aeroelastic.newton import CoupledNewtonKrylov, CoupledProblem, StructurePreconditioner
 from tsaero.aeroelastic.system import AeroelasticState, Flattener, build_system, initial_state
 from tsaero.problem import ProblemDefinition
-from tsaero.structure.typical_section import (TypicalSection, permutation_q, structural_residual,
-                                              ts_structural_matrix)
+from tsaero.structure.typical_section import TypicalSection, permutation_q, structural_residual, ts_structural_matrix
 
 ISOGAI = TypicalSection("isogai", a=-2.0, x_alpha=1.8, r_alpha2=3.48, omega_h_ratio=1.0, mu=60.0)
 
@@ -201,7 +200,7 @@ def test_newton_converges_quadratically_on_tiny_mesh():
 
 
 def test_continuation_helpers_keep_the_harmonic():
-    from tsaero.aeroelastic.sweeps import rescale_amplitude, resample_instances
+    from tsaero.aeroelastic.sweeps import resample_instances, rescale_amplitude
 
     eps = 0.01
     phi3 = 2 * np.pi * np.arange(3) / 3

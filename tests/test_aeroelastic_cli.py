@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import tsaero  # noqa: F401
-from tsaero.aeroelastic.sweeps import Checkpoint, load_state
+from tsaero.aeroelastic.sweeps import Checkpoint
 from tsaero.aeroelastic.system import AeroelasticState
 from tsaero.analyses.plots import curve_points
 from tsaero.cases import get_case, load_case_file

@@ -4,8 +4,15 @@ import pytest
 import scipy.sparse as sp
 
 from tsaero.eigen import (
-    CantileverBeam, FactorCache, LowRank, align_signs, eigh_jvp, eigh_vjp, f_matrix,
-    frobenius_inner, generalized_eigh,
+    CantileverBeam,
+    FactorCache,
+    LowRank,
+    align_signs,
+    eigh_jvp,
+    eigh_vjp,
+    f_matrix,
+    frobenius_inner,
+    generalized_eigh,
 )
 
 PAIRS = [("adjoint", "direct"), ("modal", "modal"), ("improved_modal", "improved_modal")]

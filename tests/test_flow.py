@@ -4,14 +4,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from helpers import central_difference
 from tsaero.flow.euler import FlowConditions
 from tsaero.flow.problem import Motion, TimeSpectralFlow, sinusoidal_pitch, steady_motion
 from tsaero.flow.solve import FlowSystem, solve_flow
 from tsaero.mesh import make_ogrid
 from tsaero.solvers.jacobian import StructuredJacobian, nested_dissection_order
 from tsaero.solvers.newton import NewtonKrylov
-
-from helpers import central_difference
 
 
 @pytest.fixture(scope="module")

@@ -1,8 +1,7 @@
 """Time-accurate flow (BDF2 dual time), Newmark-β and the aeroelastic march (tsaero.timeaccurate)."""
+import jax.numpy as jnp
 import numpy as np
 import pytest
-
-import jax.numpy as jnp
 
 from tsaero.analyses.flow import steady_start
 from tsaero.cases import CT6, THOMAS_LCO, get_case

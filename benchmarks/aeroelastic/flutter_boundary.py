@@ -10,6 +10,8 @@ from pathlib import Path
 
 from _cli import add_start_options, run
 
+from tsaero.cases import ISOGAI
+
 
 def main(argv=None):
     import argparse
@@ -28,7 +30,7 @@ def main(argv=None):
     for p in s["points"]:
         print(f"{p['mach']:>6.3f} {p['vf']:>8.4f} {p['omega_ratio']:>8.4f} {str(p['converged']):>5}")
     print(f"minimum V_f = {s['min_vf']} at M = {s['min_vf_mach']} ({args.mesh})")
-    print(f"thesis: V_f(0.70) = 1.32, V_f(0.83) = 0.56 (medium, 0.5°); {s['reference']['boundary']}")
+    print(f"thesis: V_f(0.70) = 1.32, V_f(0.83) = 0.56 (medium, 0.5°); {ISOGAI.reference['boundary']}")
     return rc
 
 

@@ -7,6 +7,8 @@ from pathlib import Path
 
 from _cli import add_start_options, run
 
+from tsaero.cases import THOMAS_LCO
+
 
 def main(argv=None):
     import argparse
@@ -26,7 +28,7 @@ def main(argv=None):
         for p in pts:
             print(f"  |α₁| = {p['amplitude_deg']:.2f}°  V_f = {p['vf']:.4f}  ω/ω_α = {p['omega_ratio']:.4f}  "
                   f"converged = {p['converged']}")
-    print(f"thesis: {s['reference']['source']}")
+    print(f"thesis: {THOMAS_LCO.reference['source']}")
     return rc
 
 

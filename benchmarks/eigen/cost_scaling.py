@@ -49,7 +49,6 @@ def timing_study(n_elements, r, n_x_list, fd_max_nx, rng):
                 Mb, Kb = eigh_vjp(M, K, lam, Phi, lb, Pb, method, cache=c)
                 return Mb.contract(dM) + Kb.contract(dK)
             row[f"t_rad_{method}_s"] = best_of(rad)
-        g_ref = rad_adj = None
         Mb, Kb = eigh_vjp(M, K, lam, Phi, lb, Pb, "adjoint")
         g_ref = Mb.contract(dM) + Kb.contract(dK)
 

@@ -15,7 +15,7 @@ import numpy as np
 
 import tsaero  # noqa: F401
 from tsaero.eigen import CantileverBeam, eigh_vjp, generalized_eigh
-from tsaero.eigen.study import THESIS_TABLE_5_2, THESIS_TABLE_5_3, rel_err, run_beam_study
+from tsaero.eigen.study import THESIS_TABLE_5_2, rel_err, run_beam_study
 
 
 def seed_statistics(draws, r_max, rng):

@@ -23,9 +23,10 @@ omega_h_ratio = ω_h/ω_α, mu; optional omega_alpha in rad/s), e.g.
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+
+import tomllib
 
 from .geometry import get_airfoil
 from .structure import TypicalSection

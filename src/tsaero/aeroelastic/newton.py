@@ -168,9 +168,10 @@ class CoupledNewtonKrylov(NewtonKrylov):
     # `refresh_every` steps and rebuilt early when a linear solve needed more than `refresh_krylov_iterations`
     # iterations. The Jacobian-vector products stay exact, so a lagged block costs GMRES iterations, not accuracy.
     refresh_every: int = 10
-    krylov_maxiter: int = 300
+    krylov: tuple = (30, 300)
     forcing_max: float = 0.5
     forcing_min: float = 1e-8
+    forcing_ceiling: float | None = None
     precond: str = "direct"
     diagonal_correction: float = 0.0
     flow_cfl: float | None = None

@@ -10,8 +10,15 @@ import numpy as np
 
 from .. import checks
 from ..aeroelastic.newton import PRECONDITIONERS, CoupledNewtonKrylov
-from ..aeroelastic.sweeps import (check_warm_start, first_start, flutter_boundary as _boundary,
-                                  lco_curve, point_record, solve_point, two_level_warm_start)
+from ..aeroelastic.sweeps import (
+    check_warm_start,
+    first_start,
+    lco_curve,
+    point_record,
+    solve_point,
+    two_level_warm_start,
+)
+from ..aeroelastic.sweeps import flutter_boundary as _boundary
 from ..aeroelastic.system import AeroelasticSystem, build_system
 from ..io import ResultsFolder
 from ..problem import ProblemDefinition

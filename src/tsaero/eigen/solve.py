@@ -259,7 +259,7 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
     n = cache.n
     r = chk.check_r(r, n)
     k = min(r + 1, n)  # one extra pair to check that lambda_r is separated from lambda_{r+1}
-    cache.K_factor  # proves K SPD (ValueError otherwise)
+    _ = cache.K_factor  # proves K SPD (ValueError otherwise)
     cache.check_M_spd()
     if cache.sparse and k < n - 1 and n > 2:
         OPinv = spla.LinearOperator((n, n), matvec=cache.K_factor.solve, dtype=float)

@@ -233,7 +233,6 @@ def spatial_residual(q, geom: FaceGeometry, cond: FlowConditions, nodes=None, fr
     stencil-local for the coloured preconditioner assembly.
     """
     W = jnp.stack(primitive(q, cond.gamma))  # (4, ni, nj)
-    ni, nj = W.shape[1], W.shape[2]
 
     # ---- i direction (periodic) ----
     if cond.order == 2:

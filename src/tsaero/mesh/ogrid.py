@@ -13,9 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
-import numpy as np
-
 import jax.numpy as jnp
+import numpy as np
 
 from ..geometry import get_airfoil
 

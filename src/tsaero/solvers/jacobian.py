@@ -81,8 +81,8 @@ class ColouringPattern:
 
 def structured_colouring(nvar: int, ni: int, nj: int) -> ColouringPattern:
     p = _period(ni)
-    I, J = np.meshgrid(np.arange(ni), np.arange(nj), indexing="ij")
-    colour = (I % p) + p * (J % 3)
+    ii, jj = np.meshgrid(np.arange(ni), np.arange(nj), indexing="ij")
+    colour = (ii % p) + p * (jj % 3)
     ncol = 3 * p
     seeds = np.zeros((ncol * nvar, nvar, ni, nj))
     for c in range(ncol):
@@ -91,10 +91,10 @@ def structured_colouring(nvar: int, ni: int, nj: int) -> ColouringPattern:
     rows, cols, gather = [], [], []
     n_cells = ni * nj
     for di, dj in OFFSETS:
-        Ic = (I + di) % ni
-        Jc = J + dj
-        ok = (Jc >= 0) & (Jc < nj)
-        ir, jr, ic, jc = I[ok], J[ok], Ic[ok], Jc[ok]
+        ic_all = (ii + di) % ni
+        jc_all = jj + dj
+        ok = (jc_all >= 0) & (jc_all < nj)
+        ir, jr, ic, jc = ii[ok], jj[ok], ic_all[ok], jc_all[ok]
         cc = colour[ic, jc]
         for w in range(nvar):
             for v in range(nvar):

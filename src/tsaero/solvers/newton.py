@@ -42,6 +42,7 @@ class NewtonKrylov:
     rtol: float = 1e-10
     atol: float = 0.0
     max_steps: int = 200
+    callback: object = None  # called with each history entry
     globalization: str = "pseudo-transient"
     # pseudo-transient continuation
     cfl_initial: float = 5.0
@@ -54,17 +55,17 @@ class NewtonKrylov:
     # line search
     armijo: float = 1e-4
     max_backtracks: int = 10
-    # linear solves
+    # linear solves: Eisenstat–Walker forcing (choice 2: γ, α), restarted FGMRES, preconditioner refresh
     forcing_initial: float = 0.1
     forcing_max: float = 0.1
     forcing_min: float = 1e-4
+    # the loosest η the target safeguard may set near convergence (None: forcing_max); 1 leaves it uncapped
+    forcing_ceiling: float | None = 1.0
     ew_gamma: float = 0.9
     ew_alpha: float = 2.0
-    restart: int = 30
-    krylov_maxiter: int = 90
+    krylov: tuple = (30, 90)  # (restart, maximum iterations) of FGMRES
     refresh_every: int = 3
     refresh_krylov_iterations: int = 30
-    callback: object = None
 
     def __post_init__(self):
         if self.globalization not in GLOBALIZATIONS:
@@ -111,9 +112,9 @@ class NewtonKrylov:
             age += 1
             stats["t_precond"] += time.perf_counter() - tp
             jv = problem.linearize(u)
-            matvec = jv if shift is None else (lambda v: shift * v + jv(v))
+            matvec = jv if shift is None else (lambda v, s=shift, j=jv: s * v + j(v))
             tk = time.perf_counter()
-            kr = fgmres(matvec, -r, P, rtol=eta, restart=self.restart, maxiter=self.krylov_maxiter)
+            kr = fgmres(matvec, -r, P, eta, restart=self.krylov[0], maxiter=self.krylov[1])
             stats["t_krylov"] += time.perf_counter() - tk
             stats["matvecs"] += kr.iterations
             last_krylov = kr.iterations if kr.converged else 10**9
@@ -145,7 +146,8 @@ class NewtonKrylov:
                 cfl, keep = self._next_cfl(cfl, ratio, lam, lam_cap)
                 P = P if keep else None
             eta = eisenstat_walker(eta, rnorm, prev, self.forcing_min, self.forcing_max, self.ew_gamma, self.ew_alpha)
-            eta = min(self.forcing_max, max(eta, 0.5 * target / max(rnorm, 1e-300)))
+            ceiling = self.forcing_max if self.forcing_ceiling is None else self.forcing_ceiling
+            eta = min(ceiling, max(eta, 0.5 * target / max(rnorm, 1e-300)))
             history.append(dict(entry, residual=rnorm, step_length=lam, cfl=cfl, time=time.perf_counter() - t_start,
                                 **monitor(u, r)))
             if self.callback is not None:

@@ -91,7 +91,7 @@ class AeroelasticMarcher:
     def step(self):
         u_pred = self.newmark.predict(self.state)
         q_guess, newton, cconv, atol = None, 0, False, None
-        for k in range(1, self.max_sub + 1):
+        for k in range(1, self.max_sub + 1):  # noqa: B007 (k, the sub-iterations taken, is recorded below)
             a, p = self._flow_position(u_pred)
             sol = self.stepper.solve_step(a, p, q_guess=q_guess, atol=atol)
             newton += len(sol.history) - 1
