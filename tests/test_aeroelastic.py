@@ -1,4 +1,6 @@
 """Coupled time-spectral aeroelastic system (thesis ch. 3): residual pieces, derivatives, preconditioners, Newton."""
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,9 +11,29 @@ from tsaero.aeroelastic.motion import first_harmonic, magnitude_phase, prescribe
 from tsaero.aeroelastic.newton import CoupledNewtonKrylov, CoupledProblem, StructurePreconditioner
 from tsaero.aeroelastic.system import AeroelasticState, Flattener, build_system, initial_state
 from tsaero.problem import ProblemDefinition
-from tsaero.structure.typical_section import TypicalSection, permutation_q, structural_residual, ts_structural_matrix
+from tsaero.structure.typical_section import TypicalSection, structural_residual
+from tsaero.timespectral import spectral_derivative_matrix
 
 ISOGAI = TypicalSection("isogai", a=-2.0, x_alpha=1.8, r_alpha2=3.48, omega_h_ratio=1.0, mu=60.0)
+
+
+def permutation_q(n: int) -> np.ndarray:
+    """Q of eq. (2.14): maps the instance-major [h₁/b, α₁, h₂/b, α₂, …] to [h₁/b … h_n/b, α₁ … α_n] (eq. A.2)."""
+    Q = np.zeros((2 * n, 2 * n))
+    for i in range(1, 2 * n + 1):
+        for j in range(1, 2 * n + 1):
+            # eq. (2.14) with the dof of column j being mod(j−1, 2) and the block of row i being ⌈i/n⌉ − 1
+            if (j - 1) % 2 == math.ceil(i / n) - 1 and (j - 1) // 2 == (i - 1) % n:
+                Q[i - 1, j - 1] = 1.0
+    return Q
+
+
+def ts_structural_matrix(section: TypicalSection, n: int, omega_ratio: float) -> np.ndarray:
+    """Mⁿ D_Q(ω̄) + Kⁿ in the instance-major ordering of eq. (2.13): the reference S_TS is checked against."""
+    D = np.asarray(spectral_derivative_matrix(n, omega_ratio))
+    Q = permutation_q(n)
+    DQ = Q.T @ np.kron(np.eye(2), D @ D) @ Q
+    return np.kron(np.eye(n), section.mass) @ DQ + np.kron(np.eye(n), section.stiffness)
 
 
 def tiny_system(mach, n, amplitude, **options):

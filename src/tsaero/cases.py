@@ -6,7 +6,7 @@ section (Tables 6.7, 6.8), and the thesis's reference values, which every analys
 
 A TOML case file holds an optional table `[case]` (name, airfoil, alpha_mean_deg, mach, amplitude_deg,
 boundary_amplitude_deg) and a table `[section]` with the fields of `TypicalSection` (a, x_alpha, r_alpha2,
-omega_h_ratio = ω_h/ω_α, mu; optional omega_alpha in rad/s), e.g.
+omega_h_ratio = ω_h/ω_α, mu; optional omega_alpha_rad_s in rad/s), e.g.
 
     [case]
     airfoil = "naca0012"
@@ -22,12 +22,12 @@ omega_h_ratio = ω_h/ω_α, mu; optional omega_alpha in rad/s), e.g.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import tomllib
 
+from . import checks
 from .geometry import get_airfoil
 from .structure import TypicalSection
 
@@ -40,10 +40,8 @@ class ForcedPitch:
     reduced_frequency: float
 
     def __post_init__(self):
-        if not self.alpha_amplitude_deg > 0:
-            raise ValueError(f"alpha_amplitude_deg (α₁) must be > 0 for a forced case, got {self.alpha_amplitude_deg}")
-        if not self.reduced_frequency > 0:
-            raise ValueError(f"reduced_frequency must be > 0, got {self.reduced_frequency}")
+        checks.positive(self.alpha_amplitude_deg, "alpha_amplitude_deg")
+        checks.positive(self.reduced_frequency, "reduced_frequency")
 
     def omega_flow(self, mach: float) -> float:
         """ω in units of a∞/c (chord 1, a∞ = 1, U∞ = M): ω = 2kU∞/c."""
@@ -67,12 +65,13 @@ class Case:
 
     def __post_init__(self):
         get_airfoil(self.airfoil)
-        for key in ("mach", "alpha_mean_deg", "pivot_x", "amplitude_deg", "boundary_amplitude_deg"):
-            v = getattr(self, key)
-            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
-                raise ValueError(f"{self.name}: {key} must be a finite number, got {v!r}")
-        if self.mach is not None and not 0.0 < self.mach < 1.0:
-            raise ValueError(f"{self.name}: mach must be in (0, 1), got {self.mach}")
+        for key in ("alpha_mean_deg", "pivot_x"):
+            if getattr(self, key) is not None:
+                checks.number(getattr(self, key), key)
+        checks.positive(self.amplitude_deg, "amplitude_deg")
+        checks.positive(self.boundary_amplitude_deg, "boundary_amplitude_deg")
+        if self.mach is not None:
+            checks.mach(self.mach)
         if self.section is not None and self.pivot_x is not None:
             raise ValueError(f"{self.name}: pivot_x is the section's elastic axis; give one of the two")
 
@@ -84,13 +83,10 @@ class Case:
 
     def require(self, what: str):
         """The forced motion ("forcing") or the typical section ("section"), or a clear error naming the case."""
-        value = getattr(self, what)
-        if value is None:
-            kind = "a forced-motion case without a structure" if what == "section" else "a typical-section case"
-            raise ValueError(f"case: {self.name!r} is {kind}; {what}-based analyses need "
-                             f"{'a typical section' if what == 'section' else 'a forced motion'} "
-                             f"(cases with one: {', '.join(k for k, c in CASES.items() if getattr(c, what))})")
-        return value
+        if getattr(self, what) is None:
+            with_it = ", ".join(k for k, c in CASES.items() if getattr(c, what))
+            raise ValueError(f"case: {self.name!r} has no {what}, which this analysis needs (cases with one: {with_it})")
+        return getattr(self, what)
 
 
 # Davis's CT6 (thesis Table 6.1); the references are the thesis's inviscid results, Table 6.3.

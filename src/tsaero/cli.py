@@ -22,7 +22,7 @@ console = Console(stderr=True)
 MESHES = " | ".join(MESH_LEVELS)
 
 
-def parse_range(text: str, field: str, positive: bool = False):
+def parse_range(text: str, field: str):
     """A number or start:stop:step (inclusive), e.g. 0.70:0.90:0.02."""
     import numpy as np
 
@@ -39,8 +39,6 @@ def parse_range(text: str, field: str, positive: bool = False):
         vals = [round(a + i * s, 10) for i in range(int(np.floor((b - a) / s + 1e-9)) + 1)]
     elif len(vals) != 1:
         raise ValueError(f"{field}: expected a number or start:stop:step, got {text!r}")
-    if positive and any(v <= 0 for v in vals):
-        raise ValueError(f"{field}: values must be > 0, got {text!r}")
     return vals
 
 
@@ -96,7 +94,7 @@ def _forced(a, api):
 def _simulate(a, api):
     from .cases import get_case
 
-    dtau = a.dt * get_case(a.case, "section").section.omega_alpha if a.dt > 0 else a.dt
+    dtau = a.dt * get_case(a.case, "section").section.omega_alpha_rad_s if a.dt > 0 else a.dt
     return api.simulate(a.case, a.mach, a.vf, a.mesh, dtau, a.periods, a.alpha0, a.start_from, a.step_rtol,
                         a.coupling_tol, gcl=a.gcl, out=a.out, progress=True)
 
@@ -113,7 +111,7 @@ def _boundary(a, api):
 
 
 def _lco(a, api):
-    return api.lco(a.case, a.mach, parse_range(a.amplitude_deg, "amplitude_deg", positive=True),
+    return api.lco(a.case, a.mach, parse_range(a.amplitude_deg, "amplitude_deg"),
                    _int_list(a.harmonics, "harmonics"), a.mesh, a.precond, out=a.out, progress=True, **_coupled_kw(a))
 
 
@@ -183,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
         *_COUPLED, _OUT("lco"))
     from .eigen import cli as eig_cli
 
-    eig_cli.add_parser(sub).set_defaults(func=eig_cli.run)
+    eig_cli.add_parser(sub)
     return parser
 
 

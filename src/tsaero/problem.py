@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import checks
 from .cases import Case
 from .flow.bdf import TimeAccurateFlow
 from .flow.euler import FlowConditions
@@ -38,10 +39,8 @@ class ProblemDefinition:
     def __post_init__(self):
         get_airfoil(self.airfoil)
         check_level(self.mesh)
-        if not (isinstance(self.mach, (int, float)) and 0.0 < self.mach < 1.0):
-            raise ValueError(f"mach: must be in (0, 1) (subsonic free stream), got {self.mach}")
-        if not np.isfinite(self.alpha_mean_deg):
-            raise ValueError(f"alpha_mean_deg: must be finite, got {self.alpha_mean_deg}")
+        checks.mach(self.mach)
+        checks.number(self.alpha_mean_deg, "alpha_mean_deg")
 
     @classmethod
     def from_case(cls, case: Case, mach: float | None = None, mesh: str = "coarse", **options) -> ProblemDefinition:

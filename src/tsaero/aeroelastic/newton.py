@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.linalg as sla
 
+from .. import checks
 from ..flow.solve import FlowSystem, is_physical
 from ..solvers.newton import NewtonKrylov
 from ..solvers.solution import Solution
@@ -38,16 +39,11 @@ from .system import AeroelasticState, AeroelasticSystem, Flattener
 PRECONDITIONERS = ("direct", "schur", "sps", "none")
 
 
-def _check_precond(name):
-    if name not in PRECONDITIONERS:
-        raise ValueError(f"precond: must be one of {', '.join(PRECONDITIONERS)}, got {name!r}")
-
-
 class StructurePreconditioner:
     """v ↦ P_s⁻¹ v for the motion/CSD block (2 + 2n unknowns), built from the dense block Jacobian."""
 
     def __init__(self, Ps: np.ndarray, kind: str, correction: float = 0.0):
-        _check_precond(kind)
+        checks.one_of(kind, PRECONDITIONERS, "precond")
         Ps = np.array(Ps, dtype=float)
         Ps[0, 0] += correction  # eq. (3.14)
         Ps[1, 1] += correction
@@ -82,7 +78,7 @@ class CoupledProblem:
 
     def __init__(self, system: AeroelasticSystem, precond: str = "direct", correction: float = 0.0,
                  flow_cfl: float | None = None):
-        _check_precond(precond)
+        checks.one_of(precond, PRECONDITIONERS, "precond")
         self.system, self.precond, self.correction, self.flow_cfl = system, precond, float(correction), flow_cfl
         self.fl = Flattener(system.n, system.flow.shape)
         self.nodes0 = system.flow.nodes0
@@ -178,11 +174,10 @@ class CoupledNewtonKrylov(NewtonKrylov):
 
     def __post_init__(self):
         super().__post_init__()
-        _check_precond(self.precond)
-        if self.diagonal_correction < 0:
-            raise ValueError(f"diagonal_correction must be ≥ 0, got {self.diagonal_correction}")
-        if self.flow_cfl is not None and self.flow_cfl <= 0:
-            raise ValueError(f"flow_cfl must be > 0 or None, got {self.flow_cfl}")
+        checks.one_of(self.precond, PRECONDITIONERS, "precond")
+        checks.number(self.diagonal_correction, "diagonal_correction", 0.0, open_low=False)
+        if self.flow_cfl is not None:
+            checks.positive(self.flow_cfl, "flow_cfl")
 
     def problem(self, system: AeroelasticSystem) -> CoupledProblem:
         return CoupledProblem(system, self.precond, self.diagonal_correction, self.flow_cfl)

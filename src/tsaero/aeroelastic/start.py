@@ -39,7 +39,7 @@ def theodorsen_matrix(k: float, a: float, mach: float = 0.0) -> np.ndarray:
 
 
 def theodorsen_estimate(section: TypicalSection, mach: float, k_range=(0.02, 2.0), nk: int = 400) -> dict:
-    """Lowest-speed flutter crossing of the k-method. Returns dict(vf, omega, k, plunge_ratio) or raises ValueError."""
+    """Lowest-speed flutter crossing of the k-method: dict(vf, omega_ratio, k, plunge_ratio), or a ValueError."""
     M, K = section.mass, section.stiffness
     ks = np.geomspace(k_range[1], k_range[0], nk)  # descending k = ascending speed
     prev = None
@@ -58,7 +58,7 @@ def theodorsen_estimate(section: TypicalSection, mach: float, k_range=(0.02, 2.0
                     vf = 1.0 / np.sqrt(prev[0][j] + t * (lam.real[j] - prev[0][j]))
                     ratio = vec[0, j] / vec[1, j]
                     if best is None or vf < best["vf"]:
-                        best = dict(vf=float(vf), k=float(kf), omega=float(kf * vf * np.sqrt(section.mu)),
+                        best = dict(vf=float(vf), k=float(kf), omega_ratio=float(kf * vf * np.sqrt(section.mu)),
                                     plunge_ratio=complex(ratio), method="theodorsen k-method (Prandtl–Glauert)")
         prev = (lam.real, g, k)
     if best is None:

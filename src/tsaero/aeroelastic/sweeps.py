@@ -86,12 +86,12 @@ def cold_start(system: AeroelasticSystem, vf=None, omega_ratio=None, plunge_rati
         except ValueError:
             if vf is None or omega_ratio is None:
                 raise
-            est = dict(vf=vf, omega=omega_ratio, plunge_ratio=0j, method="user (no linear estimate: pure pitch)")
+            est = dict(vf=vf, omega_ratio=omega_ratio, plunge_ratio=0j, method="user (no linear estimate: pure pitch)")
         info = dict(est, plunge_ratio=[est["plunge_ratio"].real, est["plunge_ratio"].imag])
         vf = est["vf"] if vf is None else vf
-        omega_ratio = est["omega"] if omega_ratio is None else omega_ratio
+        omega_ratio = est["omega_ratio"] if omega_ratio is None else omega_ratio
         plunge_ratio = est["plunge_ratio"] if plunge_ratio is None else plunge_ratio
-        user = info.get("vf") != vf or info.get("omega") != omega_ratio
+        user = info.get("vf") != vf or info.get("omega_ratio") != omega_ratio
         info["method"] = est["method"] + (" (V_f/ω̄ from the user)" if user else "")
         if progress:
             progress(f"  starting point: {info['method']}: V_f = {vf:.4f}, ω/ω_α = {omega_ratio:.4f}")
@@ -113,7 +113,7 @@ def point_record(system: AeroelasticSystem, sol: Solution, extra=None) -> dict:
         newton_time_s=float(sol.stats["wall_time"]), flow_only_time_s=float(sol.stats.get("flow_only_time", 0.0)),
         cl=loads[:, 0].tolist(), cm=loads[:, 2].tolist(), alpha_deg=np.degrees(np.asarray(s.alpha)).tolist(),
         plunge_b=np.asarray(s.plunge_b).tolist(),
-        history=[{k: v for k, v in h.items()} for h in sol.history],
+        history=[dict(h) for h in sol.history],
     )
     rec.update(extra or {})
     return rec
@@ -137,7 +137,7 @@ CSV_FIELDS = ["key", "mach", "amplitude_deg", "instances", "vf", "omega_ratio", 
 
 
 class Checkpoint:
-    """Points of a sweep, written as each finishes; `done(key)` tells a rerun what it can skip."""
+    """Points of a sweep, written as each finishes; `record(key)` and `state(key)` let a rerun skip them."""
 
     def __init__(self, folder):
         self.folder = Path(folder)

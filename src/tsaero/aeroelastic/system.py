@@ -106,7 +106,6 @@ class Flattener:
         self.n = n
         self.flow_shape = tuple(flow_shape)
         self.n_struct = 2 + 2 * n
-        self.size = self.n_struct + int(np.prod(flow_shape))
 
     def flatten(self, s: AeroelasticState):
         return jnp.concatenate([jnp.reshape(s.vf, (1,)), jnp.reshape(s.omega_ratio, (1,)), s.plunge_b, s.alpha,

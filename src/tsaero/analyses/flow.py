@@ -137,12 +137,12 @@ def forced(case="ct6", mesh: str = "coarse", harmonics: int = 1, alpha_amplitude
     t0 = time.perf_counter()
     sol, flow, motion = solve_forced(case, mesh, harmonics, gcl=gcl, rtol=rtol, progress=progress)
     n, f, am = flow.n, case.forcing, case.alpha_mean_deg
-    omega = float(motion.omega_flow)
+    omega_flow = float(motion.omega_flow)
     q = jnp.asarray(sol.value)
     loads = np.asarray(flow.loads(q, motion))
-    t_inst, t_fine = instance_times(n, omega), np.linspace(0, 2 * np.pi / omega, 361)
-    loads_fine = trigonometric_interpolation(loads, omega, t_fine)
-    alpha_fine = am + f.alpha_amplitude_deg * np.sin(omega * t_fine)
+    t_inst, t_fine = instance_times(n, omega_flow), np.linspace(0, 2 * np.pi / omega_flow, 361)
+    loads_fine = trigonometric_interpolation(loads, omega_flow, t_fine)
+    alpha_fine = am + f.alpha_amplitude_deg * np.sin(omega_flow * t_fine)
     summary = dict(
         analysis="forced", case=case.name, airfoil=case.airfoil, mach=flow.cond.mach,
         alpha_mean_deg=am, alpha_amplitude_deg=f.alpha_amplitude_deg, reduced_frequency=f.reduced_frequency,

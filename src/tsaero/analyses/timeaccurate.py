@@ -22,39 +22,20 @@ from .flow import forced_reference, solve_forced, steady_start
 from .result import Result, compare, resolve_case
 
 
-class _Progress:
-    """A rich progress bar for a march (or nothing)."""
-
-    def __init__(self, total, label, enabled=True):
-        self.enabled = bool(enabled)
-        if self.enabled:
-            from rich.console import Console
-            from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
-            self.p = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                              TimeRemainingColumn(), TextColumn("{task.fields[info]}"), console=Console(stderr=True))
-            self.p.start()
-            self.task = self.p.add_task(label, total=total, info="")
-
-    def update(self, info=""):
-        if self.enabled:
-            self.p.update(self.task, advance=1, info=info)
-
-    def stop(self):
-        if self.enabled:
-            self.p.stop()
-
-
 def _march(n_steps, label, progress, step):
-    """Run `step(k)` for k = 1 … n_steps under a progress bar; Ctrl-C ends the march early. Returns interrupted."""
-    bar = _Progress(n_steps, label, progress)
-    try:
-        for k in range(1, n_steps + 1):
-            bar.update(step(k))
-    except KeyboardInterrupt:
-        return True
-    finally:
-        bar.stop()
+    """Run `step(k)` (returning a status text) for k = 1 … n_steps under a rich progress bar if `progress`; Ctrl-C
+    ends the march early (the results so far are kept). Returns whether it was interrupted."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                  TextColumn("{task.fields[info]}"), console=Console(stderr=True), disable=not progress) as bar:
+        task = bar.add_task(label, total=n_steps, info="")
+        try:
+            for k in range(1, n_steps + 1):
+                bar.update(task, advance=1, info=step(k))
+        except KeyboardInterrupt:
+            return True
     return False
 
 
@@ -219,9 +200,9 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
     summary = dict(
         analysis="simulate", case=case.name, airfoil=case.airfoil, alpha_mean_deg=case.alpha_mean_deg,
         mach=definition.mach, vf=vf, mesh=mesh, grid=[flow.grid.ni, flow.grid.nj],
-        structure={k: getattr(section, k) for k in ("a", "x_alpha", "r_alpha2", "omega_h_ratio", "mu", "omega_alpha")},
+        structure={k: getattr(section, k) for k in ("a", "x_alpha", "r_alpha2", "omega_h_ratio", "mu", "omega_alpha_rad_s")},
         integrator="Newmark-β average acceleration (β=1/4, γ=1/2), strongly coupled sub-iterations; flow BDF2 dual time",
-        dtau=dtau, dt_s=dtau / section.omega_alpha, dt_flow=m.dt_flow, omega_alpha_flow=m.omega_alpha_flow,
+        dtau=dtau, dt_s=dtau / section.omega_alpha_rad_s, dt_flow=m.dt_flow, omega_alpha_flow=m.omega_alpha_flow,
         periods=periods, steps=len(H["tau"]) - 1, alpha0_deg=alpha0_deg if state is None else None, start=start_info,
         state=resp["state"], periodic=resp["periodic"], alpha1_deg=resp["alpha1_deg"],
         frequency_ratio=resp["frequency_ratio"], growth_rate=resp["growth_rate"], damping=resp["damping"],
@@ -241,7 +222,7 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
             rf.json("summary.json", summary)
             rf.csv("history.csv", ["tau", "t_s", "plunge_b", "alpha_deg", "cl", "cm", "subiterations",
                                    "coupling_converged", "flow_converged", "newton"],
-                   [(H["tau"][i], H["tau"][i] / section.omega_alpha, H["plunge_b"][i], np.degrees(H["alpha"][i]),
+                   [(H["tau"][i], H["tau"][i] / section.omega_alpha_rad_s, H["plunge_b"][i], np.degrees(H["alpha"][i]),
                      H["cl"][i], H["cm"][i], H["subiterations"][i], H["coupling_converged"][i], H["flow_converged"][i],
                      H["newton"][i]) for i in range(len(H["tau"]))])
             a1 = "—" if summary["alpha1_deg"] is None else f"{summary['alpha1_deg']:.3f}°"

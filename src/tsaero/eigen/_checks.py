@@ -14,10 +14,6 @@ SYM_RTOL = 1e-10
 GAP_RTOL = 1e-10
 
 
-def is_sparse(A) -> bool:
-    return sp.issparse(A)
-
-
 def frob(A) -> float:
     if sp.issparse(A):
         return float(sp.linalg.norm(A, "fro"))

@@ -1,7 +1,6 @@
 """``tsaero eig-derivs``: the eigen-derivative verification study of thesis §5.5.
 
-Wire-up (done by the main CLI): ``from tsaero.eigen import cli as eig_cli;
-eig_cli.add_parser(subparsers)`` and dispatch ``eig_cli.run(args)`` for ``eig-derivs``.
+Registered by `tsaero.cli` (``add_parser``; ``run`` is the command).
 """
 from __future__ import annotations
 
@@ -33,7 +32,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="skip the JAX reverse-mode reference (Table 5.3)")
     p.add_argument("--out", default="results/eig-derivs", help="output folder")
     p.add_argument("--json", action="store_true", help="print summary.json to stdout")
-    p.set_defaults(_eig_run=run)
+    p.set_defaults(func=run)
     return p
 
 
@@ -63,12 +62,9 @@ def run(args) -> int:
 
 
 def _print_summary(s, out) -> None:
-    try:
-        from rich.console import Console
-        from rich.table import Table
-    except ImportError:  # pragma: no cover
-        print(json.dumps(s, indent=2))
-        return
+    from rich.console import Console
+    from rich.table import Table
+
     c = Console()
     t = Table(title="Dot-product test (Table 5.2), full basis")
     t.add_column("method")
@@ -84,16 +80,3 @@ def _print_summary(s, out) -> None:
     c.print("dJ/dh vs central FD (rel.): " + ", ".join(
         f"{m} {d[f'{m}_vs_fd_rel']:.2e}" for m in ("adjoint", "modal", "improved_modal", "fad_direct")))
     c.print(f"results written to {out}/ (summary.json, CSV, PNG)")
-
-
-def main(argv=None) -> int:
-    """Stand-alone entry point: ``python -m tsaero.eigen.cli --beam ...``."""
-    parser = argparse.ArgumentParser(prog="tsaero")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_parser(sub)
-    args = parser.parse_args([COMMAND] + list(sys.argv[1:] if argv is None else argv))
-    return run(args)
-
-
-if __name__ == "__main__":  # pragma: no cover
-    raise SystemExit(main())

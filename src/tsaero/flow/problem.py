@@ -92,9 +92,6 @@ class MovingGridFlow:
         ref = self.moment_reference(alpha, plunge_c)
         return jax.vmap(lambda qq, gg, xx, rr: surface_loads(qq, gg, xx, self.cond, rr))(q, geom, nodes, ref)
 
-    def freestream_cells(self):
-        return freestream_state(self.cond.mach, self.cond.alpha_inf, (self.grid.ni, self.grid.nj))
-
 
 @dataclass(frozen=True, eq=False)
 class TimeSpectralFlow(MovingGridFlow):
@@ -159,4 +156,4 @@ class TimeSpectralFlow(MovingGridFlow):
         return jax.vmap(lambda qq, gg: pressure_coefficient(qq, gg, self.cond))(q, geom)
 
     def freestream(self):
-        return jnp.broadcast_to(self.freestream_cells(), self.shape)
+        return jnp.broadcast_to(freestream_state(self.cond.mach, self.cond.alpha_inf, self.shape[2:]), self.shape)

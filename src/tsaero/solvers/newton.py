@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import checks
 from .krylov import eisenstat_walker, fgmres
 from .solution import Solution
 
@@ -68,16 +69,13 @@ class NewtonKrylov:
     refresh_krylov_iterations: int = 30
 
     def __post_init__(self):
-        if self.globalization not in GLOBALIZATIONS:
-            raise ValueError(f"globalization: must be one of {', '.join(GLOBALIZATIONS)}, got {self.globalization!r}")
+        checks.one_of(self.globalization, GLOBALIZATIONS, "globalization")
         if not (self.rtol > 0 or self.atol > 0):
-            raise ValueError("rtol or atol must be positive")
-        if self.max_steps < 1:
-            raise ValueError(f"max_steps must be ≥ 1, got {self.max_steps}")
+            raise ValueError(f"rtol: rtol or atol must be positive, got {self.rtol}, {self.atol}")
+        checks.integer(self.max_steps, "max_steps", 1)
+        checks.integer(self.refresh_every, "refresh_every", 1)
         if self.cfl_initial <= 0 or self.cfl_max < self.cfl_initial:
-            raise ValueError(f"need 0 < cfl_initial ≤ cfl_max, got {self.cfl_initial}, {self.cfl_max}")
-        if self.refresh_every < 1:
-            raise ValueError(f"refresh_every must be ≥ 1, got {self.refresh_every}")
+            raise ValueError(f"cfl_initial: need 0 < cfl_initial ≤ cfl_max, got {self.cfl_initial}, {self.cfl_max}")
 
     @property
     def pseudo_transient(self) -> bool:

@@ -13,11 +13,6 @@ class Solution:
     history: list = field(default_factory=list)
     stats: dict = field(default_factory=dict)
 
-    def raise_if_failed(self):
-        if not self.converged:
-            raise SolverError(self.message, self.history)
-        return self
-
 
 class SolverError(RuntimeError):
     """A solve that did not converge; carries its residual history."""

@@ -14,17 +14,16 @@ form (eq. 2.12) replaces d²/dτ² by D(ω̄)², ω̄ = ω/ω_α, at the n insta
     S_TS = Mⁿ D_Q(ω̄) uⁿ + Kⁿ uⁿ − (V_f²/π) f̄ⁿ,   D_Q = Qᵀ diag(D², D²) Q   (eqs. 2.13–2.14).
 
 Here uⁿ is stored per degree of freedom — h/b over the instances, then α — which is exactly Q uⁿ of eq. (A.2), so
-D_Q reduces to applying D² to each series. `permutation_q` and `ts_structural_matrix` build the instance-major
-matrices of eqs. (2.13)–(2.14) for the tests.
+D_Q reduces to applying D² to each series (the instance-major matrices of eqs. 2.13–2.14 are built in the tests).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import jax.numpy as jnp
 import numpy as np
 
+from .. import checks
 from ..timespectral import spectral_derivative_matrix
 
 SEMICHORD = 0.5  # b/c
@@ -45,21 +44,13 @@ class TypicalSection:
     r_alpha2: float  # squared radius of gyration I_α/(m b²)
     omega_h_ratio: float  # ω_h/ω_α
     mu: float  # mass ratio m/(π ρ∞ b²)
-    omega_alpha: float = 100.0  # rad/s, only for reporting dimensional frequencies and time steps
+    omega_alpha_rad_s: float = 100.0  # rad/s, only for reporting dimensional frequencies and time steps
 
     def __post_init__(self):
-        for key in ("a", "x_alpha", "r_alpha2", "omega_h_ratio", "mu", "omega_alpha"):
-            v = getattr(self, key)
-            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-                raise ValueError(f"{self.name}: {key} must be a finite number, got {v!r}")
-        if self.mu <= 0:
-            raise ValueError(f"{self.name}: mu (mass ratio) must be > 0, got {self.mu}")
-        if self.r_alpha2 <= 0:
-            raise ValueError(f"{self.name}: r_alpha2 (squared radius of gyration) must be > 0, got {self.r_alpha2}")
-        if self.omega_h_ratio <= 0:
-            raise ValueError(f"{self.name}: omega_h_ratio (ω_h/ω_α) must be > 0, got {self.omega_h_ratio}")
-        if self.omega_alpha <= 0:
-            raise ValueError(f"{self.name}: omega_alpha must be > 0, got {self.omega_alpha}")
+        for key in ("a", "x_alpha"):
+            checks.number(getattr(self, key), f"{key} (section {self.name})")
+        for key in ("r_alpha2", "omega_h_ratio", "mu", "omega_alpha_rad_s"):
+            checks.positive(getattr(self, key), f"{key} (section {self.name})")
         if self.r_alpha2 - self.x_alpha**2 <= 0:
             raise ValueError(f"{self.name}: r_alpha2 must exceed x_alpha² so the mass matrix is positive definite "
                              f"(got r_alpha2={self.r_alpha2}, x_alpha={self.x_alpha})")
@@ -108,22 +99,3 @@ def structural_residual(section: TypicalSection, vf, omega_ratio, u, cl, cm):
     udd = u @ (D @ D).T  # D² applied along the instances of each dof: (Q uⁿ) ↦ diag(D², D²) Q uⁿ
     M, K = jnp.asarray(section.mass), jnp.asarray(section.stiffness)
     return M @ udd + K @ u - vf**2 / jnp.pi * load_vector(cl, cm)
-
-
-def permutation_q(n: int) -> np.ndarray:
-    """Q of eq. (2.14): maps the instance-major [h₁/b, α₁, h₂/b, α₂, …] to [h₁/b … h_n/b, α₁ … α_n] (eq. A.2)."""
-    Q = np.zeros((2 * n, 2 * n))
-    for i in range(1, 2 * n + 1):
-        for j in range(1, 2 * n + 1):
-            # eq. (2.14) with the dof of column j being mod(j−1, 2) and the block of row i being ⌈i/n⌉ − 1
-            if (j - 1) % 2 == math.ceil(i / n) - 1 and (j - 1) // 2 == (i - 1) % n:
-                Q[i - 1, j - 1] = 1.0
-    return Q
-
-
-def ts_structural_matrix(section: TypicalSection, n: int, omega_ratio: float) -> np.ndarray:
-    """Mⁿ D_Q(ω̄) + Kⁿ in the instance-major ordering of eq. (2.13)."""
-    D = np.asarray(spectral_derivative_matrix(n, omega_ratio))
-    Q = permutation_q(n)
-    DQ = Q.T @ np.kron(np.eye(2), D @ D) @ Q
-    return np.kron(np.eye(n), section.mass) @ DQ + np.kron(np.eye(n), section.stiffness)

@@ -11,10 +11,11 @@ that tolerance. A step whose sub-iterations do not meet it within ``max_subitera
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from .. import checks
 from ..flow.bdf import TimeAccurateFlow
 from ..structure import Newmark, TypicalSection, plunge_chords
 from .dualtime import DualTimeStepper
@@ -41,14 +42,12 @@ class AeroelasticMarcher:
 
     def __init__(self, section: TypicalSection, flow: TimeAccurateFlow, mach: float, vf: float, dtau: float,
                  stepper_kwargs=None, coupling_tol: float = 1e-8, max_subiterations: int = 8):
-        if not (np.isfinite(dtau) and dtau > 0):
-            raise ValueError(f"dt: time step must be > 0, got {dtau!r}")
+        checks.positive(dtau, "dt")
+        checks.positive(vf, "vf")
         if abs(flow.pivot_x - section.pivot_x) > 1e-12:
             raise ValueError(f"pivot_x: the flow's pivot {flow.pivot_x} must be the elastic axis {section.pivot_x}")
         self.section, self.flow, self.mach, self.vf = section, flow, float(mach), float(vf)
         self.dtau = float(dtau)
-        if not vf > 0:
-            raise ValueError(f"vf: speed index must be > 0, got {vf}")
         self.omega_alpha_flow = section.omega_alpha_flow(mach, vf)
         self.dt_flow = self.dtau / self.omega_alpha_flow
         self.stepper = DualTimeStepper(flow, self.dt_flow, **(stepper_kwargs or {}))
@@ -77,16 +76,9 @@ class AeroelasticMarcher:
         return self
 
     def _record(self, u, cl, cm, nsub, cconv, fconv, newton):
-        H = self.history
-        H.tau.append(self.tau)
-        H.plunge_b.append(float(u[0]))
-        H.alpha.append(float(u[1]))
-        H.cl.append(float(cl))
-        H.cm.append(float(cm))
-        H.subiterations.append(nsub)
-        H.coupling_converged.append(bool(cconv))
-        H.flow_converged.append(bool(fconv))
-        H.newton.append(newton)
+        row = (self.tau, float(u[0]), float(u[1]), float(cl), float(cm), nsub, bool(cconv), bool(fconv), newton)
+        for name, value in zip(fields(CoupledHistory), row):
+            getattr(self.history, name.name).append(value)
 
     def step(self):
         u_pred = self.newmark.predict(self.state)
@@ -154,9 +146,9 @@ def analyse_response(tau, alpha, periodic_tol: float = 0.01, cycles: int = 4):
         return res
     n = min(cycles, len(pt))
     tt, yy = pt[-n:], py[-n:]
-    omega = 2 * np.pi / np.mean(np.diff(tt))
+    omega_ratio = 2 * np.pi / np.mean(np.diff(tt))  # τ = ω_α t
     sigma = float(np.polyfit(tt, np.log(np.maximum(yy, 1e-300)), 1)[0])
-    res.update(growth_rate=sigma, damping=-sigma / omega, frequency_ratio=float(omega))
+    res.update(growth_rate=sigma, damping=-sigma / omega_ratio, frequency_ratio=float(omega_ratio))
     spread = (yy.max() - yy.min()) / max(yy.mean(), 1e-300)
     periodic = len(pt) >= cycles and spread <= periodic_tol
     # first harmonic over whole cycles between the first and last retained peaks
@@ -164,7 +156,7 @@ def analyse_response(tau, alpha, periodic_tol: float = 0.01, cycles: int = 4):
     if m.sum() > 8:
         ts, xs = tau[m], alpha[m]
         T = ts[-1] - ts[0]
-        e = np.exp(-1j * omega * ts)
+        e = np.exp(-1j * omega_ratio * ts)
         c = np.trapezoid(xs * e, ts) * 2.0 / T
         res["alpha1_deg"] = float(np.degrees(abs(c)))
     res["periodic"] = bool(periodic)

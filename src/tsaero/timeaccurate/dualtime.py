@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import checks
 from ..flow.bdf import TimeAccurateFlow, bdf_coefficients
 from ..flow.solve import is_physical, step_fraction_limit
 from ..solvers.jacobian import StructuredJacobian, block_diagonal_solver
@@ -77,7 +78,7 @@ class _StepSystem:
 class StepRecord:
     t: float
     alpha: float
-    plunge: float
+    plunge_c: float
     loads: np.ndarray
     converged: bool
     newton: int
@@ -97,12 +98,8 @@ class DualTimeStepper:
 
     def __init__(self, flow: TimeAccurateFlow, dt: float, solver: NewtonKrylov | None = None,
                  reuse_preconditioner: int = 1, extrapolate: bool = True, max_relative_change: float = 0.2):
-        if not (np.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt: physical time step must be > 0, got {dt!r}")
-        if not isinstance(reuse_preconditioner, (int, np.integer)) or reuse_preconditioner < 1:
-            raise ValueError(f"reuse_preconditioner must be an integer ≥ 1, got {reuse_preconditioner!r}")
-        self.flow = flow
-        self.dt = float(dt)
+        self.flow, self.dt = flow, checks.positive(dt, "dt")
+        checks.integer(reuse_preconditioner, "reuse_preconditioner", 1)
         # Large pseudo time steps from the start: the physical term c₀A/Δt already makes the step system well
         # conditioned; the factorization is kept for the whole step and over `reuse_preconditioner` steps
         # (refresh only on a rejected/capped step or a slow GMRES). cfl_matters = 0 turns off the refresh on CFL
@@ -125,7 +122,7 @@ class DualTimeStepper:
         self.records: list[StepRecord] = []
 
     # ---- history ----
-    def start(self, q0, alpha0: float = 0.0, plunge0: float = 0.0, t0: float = 0.0, previous=None):
+    def start(self, q0, alpha0: float = 0.0, plunge_c0: float = 0.0, t0: float = 0.0, previous=None):
         """Initial condition: the flow q0 (4, ni, nj) around the section at (α₀, h₀) at t0.
 
         Without ``previous`` the section was at rest before t0 and the first step is BDF1. With ``previous =
@@ -135,13 +132,13 @@ class DualTimeStepper:
         q0 = jnp.asarray(q0)
         if q0.shape != self.flow.shape:
             raise ValueError(f"q0: expected shape {self.flow.shape}, got {q0.shape}")
-        self.q_hist, self.a_hist, self.h_hist = [q0], [float(alpha0)], [float(plunge0)]
+        self.q_hist, self.a_hist, self.h_hist = [q0], [float(alpha0)], [float(plunge_c0)]
         if previous is not None:
             qp, ap, hp = previous
             qp = jnp.asarray(qp)
             if qp.shape != self.flow.shape:
                 raise ValueError(f"previous: expected a flow of shape {self.flow.shape}, got {qp.shape}")
-            self.q_hist, self.a_hist, self.h_hist = [qp, q0], [float(ap), float(alpha0)], [float(hp), float(plunge0)]
+            self.q_hist, self.a_hist, self.h_hist = [qp, q0], [float(ap), float(alpha0)], [float(hp), float(plunge_c0)]
         self.t = float(t0)
         self.records = []
         return self
@@ -154,7 +151,7 @@ class DualTimeStepper:
     def order(self) -> int:
         return 1 if len(self.q_hist) < 2 else 2
 
-    def _args(self, alpha_new, plunge_new):
+    def _args(self, alpha_new, plunge_c_new):
         order = self.order
         coef = jnp.asarray(bdf_coefficients(order))
         qm = self.q_hist[-1]
@@ -162,7 +159,7 @@ class DualTimeStepper:
         am1 = self.a_hist[-2] if order == 2 else self.a_hist[-1]
         hm1 = self.h_hist[-2] if order == 2 else self.h_hist[-1]
         a3 = jnp.asarray([alpha_new, self.a_hist[-1], am1], dtype=float)
-        h3 = jnp.asarray([plunge_new, self.h_hist[-1], hm1], dtype=float)
+        h3 = jnp.asarray([plunge_c_new, self.h_hist[-1], hm1], dtype=float)
         return (jnp.stack([qm, qm1]), a3, h3, coef, jnp.asarray(self.dt))
 
     def guess(self):
@@ -171,7 +168,7 @@ class DualTimeStepper:
         return self.q_hist[-1]
 
     # ---- one step ----
-    def solve_step(self, alpha_new: float, plunge_new: float = 0.0, q_guess=None, atol: float | None = None) -> Solution:
+    def solve_step(self, alpha_new: float, plunge_c_new: float = 0.0, q_guess=None, atol: float | None = None) -> Solution:
         """Converge R*(q^{m+1}) = 0 for the section at (α, h) at t + Δt, without advancing the history.
 
         ``atol`` overrides the solver's absolute tolerance: the coupling sub-iterations pass the first
@@ -179,7 +176,7 @@ class DualTimeStepper:
         """
         t0 = time.perf_counter()
         system = _StepSystem(self)
-        system.args = self._args(alpha_new, plunge_new)
+        system.args = self._args(alpha_new, plunge_c_new)
         u0 = np.asarray(self.guess() if q_guess is None else q_guess).reshape(-1)
         if not system.admissible(u0):
             u0 = np.asarray(self.q_hist[-1]).reshape(-1)
@@ -200,27 +197,27 @@ class DualTimeStepper:
         self.stats["wall_time"] += time.perf_counter() - t0
         return sol
 
-    def loads(self, q, alpha, plunge):
-        return np.asarray(self._loads(q, jnp.asarray(float(alpha)), jnp.asarray(float(plunge))))
+    def loads(self, q, alpha, plunge_c):
+        return np.asarray(self._loads(q, jnp.asarray(float(alpha)), jnp.asarray(float(plunge_c))))
 
-    def commit(self, sol: Solution, alpha_new: float, plunge_new: float) -> StepRecord:
+    def commit(self, sol: Solution, alpha_new: float, plunge_c_new: float) -> StepRecord:
         """Accept a solved step: advance time and history; return its record (loads at t^{m+1})."""
         order = self.order
         self.q_hist = (self.q_hist + [sol.value])[-2:]
         self.a_hist = (self.a_hist + [float(alpha_new)])[-2:]
-        self.h_hist = (self.h_hist + [float(plunge_new)])[-2:]
+        self.h_hist = (self.h_hist + [float(plunge_c_new)])[-2:]
         self.t += self.dt
         self._pc_age += 1
         self.stats["steps"] += 1
-        rec = StepRecord(self.t, float(alpha_new), float(plunge_new), self.loads(sol.value, alpha_new, plunge_new),
+        rec = StepRecord(self.t, float(alpha_new), float(plunge_c_new), self.loads(sol.value, alpha_new, plunge_c_new),
                          bool(sol.converged), len(sol.history) - 1, float(sol.history[0]["residual"]),
                          float(sol.history[-1]["residual"]), order)
         self.records.append(rec)
         return rec
 
-    def step(self, alpha_new: float, plunge_new: float = 0.0) -> StepRecord:
-        sol = self.solve_step(alpha_new, plunge_new)
-        return self.commit(sol, alpha_new, plunge_new)
+    def step(self, alpha_new: float, plunge_c_new: float = 0.0) -> StepRecord:
+        sol = self.solve_step(alpha_new, plunge_c_new)
+        return self.commit(sol, alpha_new, plunge_c_new)
 
     @property
     def all_converged(self) -> bool:
