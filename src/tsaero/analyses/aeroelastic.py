@@ -143,7 +143,7 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
                    preconditioners={k: {kk: v[kk] for kk in ("converged", "vf", "omega_ratio", "newton_steps",
                                                              "gmres_total", "orders", "wall_time_s", "newton_time_s",
                                                              "history")} for k, v in runs.items()})
-    summary["comparison"] = [dict(r, ours=main["vf"]) for r in _thesis_vf(case, target.mach)]
+    summary.update(comparison=[dict(r, ours=main["vf"]) for r in _thesis_vf(case, target.mach)], reference=case.reference)
     q = sols[preconds[0]].value
     if out is not None:
         title = f"{case.name}, M = {target.mach}, {mesh}, n = {instances}, |α₁| = {amp}°"
@@ -184,6 +184,7 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
                    min_vf=best["vf"] if best else None, min_vf_mach=best["mach"] if best else None,
                    points=[{k: v for k, v in r.items() if k not in ("history", "state")} for r in recs],
                    comparison=[dict(row, ours=r["vf"]) for r in ok for row in _thesis_vf(case, r["mach"])],
+                   reference=case.reference,
                    checkpoint=None if ck is None else str(ck), wall_time_s=time.perf_counter() - t0)
     if out is not None:
         with ResultsFolder(out) as rf:
@@ -225,7 +226,7 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
                    converged=all(r["converged"] for rs in curves.values() for r in rs),
                    curves={str(H): [{k: v for k, v in r.items() if k not in ("history", "state")} for r in rs]
                            for H, rs in curves.items()},
-                   comparison=[], wall_time_s=time.perf_counter() - t0)
+                   comparison=[], reference=case.reference, wall_time_s=time.perf_counter() - t0)
     if out is not None:
         with ResultsFolder(out) as rf:
             rf.json("summary.json", summary)

@@ -154,7 +154,7 @@ def forced(case="ct6", mesh: str = "coarse", harmonics: int = 1, alpha_amplitude
         max_cl=float(loads_fine[:, 0].max()), max_cm=float(loads_fine[:, 2].max()),
         max_cl_instances=float(loads[:, 0].max()), max_cm_instances=float(loads[:, 2].max()),
         **_solve_summary(sol), wall_time_s=time.perf_counter() - t0)
-    summary["comparison"] = forced_reference(case, mesh, f"TS{harmonics}", summary)
+    summary.update(comparison=forced_reference(case, mesh, f"TS{harmonics}", summary), reference=case.reference)
     if out is not None:
         with ResultsFolder(out) as rf:
             rf.json("summary.json", summary)

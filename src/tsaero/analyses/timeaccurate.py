@@ -107,7 +107,7 @@ def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int
         start_harmonics=start_harmonics if start == "time-spectral" else None, start_converged=st0.converged,
         start_wall_time_s=t_start_march - t_start, wall_time_s=time.perf_counter() - t_start,
         wall_time_per_period_s=stepper.stats["wall_time"] / max(len(recs) / N, 1e-300))
-    summary["comparison"] = forced_reference(case, mesh, "TA", summary)
+    summary.update(comparison=forced_reference(case, mesh, "TA", summary), reference=case.reference)
     if out is not None:
         with ResultsFolder(out) as rf:
             rf.json("summary.json", summary)
@@ -211,7 +211,7 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
                     else float(np.radians(resp_h["alpha1_deg"]))),
         peaks=dict(tau=resp["peak_tau"], alpha_deg=resp["peak_alpha_deg"]),
         comparison=[compare(f"|α₁| (deg) at V_f = {ref['vf']}", resp["alpha1_deg"], ref["alpha1_deg"], ref["source"])]
-        if ref and abs(vf - ref["vf"]) < 1e-3 else [],
+        if ref and abs(vf - ref["vf"]) < 1e-3 else [], reference=case.reference,
         coupling_converged_steps=int(np.sum(H["coupling_converged"][1:])),
         flow_converged_steps=int(np.sum(H["flow_converged"][1:])),
         converged=bool(np.all(H["coupling_converged"]) and np.all(H["flow_converged"])),
