@@ -1,0 +1,95 @@
+"""Shape variables (issue 10, item 1): FFD → surface → IDW volume warp → residual, with exact derivatives."""
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import tsaero  # noqa: F401
+from helpers import central_difference
+from tsaero.flow.euler import FlowConditions
+from tsaero.flow.problem import Motion, TimeSpectralFlow
+from tsaero.geometry.ffd import FFDBox
+from tsaero.mesh import check_grid, make_ogrid
+from tsaero.mesh.warp import DesignGrid
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    return make_ogrid("naca64a010", "tiny")
+
+
+def test_bernstein_lattice_translates_and_ties_edges():
+    box = FFDBox(n_chord=8)
+    pts = np.array([[0.0, 0.0], [0.3, 0.05], [1.0, -0.01]])
+    np.testing.assert_allclose(box.basis(pts).sum(axis=1), 1.0, rtol=1e-14)  # partition of unity
+    np.testing.assert_allclose(np.asarray(box.displacement(pts, np.full(16, 0.003))), [[0.0, 0.003]] * 3, atol=1e-15)
+    tied = FFDBox(n_chord=8, tie_edges=True)
+    assert tied.n_design == 14  # the thesis's Table 7.3 set-up: 16 points, 14 independent
+    T = tied.expansion()
+    assert T.shape == (16, 14) and np.all(np.abs(T).sum(axis=1) == 1) and np.all(np.abs(T).sum(axis=0) >= 1)
+    assert T[8, 0] == 1 and T[0, 0] == -1 and T[15, 1] == 1 and T[7, 1] == -1  # equal and opposite pairs
+    with pytest.raises(ValueError, match="FFD box"):
+        FFDBox(y_max=0.01).displacement(pts, np.zeros(8))
+
+
+def test_uniform_displacement_moves_the_whole_grid_rigidly(tiny):
+    """Every control point up by c: the wall moves by c, each surface normal keeps its direction, and the IDW
+    average of equal translations is that translation: the whole volume grid moves by exactly c."""
+    box = FFDBox(n_chord=5)
+    grid = DesignGrid(tiny.nodes, box)
+    moved = np.asarray(grid.nodes(jnp.full(box.n_design, 0.004)))
+    np.testing.assert_allclose(moved - np.asarray(tiny.nodes), np.broadcast_to([0.0, 0.004], moved.shape), atol=1e-14)
+    # the undeformed design reproduces the grid; a local bump's displacement is largest at the wall and decays
+    # outward (to the area-weighted mean of the wall's motion, which IDW leaves at any distance)
+    np.testing.assert_allclose(np.asarray(grid.nodes(jnp.zeros(box.n_design))), tiny.nodes, atol=1e-15)
+    bump = np.zeros(box.n_design)
+    bump[7] = 0.01  # an upper-row point near mid-chord
+    dist = np.linalg.norm(np.asarray(grid.nodes(bump)) - tiny.nodes, axis=-1)
+    assert dist.max() == dist[:, 0].max() and 0 < dist[:, -1].max() < 0.5 * dist[:, 0].max()
+
+
+@pytest.mark.parametrize("rotations", [True, False])
+def test_chain_derivatives_match_finite_differences_and_transpose(tiny, rotations):
+    box = FFDBox(n_chord=4, tie_edges=True)
+    grid = DesignGrid(tiny.nodes, box, pivot_x=0.25, rotations=rotations)
+    x = jnp.concatenate([0.002 * jnp.sin(jnp.arange(box.n_design)), jnp.asarray([0.5])])  # FFD y, then Δα (deg)
+    f = jax.jit(lambda z: grid.nodes(z[:-1], z[-1]))
+    v = jax.random.normal(jax.random.PRNGKey(0), x.shape) * jnp.concatenate([jnp.full(box.n_design, 1e-2), jnp.ones(1)])
+    jv = np.asarray(jax.jvp(f, (x,), (v,))[1])
+    fd = central_difference(f, x, v, eps=1e-5)
+    assert np.linalg.norm(jv - fd) / np.linalg.norm(jv) < 1e-7
+    w = jax.random.normal(jax.random.PRNGKey(1), jv.shape)
+    (jtw,) = jax.vjp(f, x)[1](w)
+    lhs, rhs = float(jnp.vdot(w, jv)), float(jnp.vdot(jtw, v))
+    assert abs(lhs - rhs) <= 1e-12 * abs(lhs)
+
+
+def test_warped_grids_stay_valid_at_the_design_box_corners():
+    """|Δy| ≤ 0.01 c on the 14 tied FFD variables of Table 7.3 and Δα ∈ [−3°, 7°] (0° … 10° about α_m = 3.77°)."""
+    grid = make_ogrid("naca64a010", "coarse")
+    box = FFDBox(n_chord=8, tie_edges=True)
+    design = DesignGrid(grid.nodes, box, pivot_x=-0.5)
+    f = jax.jit(design.nodes)
+    n = box.n_design
+    patterns = [np.ones(n), -np.ones(n), np.r_[1, 1, -np.ones(6), np.ones(6)], np.r_[-1, -1, np.ones(6), -np.ones(6)],
+                np.resize([1, -1], n), np.resize([1, 1, -1, -1], n)]
+    for sign, alpha in itertools.product(patterns, (-3.0, 7.0)):
+        stats = check_grid(np.asarray(f(0.01 * sign, alpha)), name=f"design {sign} α {alpha}")
+        assert stats["min_area"] > 0
+
+
+def test_residual_derivative_through_the_shape_chain(tiny):
+    """dR/dx for the flow residual on the warped grid: jvp through FFD → warp → residual against central FD."""
+    box = FFDBox(n_chord=4)
+    flow = TimeSpectralFlow(tiny, FlowConditions(0.75, 0.01), n=3)
+    t = 2 * np.pi * np.arange(3) / 3
+    motion = Motion(jnp.asarray(0.3), jnp.asarray(0.02 * np.sin(t)), jnp.zeros(3))
+    q = flow.freestream() * (1 + 0.01 * jax.random.uniform(jax.random.PRNGKey(2), flow.shape, minval=-1, maxval=1))
+    grid = DesignGrid(tiny.nodes, box)
+    f = jax.jit(lambda d: flow.residual(q, motion, grid.nodes(d)))
+    d0, v = jnp.zeros(box.n_design), jnp.linspace(-1.0, 1.0, box.n_design) * 1e-2
+    jv = np.asarray(jax.jvp(f, (d0,), (v,))[1])
+    fd = central_difference(f, d0, v, eps=1e-4)
+    assert np.linalg.norm(jv) > 0 and np.linalg.norm(jv - fd) / np.linalg.norm(jv) < 1e-6
