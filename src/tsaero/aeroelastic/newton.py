@@ -145,7 +145,7 @@ class CoupledProblem:
         if self.flow_system is None:
             self.flow_system = FlowSystem(self.system.flow, motion)
         fs = self.flow_system
-        fs.motion = motion
+        fs.motion, fs.nodes0 = motion, self.nodes0
         u = np.asarray(self.fl.split(x)[1])
         shift = np.zeros_like(u) if self.flow_cfl is None else fs.time_scale(u) / self.flow_cfl
         return fs.preconditioner(u, shift)

@@ -163,11 +163,12 @@ def sparse_lu(A, perm=None):
                      options=dict(SymmetricMode=True))
 
 
-def _lu_solve(lu, perm, v):
+def _lu_solve(lu, perm, v, trans="N"):
+    """A⁻¹v ("N"), A⁻ᵀv ("T") or A⁻ᴴv ("H") from the LU of A[perm][:, perm] (the permutation is symmetric)."""
     if perm is None:
-        return lu.solve(v)
+        return lu.solve(v, trans=trans)
     out = np.empty_like(v)
-    out[perm] = lu.solve(np.ascontiguousarray(v[perm]))
+    out[perm] = lu.solve(np.ascontiguousarray(v[perm]), trans=trans)
     return out
 
 
@@ -180,9 +181,10 @@ def block_diagonal_solver(mats, perm=None, timings=None):
                        fill=sum(lu.L.nnz + lu.U.nnz for lu in lus) / sum(A.nnz for A in mats))
     n, m = len(mats), mats[0].shape[0]
 
-    def solve(v):
+    def solve(v, trans="N"):
+        """P⁻¹v, or P⁻ᵀv with trans="T" (the adjoint's preconditioner)."""
         v = np.asarray(v).reshape(n, m)
-        return np.concatenate([_lu_solve(lus[k], perm, v[k]) for k in range(n)])
+        return np.concatenate([_lu_solve(lus[k], perm, v[k], trans) for k in range(n)])
 
     return solve
 
@@ -192,7 +194,9 @@ def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=Non
 
     The discrete Fourier transform over the block index diagonalizes C (eigenvalues λ_k = FFT of its column), so
     P splits into one sparse system J + λ_k diag(mass) per frequency, solved for k = 0 … ⌊n/2⌋; the negative
-    frequencies are the complex conjugates, as v is real.
+    frequencies are the complex conjugates, as v is real. With trans="T" it solves Pᵀx = v: Cᵀ has the
+    eigenvalues conj(λ_k) on the same Fourier vectors, and J + conj(λ_k) diag(mass) = (J + λ_k diag(mass))ᴴ for
+    real J, so the same factors serve, solved conjugate-transposed.
     """
     n, m = len(circulant_column), J.shape[0]
     t0 = time.perf_counter()
@@ -207,12 +211,13 @@ def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=Non
         timings.update(factor_s=time.perf_counter() - t0,
                        fill=sum(lu.L.nnz + lu.U.nnz for lu in lus) / (J.nnz * n_half))
 
-    def solve(v):
+    def solve(v, trans="N"):
         vh = np.fft.fft(np.asarray(v).reshape(n, m), axis=0)
         out = np.empty((n, m), dtype=complex)
         for k in range(n_half):
             # k = 0 (and the Nyquist term of even n): a real matrix and, for real v, real data
-            out[k] = _lu_solve(lus[k], perm, np.ascontiguousarray(vh[k].real) if real[k] else vh[k])
+            t = trans if real[k] or trans == "N" else "H"
+            out[k] = _lu_solve(lus[k], perm, np.ascontiguousarray(vh[k].real) if real[k] else vh[k], t)
             if 0 < k < n - k:
                 out[n - k] = np.conj(out[k])
         return np.fft.ifft(out, axis=0).real.reshape(-1)

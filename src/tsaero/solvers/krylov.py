@@ -27,8 +27,10 @@ class KrylovResult:
     converged: bool
 
 
-def fgmres(matvec, b, precond=None, rtol=1e-3, atol=0.0, restart=30, maxiter=200, x0=None) -> KrylovResult:
-    """Solve A x = b to ‖b − A x‖ ≤ max(rtol‖b‖, atol) with at most `maxiter` matvecs."""
+def fgmres(matvec, b, precond=None, rtol=1e-3, atol=0.0, restart=30, maxiter=200, x0=None,
+           callback=None) -> KrylovResult:
+    """Solve A x = b to ‖b − A x‖ ≤ max(rtol‖b‖, atol) with at most `maxiter` matvecs; `callback(iteration,
+    residual estimate)` after each one (the residual histories of the adjoint)."""
     if restart < 1 or maxiter < 1:
         raise ValueError(f"fgmres: restart and maxiter must be ≥ 1, got {restart}, {maxiter}")
     precond = precond or (lambda v: v)
@@ -77,6 +79,8 @@ def fgmres(matvec, b, precond=None, rtol=1e-3, atol=0.0, restart=30, maxiter=200
             g[k + 1] = -sn[k] * g[k]
             g[k] = cs[k] * g[k]
             k_used = k + 1
+            if callback is not None:
+                callback(total, abs(g[k + 1]))
             if abs(g[k + 1]) <= target or breakdown:
                 break
         y = np.linalg.solve(np.triu(H[:k_used, :k_used]), g[:k_used])

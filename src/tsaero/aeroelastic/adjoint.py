@@ -1,0 +1,77 @@
+"""The coupled adjoint of a converged flutter/LCO point (thesis ch. 4, eqs. 4.3, 4.6, 4.11, 4.14).
+
+For a functional I(q, x) of the coupled state q (eq. 3.2) and the design x, with R(q, x) = 0 at the solution,
+
+    (∂R/∂q)ᵀ ψ = (∂I/∂q)ᵀ                          (eq. 4.3)
+    dI/dx = ∂I/∂x − ψᵀ ∂R/∂x                        (eq. 4.6)
+
+The adjoint system is solved by restarted FGMRES whose matvecs are `jax.vjp` of the same coupled residual the
+Newton solver uses, right-preconditioned by the transpose of the primal block preconditioner (the transposed
+motion/CSD LU and the transposed first-order flow factors). ψᵀ ∂R/∂x comes from one more vjp of the residual with
+respect to the undeformed grid nodes, carried through the shape chain (`tsaero.mesh.warp.DesignGrid`) by its vjp.
+Functionals: "vf" (the LCO speed index), "cl_mean" and "cd_mean" (the mean of the instances' loads, eq. 7.1).
+"""
+from __future__ import annotations
+
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..solvers.krylov import fgmres
+from .newton import CoupledProblem
+
+FUNCTIONALS = ("vf", "cl_mean", "cd_mean")
+
+
+def functional(problem: CoupledProblem, name: str):
+    """I(x_flat, nodes0) for a functional name (pure jnp)."""
+    if name not in FUNCTIONALS:
+        raise ValueError(f"functions: must be among {', '.join(FUNCTIONALS)}, got {name!r}")
+    if name == "vf":
+        return lambda x, x0: x[0]
+    col = 0 if name == "cl_mean" else 1
+    return lambda x, x0: jnp.mean(problem.system.loads(problem.fl.unflatten(x), x0)[:, col])
+
+
+def transposed_preconditioner(problem: CoupledProblem, x):
+    """v ↦ P⁻ᵀv for the primal block-Jacobi preconditioner at x (its motion/CSD block factorized densely)."""
+    import scipy.linalg as sla
+
+    ns = problem.fl.n_struct
+    lu = sla.lu_factor(problem.structure_block(x) + np.diag([problem.correction] * 2 + [0.0] * (ns - 2)))
+    flow = problem.flow_preconditioner(x)
+    return lambda v: np.concatenate([sla.lu_solve(lu, v[:ns], trans=1), flow(v[ns:], "T")])
+
+
+def coupled_adjoint(problem: CoupledProblem, x, functions=("vf",), rtol: float = 1e-8, restart: int = 30,
+                    maxiter: int = 600):
+    """ψ for each functional at the converged flat state x, and ∂I/∂x₀ − ψᵀ∂R/∂x₀ (the total derivative with
+    respect to the undeformed grid nodes). Returns {name: dict(psi, d_nodes0, converged, iterations, history)}."""
+    x = jnp.asarray(x)
+    x0 = problem.nodes0
+    F = lambda y, nodes: problem.fl.flatten(problem.system.residual(problem.fl.unflatten(y), nodes))  # noqa: E731
+    # like the primal jvp, one jitted vjp per matvec that recomputes its forward pass (no constants baked in)
+    matvec = jax.jit(lambda y, w, nodes: jax.vjp(lambda z: F(z, nodes), y)[1](w)[0])
+    _, vjp_x0 = jax.vjp(lambda nodes: F(x, nodes), x0)
+    P = transposed_preconditioner(problem, np.asarray(x))
+    out = {}
+    for name in functions:
+        t0 = time.perf_counter()
+        dI_dq, dI_dx0 = jax.grad(functional(problem, name), argnums=(0, 1))(x, x0)
+        history = []
+        kr = fgmres(lambda w: np.array(matvec(x, jnp.asarray(w), x0)), np.asarray(dI_dq), P, rtol=rtol, restart=restart,
+                    maxiter=maxiter, callback=lambda it, r, h=history: h.append(dict(iteration=it, residual=r)))
+        d_nodes0 = dI_dx0 - vjp_x0(jnp.asarray(kr.x))[0]
+        out[name] = dict(psi=kr.x, d_nodes0=d_nodes0, converged=kr.converged, iterations=kr.iterations,
+                         residual=kr.residual_norm / max(np.linalg.norm(dI_dq), 1e-300), history=history,
+                         wall_time_s=time.perf_counter() - t0)
+    return out
+
+
+def design_gradient(d_nodes0, design_grid, design, alpha_deg=0.0):
+    """dI/d(design, Δα) from dI/dx₀ through the vjp of the shape chain."""
+    _, vjp = jax.vjp(design_grid.nodes, jnp.asarray(design, dtype=float), jnp.asarray(float(alpha_deg)))
+    g_design, g_alpha = vjp(d_nodes0)
+    return np.asarray(g_design), float(g_alpha)
