@@ -18,6 +18,7 @@ import json
 import time
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -100,7 +101,7 @@ def cold_start(system: AeroelasticSystem, vf=None, omega_ratio=None, plunge_rati
 
 def point_record(system: AeroelasticSystem, sol: Solution, extra=None) -> dict:
     s = sol.value
-    loads = np.asarray(system.loads(s))
+    loads = np.asarray(jax.jit(system.loads)(s))
     rec = dict(
         mach=system.mach, amplitude_deg=float(np.degrees(system.amplitude)), instances=system.n,
         vf=float(s.vf), omega_ratio=float(s.omega_ratio),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -70,7 +71,7 @@ def write_motion(rf: ResultsFolder, system: AeroelasticSystem, q, title: str):
     """The motion found: α and h/b over one period, the C_l–α loop, C_p per instance, and the flow per instance."""
     n, om = system.n, float(q.omega_ratio)
     motion = system.motion(q)
-    loads = np.asarray(system.loads(q))
+    loads = np.asarray(jax.jit(system.loads)(q))
     tau_i = instance_times(n, om)
     tau = np.linspace(0.0, 2 * np.pi / om, 241)
     u = trigonometric_interpolation(np.stack([np.asarray(q.alpha), np.asarray(q.plunge_b)], 1), om, tau)
@@ -81,7 +82,7 @@ def write_motion(rf: ResultsFolder, system: AeroelasticSystem, q, title: str):
     plots.motion(rf.path("motion.png"), tau, np.degrees(u[:, 0]), u[:, 1], tau_i, alpha_i, np.asarray(q.plunge_b), title)
     plots.load_loops(rf.path("cl_alpha_loop.png"), np.degrees(u[:, 0]), loads_fine, alpha_i, loads, "interpolant", title)
     x, _ = wall_x(system.flow)
-    cp = np.asarray(system.flow.wall_cp(jnp.asarray(q.flow), motion))
+    cp = np.asarray(jax.jit(system.flow.wall_cp)(jnp.asarray(q.flow), motion))
     plots.surface_cp(rf.path("cp_instances.png"), x, cp, title, labels=[f"instance {k}" for k in range(n)])
     write_flow_files(rf, system.flow, jnp.asarray(q.flow), motion)
 
