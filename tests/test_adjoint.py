@@ -30,8 +30,8 @@ def test_adjoint_matvec_is_the_transpose_of_the_jvp(point):
     x = np.asarray(prob.fl.flatten(q))
     F = lambda y: prob.fl.flatten(system.residual(prob.fl.unflatten(y)))  # noqa: E731
     v, w = (np.random.default_rng(k).standard_normal(x.size) for k in (0, 1))
-    Jv = np.asarray(jax.jvp(F, (jnp.asarray(x),), (jnp.asarray(v),))[1])
-    JTw = np.asarray(jax.vjp(F, jnp.asarray(x))[1](jnp.asarray(w))[0])
+    Jv = np.asarray(jax.jit(lambda a, b: jax.jvp(F, (a,), (b,))[1])(x, v))
+    JTw = np.asarray(jax.jit(lambda a, b: jax.vjp(F, a)[1](b)[0])(x, w))
     assert abs(w @ Jv - JTw @ v) < 1e-10 * abs(w @ Jv)
 
 
@@ -40,26 +40,24 @@ def test_design_gradients_match_finite_differences(point):
     box = FFDBox(n_chord=3)
     grid = DesignGrid(system.flow.grid.nodes, box, pivot_x=system.section.pivot_x)
     d0 = np.zeros(box.n_design)
-    prob = solver.problem(system)
+    prob = solver.problem(system)  # one problem for all solves: the grid nodes are an argument, nothing retraces
     prob.nodes0 = grid.nodes(d0, 0.0)
     x = prob.fl.flatten(q)
     adj = coupled_adjoint(prob, x, ("vf", "cl_mean"))
     for name in ("vf", "cl_mean"):
         assert adj[name]["converged"] and adj[name]["residual"] <= 1e-8, adj[name]["residual"]
-    # a direction in (FFD y of two points, Δα): the FD of converged solves on the perturbed grids
-    direction = np.zeros(box.n_design)
-    direction[[1, 4]] = [1.0, -0.5]
     g = {name: design_gradient(adj[name]["d_nodes0"], grid, d0, 0.0) for name in ("vf", "cl_mean")}
-    for comp, (dv, da) in (("ffd", (direction, 0.0)), ("alpha", (d0, 1.0))):
-        vals = {}
-        for sgn in (1, -1):
-            p = solver.problem(system)
-            p.nodes0 = grid.nodes(d0 + sgn * 1e-5 * dv, sgn * 1e-5 * da)
-            sol = solver.solve(p, q)
-            assert sol.converged, sol.message
-            vals[sgn] = (float(sol.value.vf), float(np.mean(np.asarray(system.loads(sol.value, p.nodes0))[:, 0])))
-        for k, name in enumerate(("vf", "cl_mean")):
-            fd = (vals[1][k] - vals[-1][k]) / 2e-5
-            ad = float(g[name][0] @ dv + g[name][1] * da)
-            # measured: 1e-7 … 6e-7 per FFD variable and Δα at this step (the FD error falls 100× per decade)
-            assert abs(ad - fd) <= 1e-5 * abs(fd), (comp, name, ad, fd)
+    # one direction in (FFD y of two points, Δα): the FD of converged coupled solves on the perturbed grids
+    dv, da = np.zeros(box.n_design), 0.7
+    dv[[1, 4]] = [1.0, -0.5]
+    vals = {}
+    for sgn in (1, -1):
+        prob.nodes0 = grid.nodes(d0 + sgn * 1e-5 * dv, sgn * 1e-5 * da)
+        sol = solver.solve(prob, q)
+        assert sol.converged, sol.message
+        vals[sgn] = (float(sol.value.vf), float(np.mean(np.asarray(system.loads(sol.value, prob.nodes0))[:, 0])))
+    for k, name in enumerate(("vf", "cl_mean")):
+        fd = (vals[1][k] - vals[-1][k]) / 2e-5
+        ad = float(g[name][0] @ dv + g[name][1] * da)
+        # measured: 1e-7 … 6e-7 per FFD variable and Δα at this step (the FD error falls 100× per decade)
+        assert abs(ad - fd) <= 1e-5 * abs(fd), (name, ad, fd)

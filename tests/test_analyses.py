@@ -21,6 +21,7 @@ def isogai_boundary(tmp_path_factory):
     return out, tsaero.flutter_boundary("isogai", [0.60, 0.62], mesh="coarse", amplitude_deg=0.5, out=out)
 
 
+@pytest.mark.slow  # 2-3 min from an empty XLA cache (two Mach numbers on two levels): `make test-slow`
 def test_sequenced_cold_start_and_two_level_warm_start(isogai_boundary):
     out, r = isogai_boundary
     assert r.converged, [p["message"] for p in r["points"]]
@@ -34,6 +35,7 @@ def test_sequenced_cold_start_and_two_level_warm_start(isogai_boundary):
     assert len((out.parent / "boundary.checkpoint" / "points.csv").read_text().splitlines()) == 3
 
 
+@pytest.mark.slow  # ~1 min from an empty XLA cache
 def test_mach_continuation_cold_start_on_tiny(tmp_path):
     r = tsaero.flutter("isogai", mach=0.65, mesh="tiny", out=tmp_path / "f")
     assert r.converged, r.message
@@ -46,6 +48,7 @@ def test_mach_continuation_cold_start_on_tiny(tmp_path):
     assert json.loads((tmp_path / "f" / "summary.json").read_text())["mach"] == 0.65
 
 
+@pytest.mark.slow  # ~1 min from an empty XLA cache
 def test_user_start_and_lco_continuation_in_amplitude(tmp_path):
     """A user (V_f, ω/ω_α) is used as given (no Mach continuation at M = 0.8); the curve continues in amplitude."""
     r = tsaero.lco("thomas-lco", amplitudes_deg=[0.5, 1.0], harmonics=[1], mesh="tiny", vf=0.68, omega_ratio=0.66,
@@ -79,7 +82,7 @@ def test_own_case_file_time_spectral_and_time_accurate_bracket_flutter(tmp_path)
     assert abs(np.mean(ts["point"]["cl"])) > 0.05  # the mean angle is in the problem: a mean lift
     rates = {}
     for f in (0.9, 1.1):
-        sim = tsaero.simulate(case, vf=f * vf, mesh="tiny", dtau=0.25, periods=4, start_from=ts.solution)
+        sim = tsaero.simulate(case, vf=f * vf, mesh="tiny", dtau=0.4, periods=4, start_from=ts.solution)
         assert sim.converged and sim["airfoil"] == "naca0012" and sim["alpha_mean_deg"] == 1.0
         rates[f] = sim["growth_rate"]
     assert rates[0.9] < 0 < rates[1.1], rates

@@ -31,7 +31,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from .. import checks
-from ..flow.solve import FlowSystem, is_physical
+from ..flow.solve import flow_system, is_physical
 from ..solvers.newton import NewtonKrylov
 from ..solvers.solution import Solution
 from .system import AeroelasticState, AeroelasticSystem, Flattener
@@ -98,7 +98,6 @@ class CoupledProblem:
             return jnp.concatenate([rm[None], rp[None], sh, sa])
 
         self._struct_jac = jax.jit(jax.jacfwd(struct))
-        self.flow_system = None  # built lazily: its Jacobian colouring compiles on first use
 
     def residual(self, x):
         return np.array(self._F(jnp.asarray(x), self.nodes0))
@@ -141,11 +140,8 @@ class CoupledProblem:
         return apply
 
     def flow_preconditioner(self, x):
-        motion = self._motion(jnp.asarray(x))
-        if self.flow_system is None:
-            self.flow_system = FlowSystem(self.system.flow, motion)
-        fs = self.flow_system
-        fs.motion, fs.nodes0 = motion, self.nodes0
+        fs = flow_system(self.system.flow)
+        fs.motion, fs.nodes0 = self._motion(jnp.asarray(x)), self.nodes0
         u = np.asarray(self.fl.split(x)[1])
         shift = np.zeros_like(u) if self.flow_cfl is None else fs.time_scale(u) / self.flow_cfl
         return fs.preconditioner(u, shift)

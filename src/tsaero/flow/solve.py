@@ -7,6 +7,7 @@ steps, and the first-order preconditioner assembled by colouring.
 from __future__ import annotations
 
 import dataclasses
+import weakref
 
 import jax
 import jax.numpy as jnp
@@ -95,11 +96,22 @@ def step_fraction_limit(q, dq, gamma, max_change):
     return jnp.minimum(1.0, max_change / jnp.maximum(worst, 1e-300))
 
 
+_SYSTEMS = weakref.WeakKeyDictionary()
+
+
+def flow_system(flow: TimeSpectralFlow) -> FlowSystem:
+    """The one `FlowSystem` of a flow problem: the flow-only solves and the coupled solver's flow preconditioner
+    share it, so its jitted functions (the coloured Jacobian above all) are traced once per problem."""
+    if flow not in _SYSTEMS:
+        _SYSTEMS[flow] = FlowSystem(flow, None)
+    return _SYSTEMS[flow]
+
+
 def solve_flow(flow: TimeSpectralFlow, motion: Motion, q0=None, solver: NewtonKrylov | None = None,
                system: FlowSystem | None = None):
     """Converge A_TS(ζ; motion) = 0 from q0 (free stream if None). Returns a `Solution` whose value is (n,4,ni,nj)."""
-    system = system or FlowSystem(flow, motion)
-    system.motion = motion
+    system = system or flow_system(flow)
+    system.motion, system.nodes0 = motion, flow.nodes0
     solver = solver or NewtonKrylov()
     u0 = np.asarray(flow.freestream() if q0 is None else q0).reshape(-1)
     sol = solver.solve(system, u0)
