@@ -1,7 +1,6 @@
 """The coupled adjoint (issue 10, item 2, first part): dV_f/dx and d(mean C_l)/dx on the tiny mesh against
 central finite differences of converged coupled solves, through the FFD → warp chain."""
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
