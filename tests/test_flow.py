@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from helpers import central_difference
+from helpers import central_difference, jvp_fd_and_transpose_errors
 from tsaero.flow.euler import FlowConditions
 from tsaero.flow.problem import Motion, TimeSpectralFlow, sinusoidal_pitch, steady_motion
 from tsaero.flow.solve import FlowSystem, solve_flow
@@ -111,14 +111,8 @@ def test_grid_nodes_are_an_input_of_the_residual(tiny):
     x0 = flow.nodes0
     f = jax.jit(lambda x: flow.residual(q, motion, x))
     np.testing.assert_allclose(np.asarray(f(x0)), np.asarray(jax.jit(flow.residual)(q, motion)), rtol=0, atol=1e-13)
-    dx = jax.random.normal(jax.random.PRNGKey(7), x0.shape)
-    jv = np.asarray(jax.jvp(f, (x0,), (dx,))[1])
-    fd = central_difference(f, x0, dx, eps=1e-6)
-    assert np.linalg.norm(jv - fd) / np.linalg.norm(jv) < 1e-6
-    w = jax.random.normal(jax.random.PRNGKey(8), q.shape)
-    (JTw,) = jax.vjp(f, x0)[1](w)
-    lhs, rhs = float(jnp.vdot(w, jv)), float(jnp.vdot(JTw, dx))
-    assert abs(lhs - rhs) / abs(lhs) < 1e-10
+    fd_err, dot_gap = jvp_fd_and_transpose_errors(f, x0, jax.random.normal(jax.random.PRNGKey(7), x0.shape), 1e-6, 8)
+    assert fd_err < 1e-6 and dot_gap < 1e-10, (fd_err, dot_gap)
 
 
 def test_coloured_assembly_equals_jvp(tiny):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import tsaero  # noqa: F401
-from helpers import central_difference
+from helpers import central_difference, jvp_fd_and_transpose_errors
 from tsaero.flow.euler import FlowConditions
 from tsaero.flow.problem import Motion, TimeSpectralFlow
 from tsaero.geometry.ffd import FFDBox
@@ -57,13 +57,8 @@ def test_chain_derivatives_match_finite_differences_and_transpose(tiny, rotation
     x = jnp.concatenate([0.002 * jnp.sin(jnp.arange(box.n_design)), jnp.asarray([0.5])])  # FFD y, then Δα (deg)
     f = jax.jit(lambda z: grid.nodes(z[:-1], z[-1]))
     v = jax.random.normal(jax.random.PRNGKey(0), x.shape) * jnp.concatenate([jnp.full(box.n_design, 1e-2), jnp.ones(1)])
-    jv = np.asarray(jax.jvp(f, (x,), (v,))[1])
-    fd = central_difference(f, x, v, eps=1e-5)
-    assert np.linalg.norm(jv - fd) / np.linalg.norm(jv) < 1e-7
-    w = jax.random.normal(jax.random.PRNGKey(1), jv.shape)
-    (jtw,) = jax.vjp(f, x)[1](w)
-    lhs, rhs = float(jnp.vdot(w, jv)), float(jnp.vdot(jtw, v))
-    assert abs(lhs - rhs) <= 1e-12 * abs(lhs)
+    fd_err, dot_gap = jvp_fd_and_transpose_errors(f, x, v, 1e-5, 1)
+    assert fd_err < 1e-7 and dot_gap <= 1e-12, (fd_err, dot_gap)
 
 
 def test_warped_grids_stay_valid_at_the_design_box_corners():
