@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..solvers.krylov import fgmres
-from .newton import CoupledProblem
+from .newton import CoupledProblem, StructurePreconditioner
 
 FUNCTIONALS = ("vf", "cl_mean", "cd_mean")
 
@@ -37,12 +37,14 @@ def functional(problem: CoupledProblem, name: str):
 
 def transposed_preconditioner(problem: CoupledProblem, x):
     """v ↦ P⁻ᵀv for the primal block-Jacobi preconditioner at x (its motion/CSD block factorized densely)."""
-    import scipy.linalg as sla
-
-    ns = problem.fl.n_struct
-    lu = sla.lu_factor(problem.structure_block(x) + np.diag([problem.correction] * 2 + [0.0] * (ns - 2)))
+    Ps = StructurePreconditioner(problem.structure_block(x), "direct", problem.correction)
     flow = problem.flow_preconditioner(x)
-    return lambda v: np.concatenate([sla.lu_solve(lu, v[:ns], trans=1), flow(v[ns:], "T")])
+
+    def apply(v):
+        vs, vf = problem.fl.split(v)
+        return np.concatenate([Ps.transpose(vs), flow(vf, "T")])
+
+    return apply
 
 
 def coupled_adjoint(problem: CoupledProblem, x, functions=("vf",), rtol: float = 1e-8, restart: int = 30,

@@ -71,6 +71,12 @@ class StructurePreconditioner:
         x2 = Ainv_y2 - self._AinvB1 @ x1  # second row
         return np.concatenate([x1, x2])
 
+    def transpose(self, y):
+        """P_s⁻ᵀ y (the adjoint's block; only the dense "direct" factorization is transposed)."""
+        if self.kind != "direct":
+            raise ValueError(f"precond: the transposed motion/CSD block needs 'direct', got {self.kind!r}")
+        return sla.lu_solve(self._lu, y, trans=1)
+
 
 class CoupledProblem:
     """Flat-vector adapter of an `AeroelasticSystem` for the Newton–Krylov driver: jitted residual, jvp, loads and

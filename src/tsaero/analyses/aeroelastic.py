@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import checks
-from ..aeroelastic.newton import PRECONDITIONERS, CoupledNewtonKrylov
+from ..aeroelastic.newton import CoupledNewtonKrylov
 from ..aeroelastic.sweeps import (
     check_warm_start,
     first_start,
@@ -31,10 +31,9 @@ from .result import Result, compare, progress_printer, resolve_case
 
 def coupled_solver(precond: str = "direct", rtol: float = 1e-10, max_steps: int = 40, refresh_every: int = 10,
                    diagonal_correction: float = 0.0, progress=None) -> CoupledNewtonKrylov:
-    """The coupled solver from user settings (validated, each error naming its field)."""
-    checks.one_of(precond, PRECONDITIONERS, "precond")
+    """The coupled solver from user settings (`CoupledNewtonKrylov` validates them; the checks here only name the
+    fields by their command-line options where those differ)."""
     checks.number(diagonal_correction, "diag_corr", 0.0, open_low=False)
-    checks.integer(max_steps, "max_steps", 1)
     checks.number(rtol, "rtol", 0.0)
     checks.integer(refresh_every, "flow_refresh", 1)
     cb = None

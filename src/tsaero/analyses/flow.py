@@ -1,6 +1,7 @@
 """`steady` and `forced`: set up from the problem definition, solve with grid sequencing, post-process, write."""
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import jax
@@ -119,6 +120,14 @@ def solve_forced(case, mesh: str, harmonics: int, gcl: bool = False, rtol: float
     return sol, flow, motion
 
 
+def forced_case(case, alpha_amplitude_deg: float | None = None):
+    """The forced-motion case, with its pitch amplitude α₁ replaced where given."""
+    case = resolve_case(case, "forcing")
+    if alpha_amplitude_deg is None:
+        return case
+    return dataclasses.replace(case, forcing=dataclasses.replace(case.forcing, alpha_amplitude_deg=alpha_amplitude_deg))
+
+
 def forced_reference(case, mesh: str, key: str, summary: dict) -> list:
     """Comparison rows of max Cl / max Cm against the thesis's Table 6.3 entry `key` (TA, TS1, …) on `mesh`."""
     ref, src = case.reference, case.reference.get("source", "")
@@ -129,12 +138,8 @@ def forced_reference(case, mesh: str, key: str, summary: dict) -> list:
 def forced(case="ct6", mesh: str = "coarse", harmonics: int = 1, alpha_amplitude_deg: float | None = None,
            gcl: bool = False, rtol: float = 1e-10, out=None, progress=None) -> Result:
     """Time-spectral forced pitching (n = 2h + 1 instances) with grid sequencing; writes `out` if given."""
-    import dataclasses
-
     progress = progress_printer(progress)
-    case = resolve_case(case, "forcing")
-    if alpha_amplitude_deg is not None:
-        case = dataclasses.replace(case, forcing=dataclasses.replace(case.forcing, alpha_amplitude_deg=alpha_amplitude_deg))
+    case = forced_case(case, alpha_amplitude_deg)
     t0 = time.perf_counter()
     sol, flow, motion = solve_forced(case, mesh, harmonics, gcl=gcl, rtol=rtol, progress=progress)
     n, f, am = flow.n, case.forcing, case.alpha_mean_deg

@@ -18,7 +18,7 @@ from ..timeaccurate.coupled import AeroelasticMarcher, analyse_response
 from ..timeaccurate.dualtime import DualTimeStepper, step_solver
 from ..timespectral import spectral_derivative_matrix, trigonometric_interpolation
 from . import plots
-from .flow import forced_reference, solve_forced, steady_start
+from .flow import forced_case, forced_reference, solve_forced, steady_start
 from .result import Result, compare, resolve_case
 
 
@@ -51,11 +51,7 @@ def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int
     t = 0 and t = −Δt as the BDF2 history; the march then only has to remove the (small) difference between the
     two discretizations in time, which the per-period change of max Cl shows.
     """
-    import dataclasses
-
-    case = resolve_case(case, "forcing")
-    if alpha_amplitude_deg is not None:
-        case = dataclasses.replace(case, forcing=dataclasses.replace(case.forcing, alpha_amplitude_deg=alpha_amplitude_deg))
+    case = forced_case(case, alpha_amplitude_deg)
     checks.one_of(start, ("steady", "time-spectral"), "start")
     N = checks.integer(steps_per_period, "steps_per_period", 4)
     checks.integer(periods, "periods", 1)
