@@ -1,62 +1,78 @@
-"""The coupled adjoint (issue 10, item 2, first part): dV_f/dx and d(mean C_l)/dx on the tiny mesh against
-central finite differences of converged coupled solves, through the FFD → warp chain."""
+"""The coupled adjoint (issue 10): dV_f/dx and d(mean C_l)/dx on the tiny mesh against central finite differences
+of converged coupled solves through the FFD → warp chain (the `adjoint` analysis, Table 7.2 layout), the adjoint
+matvec as the transpose of the jvp, and the OpenMDAO component's totals against OpenMDAO's own FD."""
+import json
+
 import jax
 import numpy as np
 import pytest
 
 import tsaero
-from tsaero.aeroelastic.adjoint import coupled_adjoint, design_gradient
+from tsaero.aeroelastic.design import LCODesign
 from tsaero.aeroelastic.newton import CoupledNewtonKrylov
 from tsaero.aeroelastic.system import build_system
 from tsaero.cases import ISOGAI
 from tsaero.geometry.ffd import FFDBox
-from tsaero.mesh.warp import DesignGrid
 from tsaero.problem import ProblemDefinition
 
 
 @pytest.fixture(scope="module")
-def point():
-    system = build_system(ISOGAI.section, ProblemDefinition.from_case(ISOGAI, 0.6, "tiny"), 3, np.radians(0.5))
-    r = tsaero.flutter(ISOGAI, mach=0.6, mesh="tiny")
-    assert r.converged
-    solver = CoupledNewtonKrylov(rtol=1e-12)
-    return system, solver, r.solution
+def adjoint_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("adjoint")
+    r = tsaero.adjoint("isogai", mach=0.6, mesh="tiny", amplitude_deg=0.5, ffd=4, functions="vf,cl_mean",
+                       verify_fd=[1e-5], out=out)
+    return r, out
 
 
-def test_adjoint_matvec_is_the_transpose_of_the_jvp(point):
-    system, solver, q = point
-    prob = solver.problem(system)
-    x = np.asarray(prob.fl.flatten(q))
-    F = lambda y: prob.fl.flatten(system.residual(prob.fl.unflatten(y)))  # noqa: E731
-    v, w = (np.random.default_rng(k).standard_normal(x.size) for k in (0, 1))
-    Jv = np.asarray(jax.jit(lambda a, b: jax.jvp(F, (a,), (b,))[1])(x, v))
-    JTw = np.asarray(jax.jit(lambda a, b: jax.vjp(F, a)[1](b)[0])(x, w))
-    assert abs(w @ Jv - JTw @ v) < 1e-10 * abs(w @ Jv)
-
-
-def test_design_gradients_match_finite_differences(point):
-    system, solver, q = point
-    box = FFDBox(n_chord=3)
-    grid = DesignGrid(system.flow.grid.nodes, box, pivot_x=system.section.pivot_x)
-    d0 = np.zeros(box.n_design)
-    prob = solver.problem(system)  # one problem for all solves: the grid nodes are an argument, nothing retraces
-    prob.nodes0 = grid.nodes(d0, 0.0)
-    x = prob.fl.flatten(q)
-    adj = coupled_adjoint(prob, x, ("vf", "cl_mean"))
+def test_adjoint_gradients_match_finite_differences(adjoint_run):
+    r, out = adjoint_run
+    assert r.converged, r.message
     for name in ("vf", "cl_mean"):
-        assert adj[name]["converged"] and adj[name]["residual"] <= 1e-8, adj[name]["residual"]
-    g = {name: design_gradient(adj[name]["d_nodes0"], grid, d0, 0.0) for name in ("vf", "cl_mean")}
-    # one direction in (FFD y of two points, Δα): the FD of converged coupled solves on the perturbed grids
-    dv, da = np.zeros(box.n_design), 0.7
-    dv[[1, 4]] = [1.0, -0.5]
-    vals = {}
-    for sgn in (1, -1):
-        prob.nodes0 = grid.nodes(d0 + sgn * 1e-5 * dv, sgn * 1e-5 * da)
-        sol = solver.solve(prob, q)
-        assert sol.converged, sol.message
-        vals[sgn] = (float(sol.value.vf), float(np.mean(np.asarray(system.loads(sol.value, prob.nodes0))[:, 0])))
-    for k, name in enumerate(("vf", "cl_mean")):
-        fd = (vals[1][k] - vals[-1][k]) / 2e-5
-        ad = float(g[name][0] @ dv + g[name][1] * da)
-        # measured: 1e-7 … 6e-7 per FFD variable and Δα at this step (the FD error falls 100× per decade)
-        assert abs(ad - fd) <= 1e-5 * abs(fd), (name, ad, fd)
+        a = r["adjoint"][name]
+        assert a["converged"] and a["residual"] <= 1e-8, a
+        rows = r["fd_check"]["rows"][name]
+        assert [row["variable"] for row in rows] == ["ffd_1", "ffd_2", "ffd_3", "ffd_4", "alpha_deg"]
+        # measured at h = 1e-5: V_f 7e-8 … 1.5e-6 (the angle), mean C_l ≤ 7e-9
+        for row in rows:
+            assert row["relative_error"] <= 1e-5, (name, row)
+    saved = json.loads((out / "summary.json").read_text())
+    assert saved["fd_check"]["max_relative_error"] == pytest.approx(r["fd_check"]["max_relative_error"])
+    for f in ("gradients.csv", "adjoint_history.csv", "adjoint_convergence.png"):
+        assert (out / f).stat().st_size > 0
+
+
+def test_adjoint_matvec_is_the_transpose_of_the_jvp(adjoint_run):
+    q = adjoint_run[0].solution
+    system = build_system(ISOGAI.section, ProblemDefinition.from_case(ISOGAI, 0.6, "tiny"), 3, np.radians(0.5))
+    prob = CoupledNewtonKrylov().problem(system)
+    x = np.asarray(prob.fl.flatten(q))
+    v, w = (np.random.default_rng(k).standard_normal(x.size) for k in (0, 1))
+    Jv = np.asarray(prob._jvp(x, v, prob.nodes0))
+    JTw = np.asarray(prob._vjp(x, w, prob.nodes0))
+    assert abs(w @ Jv - JTw @ v) < 1e-10 * abs(w @ Jv)
+    F = lambda y: prob.fl.flatten(system.residual(prob.fl.unflatten(y), prob.nodes0))  # noqa: E731
+    assert np.allclose(np.asarray(jax.jit(lambda a, b: jax.vjp(F, a)[1](b)[0])(x, w)), JTw, rtol=1e-12, atol=1e-14)
+
+
+def test_openmdao_component_totals_match_fd(adjoint_run):
+    om = pytest.importorskip("openmdao.api")
+    from tsaero.mdao import LCOComponent
+
+    system = build_system(ISOGAI.section, ProblemDefinition.from_case(ISOGAI, 0.6, "tiny"), 3, np.radians(0.5))
+    design = LCODesign(system, FFDBox(n_chord=2), CoupledNewtonKrylov(rtol=1e-12))
+    p = om.Problem(reports=False)
+    p.model.add_subsystem("lco", LCOComponent(design=design, start=adjoint_run[0].solution), promotes=["*"])
+    p.model.add_design_var("shape", lower=-0.01, upper=0.01)
+    p.model.add_design_var("dalpha", lower=-1.0, upper=1.0)
+    p.model.add_objective("vf", scaler=-1.0)
+    p.model.add_constraint("cl_mean", equals=0.0)
+    p.model.add_constraint("area", lower=0.0)
+    p.setup(force_alloc_complex=False)
+    p.run_model()
+    assert p.get_val("vf")[0] == pytest.approx(adjoint_run[0]["functions_values"]["vf"], rel=1e-9)
+    data = p.check_totals(method="fd", form="central", step=1e-5, out_stream=None)
+    assert len(data) == 6  # (V_f, C̄_l, S) × (shape, Δα)
+    for key, d in data.items():
+        J, J_fd = np.asarray(d["J_rev"]), np.asarray(d["J_fd"])
+        err = np.max(np.abs(J - J_fd)) / max(np.max(np.abs(J_fd)), 1e-12)
+        assert err <= 1e-4, (key, J, J_fd)

@@ -115,12 +115,35 @@ def _lco(a, api):
                    _int_list(a.harmonics, "harmonics"), a.mesh, a.precond, out=a.out, progress=True, **_coupled_kw(a))
 
 
+def _adjoint(a, api):
+    return api.adjoint(a.case, a.mach, a.mesh, a.amplitude_deg, a.instances, a.functions, a.ffd,
+                       verify_fd=a.verify_fd, rtol=a.rtol, warm_start_from=a.warm_start_from, out=a.out, progress=True)
+
+
+def _optimize(a, api):
+    return api.optimize(a.problem, a.case, a.mach, a.alpha, a.amplitude_deg, a.instances, a.mesh, a.ffd, a.cl,
+                        max_passes=a.max_passes, move=a.move, warm_start_from=a.warm_start_from, resume=a.resume,
+                        out=a.out, progress=True)
+
+
 SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction"), "forced": ("max_cl", "max_cm", "orders_of_reduction"),
          "forced-time-accurate": ("max_cl", "max_cm", "last_period_max_cl_change", "newton_per_step",
                                   "wall_time_per_period_s"),
          "simulate": ("state", "periodic", "alpha1_deg", "frequency_ratio", "growth_rate", "damping"),
          "flutter": ("vf", "omega_ratio", "newton_steps", "gmres_total"),
-         "flutter-boundary": ("n_converged", "min_vf", "min_vf_mach"), "lco": ()}
+         "flutter-boundary": ("n_converged", "min_vf", "min_vf_mach"), "lco": (),
+         "adjoint": ("functions_values", "adjoint_wall_time_s", "adjoint_to_primal"),
+         "optimize": ("baseline", "optimized", "vf_ratio", "cd_ratio", "max_eq_violation", "max_ineq_violation",
+                      "analyses", "evaluations")}
+
+
+def _gradient_table(summary):
+    from .analyses.design import gradient_table
+
+    return gradient_table(summary)
+
+
+REPORTS = {"adjoint": _gradient_table}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -179,6 +202,35 @@ def build_parser() -> argparse.ArgumentParser:
         ("--amplitude-deg", dict(required=True, help="start:stop:step (deg, > 0), e.g. 0.1:2.0:0.1")),
         ("--harmonics", dict(default="1", help="comma list of harmonic counts H (n = 2H+1), e.g. 1,2,3")), _MESH,
         *_COUPLED, _OUT("lco"))
+    add("adjoint", _adjoint, "coupled-adjoint gradients of V_f, mean C_l, mean C_d w.r.t. FFD shape variables and "
+        "the angle of attack at an LCO point, with a finite-difference check (Tables 7.1–7.2)", _CASE("thomas-lco"),
+        ("--mach", dict(type=float, default=0.825, help="free-stream Mach number, 0 < M < 1")),
+        ("--mesh", dict(default="medium", help=MESHES)),
+        ("--amplitude-deg", dict(type=float, default=0.1, help="prescribed pitch magnitude |α₁| (deg, > 0)")),
+        ("--instances", dict(type=int, default=3, help="odd number of time instances n = 2H+1 ≥ 3")),
+        ("--functions", dict(default="vf,cl_mean", help="comma list of vf, cl_mean, cd_mean")),
+        ("--ffd", dict(type=int, default=8, help="FFD control points (even: a lower and an upper row)")),
+        ("--verify-fd", dict(default=None, metavar="H1,H2,…", help="check against central differences of converged "
+                             "coupled solves at these steps, e.g. 1e-5,1e-6,1e-7,1e-8")),
+        ("--rtol", dict(type=float, default=1e-8, help="relative residual of the adjoint solves")),
+        ("--warm-start-from", dict(type=float, default=None, metavar="M",
+                                   help="solve the primal at Mach M first, then warm-start the requested Mach")),
+        _OUT("adjoint"))
+    add("optimize", _optimize, "LCO-speed shape optimization of a typical section (§7.1.3): max-vf (Table 7.3) or "
+        "min-cd with V_f ≥ the baseline's", ("--problem", dict(default="max-vf", help="max-vf | min-cd")),
+        _CASE("isogai"), ("--mach", dict(type=float, default=0.85, help="free-stream Mach number, 0 < M < 1")),
+        ("--alpha", dict(type=float, default=3.77, help="baseline angle of attack (deg, 0–10)")),
+        ("--amplitude-deg", dict(type=float, default=1.0, help="prescribed pitch magnitude |α₁| (deg, > 0)")),
+        ("--instances", dict(type=int, default=3, help="odd number of time instances n = 2H+1 ≥ 3")),
+        ("--mesh", dict(default="medium", help=MESHES)),
+        ("--ffd", dict(type=int, default=16, help="FFD control points (even; LE and TE pairs tied)")),
+        ("--cl", dict(type=float, default=0.3, help="mean C_l constraint (eq. 7.3)")),
+        ("--max-passes", dict(type=int, default=30, help="move-limit passes of SLSQP (5 iterations each)")),
+        ("--move", dict(type=float, default=0.1, help="initial move limit in scaled variables (0.01 c per FFD unit, "
+                                                      "1° per angle unit)")),
+        ("--warm-start-from", dict(type=float, default=None, metavar="M",
+                                   help="solve the baseline at Mach M first, then warm-start the requested Mach")),
+        ("--resume", dict(action="store_true", help="continue from <out>.checkpoint/")), _OUT("optimize"))
     from .eigen import cli as eig_cli
 
     eig_cli.add_parser(sub)
@@ -210,6 +262,8 @@ def print_result(result, as_json: bool, out: str | None):
         print(f"{'message':>26}: {s['message']}")
     if result.comparison:
         print("\n" + result.table())
+    if s["analysis"] in REPORTS:
+        print("\n" + REPORTS[s["analysis"]](s))
     if out:
         console.print(f"results in {out}/")
 

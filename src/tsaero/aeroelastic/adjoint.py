@@ -35,10 +35,12 @@ def functional(problem: CoupledProblem, name: str):
     return lambda x, x0: jnp.mean(problem.system.loads(problem.fl.unflatten(x), x0)[:, col])
 
 
-def transposed_preconditioner(problem: CoupledProblem, x):
-    """v ↦ P⁻ᵀv for the primal block-Jacobi preconditioner at x (its motion/CSD block factorized densely)."""
+def transposed_preconditioner(problem: CoupledProblem, x, flow_block=None):
+    """v ↦ P⁻ᵀv for the primal block-Jacobi preconditioner at x (its motion/CSD block factorized densely; the
+    flow block's first-order factors transposed — ``flow_block`` if given, e.g. the primal's last one, else built
+    at x)."""
     Ps = StructurePreconditioner(problem.structure_block(x), "direct", problem.correction)
-    flow = problem.flow_preconditioner(x)
+    flow = problem.flow_preconditioner(x) if flow_block is None else flow_block
 
     def apply(v):
         vs, vf = problem.fl.split(v)
@@ -47,25 +49,35 @@ def transposed_preconditioner(problem: CoupledProblem, x):
     return apply
 
 
+def _functional_gradient(problem: CoupledProblem, name: str):
+    """(∂I/∂q, ∂I/∂x₀), jitted once per problem and functional."""
+    cache = problem.__dict__.setdefault("_functional_gradients", {})
+    if name not in cache:
+        cache[name] = jax.jit(jax.grad(functional(problem, name), argnums=(0, 1)))
+    return cache[name]
+
+
 def coupled_adjoint(problem: CoupledProblem, x, functions=("vf",), rtol: float = 1e-8, restart: int = 30,
-                    maxiter: int = 600):
+                    maxiter: int = 600, reuse_flow_block: bool = True):
     """ψ for each functional at the converged flat state x, and ∂I/∂x₀ − ψᵀ∂R/∂x₀ (the total derivative with
-    respect to the undeformed grid nodes). Returns {name: dict(psi, d_nodes0, converged, iterations, history)}."""
+    respect to the undeformed grid nodes). With ``reuse_flow_block`` the transposed flow block is the primal's
+    last factorization (`problem.last_flow_block`, when the primal solve left one) rather than a new one at x.
+    Returns {name: dict(psi, d_nodes0, converged, iterations, residual, history, wall_time_s)} and, under
+    "preconditioner", the set-up time of the transposed preconditioner."""
     x = jnp.asarray(x)
     x0 = problem.nodes0
-    F = lambda y, nodes: problem.fl.flatten(problem.system.residual(problem.fl.unflatten(y), nodes))  # noqa: E731
-    # like the primal jvp, one jitted vjp per matvec that recomputes its forward pass (no constants baked in)
-    matvec = jax.jit(lambda y, w, nodes: jax.vjp(lambda z: F(z, nodes), y)[1](w)[0])
-    _, vjp_x0 = jax.vjp(lambda nodes: F(x, nodes), x0)
-    P = transposed_preconditioner(problem, np.asarray(x))
-    out = {}
+    tp = time.perf_counter()
+    block = problem.last_flow_block if reuse_flow_block else None
+    P = transposed_preconditioner(problem, np.asarray(x), block)
+    out = dict(preconditioner=dict(wall_time_s=time.perf_counter() - tp, reused_flow_block=block is not None))
     for name in functions:
         t0 = time.perf_counter()
-        dI_dq, dI_dx0 = jax.grad(functional(problem, name), argnums=(0, 1))(x, x0)
-        history = []
-        kr = fgmres(lambda w: np.array(matvec(x, jnp.asarray(w), x0)), np.asarray(dI_dq), P, rtol=rtol, restart=restart,
-                    maxiter=maxiter, callback=lambda it, r, h=history: h.append(dict(iteration=it, residual=r)))
-        d_nodes0 = dI_dx0 - vjp_x0(jnp.asarray(kr.x))[0]
+        dI_dq, dI_dx0 = _functional_gradient(problem, name)(x, x0)
+        history = [dict(iteration=0, residual=float(np.linalg.norm(dI_dq)))]
+        kr = fgmres(lambda w: np.array(problem._vjp(x, jnp.asarray(w), x0)), np.asarray(dI_dq), P, rtol=rtol,
+                    restart=restart, maxiter=maxiter,
+                    callback=lambda it, r, h=history: h.append(dict(iteration=it, residual=r)))
+        d_nodes0 = dI_dx0 - problem._vjp_nodes(x, jnp.asarray(kr.x), x0)
         out[name] = dict(psi=kr.x, d_nodes0=d_nodes0, converged=kr.converged, iterations=kr.iterations,
                          residual=kr.residual_norm / max(np.linalg.norm(dI_dq), 1e-300), history=history,
                          wall_time_s=time.perf_counter() - t0)

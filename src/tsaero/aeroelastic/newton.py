@@ -95,6 +95,11 @@ class CoupledProblem:
 
         self._F = jax.jit(F)
         self._jvp = jax.jit(lambda x, v, x0: jax.jvp(lambda y: F(y, x0), (x,), (v,))[1])
+        # the adjoint's products: (∂R/∂q)ᵀw and (∂R/∂x₀)ᵀw, jitted once per problem like the jvp
+        self._vjp = jax.jit(lambda x, w, x0: jax.vjp(lambda y: F(y, x0), x)[1](w)[0])
+        self._vjp_nodes = jax.jit(lambda x, w, x0: jax.vjp(lambda n: F(x, n), x0)[1](w)[0])
+        self.last_flow_block = None  # the flow block of the latest preconditioner (the adjoint may reuse it)
+        self.seed_flow_block = None  # a flow block to use at the next rebuild (a nearby design's: `LCODesign`)
         self._motion = jax.jit(lambda x: system.motion(fl.unflatten(x)))
         self._loads = jax.jit(lambda x, x0: system.loads(fl.unflatten(x), x0))
 
@@ -136,13 +141,18 @@ class CoupledProblem:
         """The block-Jacobi P⁻¹ of eq. (3.8): the structure block is rebuilt every call, the flow block only when
         ``reuse`` (the previous preconditioner) is None — the lagged flow block."""
         Ps = StructurePreconditioner(self.structure_block(x), self.precond, self.correction)
-        Pf = reuse.flow_block if reuse is not None else self.flow_preconditioner(x)
+        if reuse is not None:
+            Pf = reuse.flow_block
+        elif self.seed_flow_block is not None:
+            Pf, self.seed_flow_block = self.seed_flow_block, None
+        else:
+            Pf = self.flow_preconditioner(x)
 
         def apply(v):
             vs, vf = self.fl.split(v)
             return np.concatenate([Ps(vs), Pf(vf)])
 
-        apply.flow_block = Pf
+        apply.flow_block = self.last_flow_block = Pf
         return apply
 
     def flow_preconditioner(self, x):

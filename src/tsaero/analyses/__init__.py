@@ -5,8 +5,10 @@
     print(r.converged, r["vf"], r.table())
 """
 from .aeroelastic import flutter, flutter_boundary, lco
+from .design import adjoint, optimize
 from .flow import forced, steady
 from .result import Result
 from .timeaccurate import forced_time_accurate, simulate
 
-__all__ = ["steady", "forced", "forced_time_accurate", "simulate", "flutter", "flutter_boundary", "lco", "Result"]
+__all__ = ["steady", "forced", "forced_time_accurate", "simulate", "flutter", "flutter_boundary", "lco", "adjoint", "optimize",
+           "Result"]

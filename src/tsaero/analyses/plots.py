@@ -157,3 +157,65 @@ def envelope(path, peak_tau, peak_alpha_deg, growth_rate):
     ax.set_title(f"amplitude envelope: growth rate σ = {gr} per ω_α t", fontsize=9)
     _axes_grid(ax)
     _save(fig, path)
+
+
+def adjoint_convergence(path, histories: dict, title):
+    """Relative adjoint residual per GMRES iteration, one line per functional (the Fig. 7.1 analogue)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, hist in histories.items():
+        r = np.array([h["residual"] for h in hist])
+        ax.semilogy([h["iteration"] for h in hist], r / r[0], "-", label=name)
+    ax.axhline(1e-8, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("GMRES iteration")
+    ax.set_ylabel("‖ψ residual‖ / ‖∂I/∂q‖")
+    ax.legend()
+    _axes_grid(ax)
+    _save(fig, path, title)
+
+
+def optimization_history(path, records, cl_target, title):
+    """V_f, the mean-C_l constraint violation and S/S₀ per analysis (the Fig. 7.4 analogue)."""
+    plt = _plt()
+    fig, ax = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
+    k = [r["evaluation"] for r in records]
+    ax[0].plot(k, [r["vf"] for r in records], "k.-")
+    ax[0].set_ylabel("V_f")
+    ax[1].semilogy(k, [max(abs(r["cl_mean"] - cl_target), 1e-16) for r in records], "k.-")
+    ax[1].set_ylabel("|C̄_l − target|")
+    ax[2].plot(k, [r["area_ratio"] for r in records], "k.-")
+    ax[2].set_ylabel("S/S₀")
+    ax[2].set_xlabel("analysis")
+    _axes_grid(ax)
+    _save(fig, path, title)
+
+
+def geometry_comparison(path, wall_baseline, wall_optimized, title):
+    """Baseline and optimized sections (Fig. 7.5), y stretched to show the change."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for w, lab, st in ((wall_baseline, "baseline", "k-"), (wall_optimized, "optimized", "b-")):
+        c = np.vstack([w, w[:1]])
+        ax.plot(c[:, 0], c[:, 1], st, lw=1, label=lab)
+    ax.set_xlabel("x/c")
+    ax.set_ylabel("y/c")
+    ax.legend()
+    _axes_grid(ax)
+    _save(fig, path, title)
+
+
+def cp_comparison(path, x, cp_baseline, cp_optimized, title):
+    """Surface C_p per time instance, baseline (black) and optimized (blue) (Fig. 7.7)."""
+    plt = _plt()
+    n = len(cp_baseline)
+    fig, axes = plt.subplots(1, n, figsize=(4 * n, 3.6), sharey=True)
+    for k, ax in enumerate(np.atleast_1d(axes)):
+        ax.plot(x, cp_baseline[k], "k.", ms=2, label="baseline")
+        ax.plot(x, cp_optimized[k], "b.", ms=2, label="optimized")
+        ax.set_title(f"instance {k}", fontsize=9)
+        ax.set_xlabel("x/c")
+    np.atleast_1d(axes)[0].set_ylabel("Cp")
+    np.atleast_1d(axes)[0].invert_yaxis()
+    np.atleast_1d(axes)[0].legend(fontsize=7)
+    _axes_grid(axes)
+    _save(fig, path, title)

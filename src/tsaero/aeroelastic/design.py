@@ -1,0 +1,150 @@
+"""A flutter/LCO point as a function of the shape: design variables → converged coupled state → functions and
+their adjoint gradients (thesis ch. 4 and §7.1).
+
+The design vector is x = (FFD y-displacements (chords)…, Δα (deg)): the FFD lattice moves the wall, IDW warps
+the volume grid and Δα turns the whole grid about the pivot (`tsaero.mesh.warp.DesignGrid`), so the body meets the
+free stream at α_m + Δα. Every analysis of a design is a coupled Newton solve of R(q; x₀(x)) = 0 warm-started
+from the previous design's state, with the grid nodes an argument of the jitted residual: nothing retraces as the
+design changes. The geometric functions — the section's area S (the wall polygon's, for the S ≥ S₀ constraints of
+Table 7.3) and its thickness at chord stations — are pure jnp of x with jax.grad gradients.
+
+`LCODesign` is the one object the adjoint check, the optimizer and the OpenMDAO component share. A design whose
+grid folds, or whose coupled solve does not converge, raises `DesignFailure` (with the solver's message and
+history) — a failed analysis is never returned as a value.
+"""
+from __future__ import annotations
+
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import checks
+from ..geometry.ffd import FFDBox
+from ..mesh import check_grid
+from ..mesh.warp import DesignGrid
+from .adjoint import FUNCTIONALS, coupled_adjoint, design_gradient
+from .newton import CoupledNewtonKrylov
+from .system import AeroelasticState, AeroelasticSystem
+
+THICKNESS_STATIONS = tuple(float(s) for s in np.linspace(0.05, 0.95, 10))  # x/c of the min-cd thickness constraints
+
+
+class DesignFailure(RuntimeError):
+    """The analysis of a design failed (folded grid, or a coupled solve that did not converge)."""
+
+    def __init__(self, message: str, history=None):
+        super().__init__(message)
+        self.history = history or []
+
+
+def polygon_area(surface):
+    """Area enclosed by the closed wall polyline (shoelace; the wall runs clockwise, hence the sign)."""
+    x, y = surface[:, 0], surface[:, 1]
+    return -0.5 * jnp.sum(x * jnp.roll(y, -1) - jnp.roll(x, -1) * y)
+
+
+def thickness_stations(wall: np.ndarray, stations) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the upper and lower wall nodes nearest each chord station x/c (the undeformed wall; x fixed by
+    the FFD, which moves only y)."""
+    wall = np.asarray(wall)
+    upper, lower = np.flatnonzero(wall[:, 1] >= 0), np.flatnonzero(wall[:, 1] < 0)
+    iu = upper[np.argmin(np.abs(wall[upper, 0][None] - np.asarray(stations)[:, None]), axis=1)]
+    il = lower[np.argmin(np.abs(wall[lower, 0][None] - np.asarray(stations)[:, None]), axis=1)]
+    return iu, il
+
+
+class LCODesign:
+    """The LCO point of `system` as a function of the design x = (FFD displacements, Δα in deg)."""
+
+    def __init__(self, system: AeroelasticSystem, ffd: FFDBox, solver: CoupledNewtonKrylov | None = None,
+                 rotations: bool = False, thickness_at=THICKNESS_STATIONS):
+        self.system = system
+        self.solver = solver or CoupledNewtonKrylov()
+        self.problem = self.solver.problem(system)
+        self.grid = DesignGrid(np.asarray(system.flow.grid.nodes), ffd, pivot_x=system.section.pivot_x,
+                               rotations=rotations)
+        self.ffd = ffd
+        self.n_vars = ffd.n_design + 1
+        self.alpha_mean_deg = system.definition.alpha_mean_deg
+        self._nodes = jax.jit(lambda x: self.grid.nodes(x[:-1], x[-1]))
+        self._iu, self._il = thickness_stations(np.asarray(system.flow.grid.nodes)[:, 0], thickness_at)
+        self.thickness_at = np.asarray(thickness_at)
+        self._geo = jax.jit(lambda x: self._geometric(x))
+        self._geo_jac = jax.jit(jax.jacrev(lambda x: jnp.concatenate([self._geometric(x)[0][None], self._geometric(x)[1]])))
+        self.analyses = 0
+
+    @property
+    def names(self) -> list[str]:
+        return [f"ffd_{k + 1}" for k in range(self.ffd.n_design)] + ["alpha_deg"]
+
+    def check(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape != (self.n_vars,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"design: need {self.n_vars} finite values (FFD y of {self.ffd.n_design} points, Δα), "
+                             f"got shape {x.shape}")
+        return x
+
+    def nodes0(self, x):
+        """The undeformed grid of design x (raises DesignFailure if the warped grid folds)."""
+        nodes = self._nodes(jnp.asarray(self.check(x)))
+        try:
+            check_grid(np.asarray(nodes), "design grid", max_neighbour_ratio=np.inf)
+        except ValueError as exc:
+            raise DesignFailure(str(exc)) from None
+        return nodes
+
+    def _geometric(self, x):
+        surf = self.grid.surface(x[:-1])
+        return polygon_area(surf), surf[self._iu, 1] - surf[self._il, 1]
+
+    def geometry(self, x) -> dict:
+        """{area, thickness (stations,)} of design x (rotation-invariant: Δα does not enter)."""
+        area, thick = self._geo(jnp.asarray(self.check(x)))
+        return dict(area=float(area), thickness=np.asarray(thick))
+
+    def geometry_jacobian(self, x) -> dict:
+        J = np.asarray(self._geo_jac(jnp.asarray(self.check(x))))
+        return dict(area=J[0], thickness=J[1:])
+
+    def solve(self, x, start: AeroelasticState, reuse_preconditioner: bool = True) -> tuple[AeroelasticState, dict]:
+        """The converged coupled state of design x from `start` (the previous design's state); with
+        ``reuse_preconditioner`` the first Newton step uses the previous solve's flow block (a nearby design's)."""
+        self.problem.nodes0 = self.nodes0(x)
+        if reuse_preconditioner:
+            self.problem.seed_flow_block = self.problem.last_flow_block
+        t0 = time.perf_counter()
+        sol = self.solver.solve(self.problem, start)
+        self.analyses += 1
+        info = dict(converged=sol.converged, message=sol.message, newton_steps=sol.stats["steps"],
+                    gmres_total=sol.stats["gmres_total"], wall_time_s=time.perf_counter() - t0,
+                    history=[{k: h[k] for k in ("step", "residual", "gmres", "vf")} for h in sol.history])
+        if not sol.converged:
+            raise DesignFailure(f"coupled solve of the design did not converge: {sol.message}", sol.history)
+        return sol.value, info
+
+    def functions(self, x, q: AeroelasticState) -> dict:
+        """V_f, mean C_l, mean C_d (eq. 7.1) of the converged state q of design x, and its geometry."""
+        loads = np.asarray(self.problem._loads(jnp.asarray(self.problem.fl.flatten(q)), self.nodes0(x)))
+        return dict(vf=float(q.vf), cl_mean=float(loads[:, 0].mean()), cd_mean=float(loads[:, 1].mean()),
+                    **self.geometry(x))
+
+    def gradients(self, x, q: AeroelasticState, names=("vf",), rtol: float = 1e-8) -> tuple[dict, dict]:
+        """dI/dx for each functional by one coupled adjoint solve each (eqs. 4.3, 4.6) through the shape chain.
+        Returns ({name: gradient (n_vars,)}, {name: adjoint solve record}); an unconverged adjoint raises."""
+        for name in names:
+            checks.one_of(name, FUNCTIONALS, "functions")
+        x = self.check(x)
+        self.problem.nodes0 = self.nodes0(x)
+        adj = coupled_adjoint(self.problem, self.problem.fl.flatten(q), tuple(names), rtol=rtol)
+        grads, records = {}, {}
+        for name in names:
+            a = adj[name]
+            records[name] = {k: a[k] for k in ("converged", "iterations", "residual", "wall_time_s", "history")}
+            if not a["converged"]:
+                raise DesignFailure(f"adjoint of {name} did not converge: relative residual {a['residual']:.1e} "
+                                    f"after {a['iterations']} GMRES iterations", a["history"])
+            g_design, g_alpha = design_gradient(a["d_nodes0"], self.grid, x[:-1], x[-1])
+            grads[name] = np.concatenate([g_design, [g_alpha]])
+        return grads, records

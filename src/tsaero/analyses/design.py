@@ -1,0 +1,391 @@
+"""`adjoint` (thesis §7.1.1–7.1.2): the coupled-adjoint gradients of V_f, mean C_l and mean C_d with respect to
+FFD shape variables and the angle of attack at a converged LCO point, their check against finite differences of
+converged coupled solves (Table 7.2), and the adjoint's cost beside the primal's (Table 7.1)."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import checks
+from ..aeroelastic.adjoint import FUNCTIONALS
+from ..aeroelastic.design import DesignFailure, LCODesign
+from ..geometry.ffd import FFDBox
+from ..io import ResultsFolder
+from ..mesh import cell_areas
+from . import plots
+from .aeroelastic import _system, coupled_solver, flutter
+from .result import Result, progress_printer, resolve_case
+
+ADJOINT_REFERENCE = dict(
+    source="thesis Tables 7.1–7.2 (medium Euler mesh, Thomas section of Table 6.7, M = 0.825, 0.1°, n = 3, "
+           "8 FFD points + AOA; Intel i7-4790, two cores)",
+    primal_time_s=84.99, adjoint_time_s=dict(vf=262.89, cl_mean=244.00), adjoint_iterations=dict(vf=110, cl_mean=104),
+    fd_relative_error_range=[1e-6, 1.55e-3])
+
+
+def parse_functions(functions) -> tuple[str, ...]:
+    names = tuple(f.strip() for f in (functions.split(",") if isinstance(functions, str) else functions) if f.strip())
+    if not names:
+        raise ValueError(f"functions: give at least one of {', '.join(FUNCTIONALS)}")
+    for n in names:
+        checks.one_of(n, FUNCTIONALS, "functions")
+    return names
+
+
+def parse_steps(steps) -> list[float]:
+    vals = [float(s) for s in (steps.split(",") if isinstance(steps, str) else steps)]
+    for h in vals:
+        checks.number(h, "verify_fd", 0.0, 1e-2)
+    return vals
+
+
+def ffd_box(n_points: int, tie_edges: bool = False) -> FFDBox:
+    """The FFD lattice of `n_points` control points (two rows) around the unit-chord section."""
+    checks.integer(n_points, "ffd", 4)
+    if n_points % 2:
+        raise ValueError(f"ffd: the lattice has a lower and an upper row, so the number of points must be even, got {n_points}")
+    return FFDBox(n_chord=n_points // 2, tie_edges=tie_edges)
+
+
+def finite_difference_check(design: LCODesign, x, q, names, steps, progress=None) -> dict:
+    """Central differences of converged coupled solves, each warm-started from q and seeded with the primal's
+    flow preconditioner block: {name: (n_vars, n_steps) derivative estimates}, plus the solves' statistics."""
+    fd = {n: np.full((design.n_vars, len(steps)), np.nan) for n in names}
+    solves, t0 = [], time.perf_counter()
+    block = design.problem.last_flow_block
+    for k in range(design.n_vars):
+        for j, h in enumerate(steps):
+            vals = {}
+            for sgn in (1, -1):
+                xp = np.array(x, dtype=float)
+                xp[k] += sgn * h
+                design.problem.last_flow_block = block
+                try:
+                    qp, info = design.solve(xp, q)
+                except DesignFailure as exc:
+                    solves.append(dict(variable=design.names[k], step=h, sign=sgn, converged=False, message=str(exc)))
+                    vals = None
+                    break
+                solves.append(dict(variable=design.names[k], step=h, sign=sgn, converged=True,
+                                   newton_steps=info["newton_steps"], wall_time_s=info["wall_time_s"]))
+                vals[sgn] = design.functions(xp, qp)
+            if vals is not None:
+                for n in names:
+                    fd[n][k, j] = (vals[1][n] - vals[-1][n]) / (2 * h)
+        if progress:
+            progress(f"  FD {design.names[k]}: " + ", ".join(f"{n} {fd[n][k, np.argmin(np.abs(np.log10(steps)))]:.8g}"
+                                                           for n in names) + f"  ({time.perf_counter() - t0:.0f} s)")
+    return dict(values=fd, solves=solves, wall_time_s=time.perf_counter() - t0)
+
+
+def _fd_rows(design, grads, fd, steps):
+    rows = {}
+    for name, g in grads.items():
+        rows[name] = []
+        for k, var in enumerate(design.names):
+            est = fd[name][k]
+            err = np.abs(est - g[k]) / max(abs(g[k]), 1e-300)
+            j = int(np.nanargmin(err)) if np.any(np.isfinite(err)) else None
+            rows[name].append(dict(variable=var, adjoint=float(g[k]),
+                                   fd=None if j is None else float(est[j]),
+                                   relative_error=None if j is None else float(err[j]),
+                                   best_step=None if j is None else steps[j],
+                                   errors={f"{h:g}": (None if not np.isfinite(e) else float(e)) for h, e in zip(steps, err)}))
+    return rows
+
+
+def adjoint(case="thomas-lco", mach: float | None = 0.825, mesh: str = "medium", amplitude_deg: float = 0.1,
+            instances: int = 3, functions=("vf", "cl_mean"), ffd: int = 8, verify_fd=None, rtol: float = 1e-8,
+            primal_rtol: float = 1e-10, warm_start_from: float | None = None, out=None, progress=None) -> Result:
+    """Coupled-adjoint gradients at one LCO point (eqs. 4.3, 4.6, 4.11, 4.14) and, with ``verify_fd`` (a list of
+    steps), their check against central differences of converged coupled solves (Table 7.2)."""
+    progress = progress_printer(progress)
+    names = parse_functions(functions)
+    steps = None if verify_fd is None else parse_steps(verify_fd)
+    checks.number(rtol, "rtol", 0.0, 1e-2)
+    case = resolve_case(case, "section")
+    box = ffd_box(ffd)
+    primal = flutter(case, mach=mach, mesh=mesh, amplitude_deg=amplitude_deg, instances=instances, rtol=primal_rtol,
+                     warm_start_from=warm_start_from, progress=progress)
+    summary = dict(analysis="adjoint", case=case.name, mach=primal["mach"], mesh=mesh, grid=primal["grid"],
+                   amplitude_deg=amplitude_deg, instances=instances, ffd_points=ffd, functions=list(names),
+                   variables=None, converged=False, reference=ADJOINT_REFERENCE, comparison=[],
+                   primal=dict(converged=primal.converged, message=primal.message, vf=primal["vf"],
+                               wall_time_s=primal["wall_time_s"], newton_time_s=primal["point"]["newton_time_s"],
+                               newton_steps=primal["newton_steps"], gmres_total=primal["gmres_total"]))
+    if not primal.converged:
+        summary["message"] = f"primal not converged: {primal.message}"
+        return Result(summary, primal.history)
+    solver = coupled_solver(rtol=primal_rtol)
+    system = _system(case, primal["mach"], mesh, instances, amplitude_deg)
+    design = LCODesign(system, box, solver)
+    x = np.zeros(design.n_vars)
+    summary["variables"] = design.names
+    # The primal's last flow block is not at hand (flutter's own problem object); one re-solve (0–1 Newton steps)
+    # from its solution on this design's problem leaves one, as an optimizer iteration would.
+    q, info = design.solve(x, primal.solution)
+    t0 = time.perf_counter()
+    try:
+        grads, recs = design.gradients(x, q, names, rtol=rtol)
+    except DesignFailure as exc:
+        summary["message"] = str(exc)
+        return Result(summary, exc.history)
+    t_adj = time.perf_counter() - t0
+    funcs = design.functions(x, q)
+    summary.update(functions_values={n: funcs[n] for n in ("vf", "cl_mean", "cd_mean", "area")},
+                   gradients={n: dict(zip(design.names, map(float, g))) for n, g in grads.items()},
+                   adjoint={n: {k: v for k, v in r.items() if k != "history"} for n, r in recs.items()},
+                   adjoint_wall_time_s=t_adj,
+                   adjoint_to_primal={"analysis": t_adj / primal["wall_time_s"],
+                                      "coupled_newton": t_adj / primal["point"]["newton_time_s"]},
+                   converged=True, message="adjoint converged")
+    for n in names:
+        r = recs[n]
+        ref_it = ADJOINT_REFERENCE["adjoint_iterations"].get(n)
+        summary["comparison"].append(dict(quantity=f"adjoint GMRES iterations ({n})", ours=float(r["iterations"]),
+                                          thesis=None if ref_it is None else float(ref_it), source="Table 7.1"))
+    if progress:
+        done = ", ".join(f"{n} {recs[n]['iterations']} GMRES, {recs[n]['wall_time_s']:.1f} s" for n in names)
+        progress(f"adjoint: {done} (primal {primal['wall_time_s']:.1f} s, its coupled Newton solve "
+                 f"{primal['point']['newton_time_s']:.1f} s)")
+    if steps is not None:
+        fd = finite_difference_check(design, x, q, names, steps, progress)
+        rows = _fd_rows(design, grads, fd["values"], steps)
+        errs = [r["relative_error"] for rs in rows.values() for r in rs]
+        summary["fd_check"] = dict(steps=steps, rows=rows, wall_time_s=fd["wall_time_s"], solves=fd["solves"],
+                                   max_relative_error=None if None in errs else max(errs))
+        summary["converged"] = None not in errs
+    if out is not None:
+        with ResultsFolder(out) as rf:
+            rf.json("summary.json", summary)
+            rf.csv("gradients.csv", ["function", "variable", "adjoint", "fd", "relative_error", "best_step"],
+                   [(n, r["variable"], r["adjoint"], r["fd"], r["relative_error"], r["best_step"])
+                    for n, rs in (summary["fd_check"]["rows"].items() if steps else
+                                  {n: [dict(variable=v, adjoint=g, fd=None, relative_error=None, best_step=None)
+                                       for v, g in summary["gradients"][n].items()] for n in names}.items())
+                    for r in rs])
+            rf.csv("adjoint_history.csv", ["function", "iteration", "relative_residual"],
+                   [(n, h["iteration"], h["residual"] / recs[n]["history"][0]["residual"]) for n in names
+                    for h in recs[n]["history"]])
+            plots.adjoint_convergence(rf.path("adjoint_convergence.png"), {n: recs[n]["history"] for n in names},
+                                      f"{case.name}, M = {summary['mach']}, {mesh}, n = {instances}, "
+                                      f"|α₁| = {amplitude_deg}°: coupled adjoint (Fig. 7.1)")
+    return Result(summary, [dict(function=n, **h) for n in names for h in recs[n]["history"]], q)
+
+
+
+def gradient_table(summary: dict) -> str:
+    """The Table 7.2 layout: variable, adjoint, FD, relative error, best step (per functional)."""
+    out = []
+    rows = summary.get("fd_check", {}).get("rows")
+    for name in summary.get("functions", []):
+        if name not in summary.get("gradients", {}):
+            continue
+        out.append(f"d{name}/dx" + ("" if rows else " (no FD check: --verify-fd)"))
+        out.append(f"  {'variable':<10} {'adjoint':>16} {'FD':>16} {'rel. error':>11} {'h_opt':>7}")
+        for var, g in summary["gradients"][name].items():
+            r = next((r for r in rows[name] if r["variable"] == var), None) if rows else None
+            if r is None or r["fd"] is None:
+                out.append(f"  {var:<10} {g:>16.9g} {'—':>16} {'—':>11} {'—':>7}")
+            else:
+                out.append(f"  {var:<10} {g:>16.9g} {r['fd']:>16.9g} {r['relative_error']:>11.2e} {r['best_step']:>7.0e}")
+    return "\n".join(out)
+
+
+OPTIMIZATION_PROBLEMS = ("max-vf", "min-cd")
+OPTIMIZE_REFERENCE = dict(source="thesis §7.1.3, Tables 7.3–7.4 (Isogai section, M = 0.85, AOA 3.77°, 1°, n = 3, "
+                                 "medium Euler mesh, 16 FFD points, SNOPT with a 1e-5 step cap, > 500 iterations)",
+                          vf_baseline=0.61702, vf_optimized=0.85823, cl_mean=0.30003, area_ratio=1.00657)
+FFD_BOUND = 0.01  # |Δy| ≤ 0.01 c (Table 7.3)
+ALPHA_RANGE_DEG = (0.0, 10.0)
+
+
+class _Study:
+    """The evaluator the move-limit SLSQP calls: scaled variables z → the design x, one warm-started coupled solve
+    per new design, adjoint gradients on request, constraints of the chosen problem."""
+
+    def __init__(self, design: LCODesign, problem: str, cl_target: float, start, vf_floor=None, progress=None):
+        self.design, self.problem, self.cl_target, self.progress = design, problem, cl_target, progress
+        self.scale = np.r_[np.full(design.ffd.n_design, FFD_BOUND), 1.0]  # z = x / scale: FFD in 0.01 c, α in deg
+        self.state, self.states = start, {}
+        g0 = design.geometry(np.zeros(design.n_vars))
+        self.area0, self.thick0 = g0["area"], g0["thickness"]
+        self.vf_floor = vf_floor
+        self.records = []
+        self.inject_failure_at = None  # tests: the evaluation number whose analysis is made to fail
+
+    def x(self, z):
+        return np.asarray(z) * self.scale
+
+    def __call__(self, z, gradients):
+        from ..solvers.optimize import EvaluationFailed
+
+        x, key = self.x(z), np.asarray(z).tobytes()
+        try:
+            if key not in self.states:
+                if self.inject_failure_at is not None and len(self.records) + 1 == self.inject_failure_at:
+                    self.inject_failure_at = None
+                    raise DesignFailure("injected failure (test)")
+                q, info = self.design.solve(x, self.state)
+                f = self.design.functions(x, q)
+                self.states[key] = (q, f, len(self.records))
+                self.state = q
+                self.records.append(dict(evaluation=len(self.records) + 1, **{k: f[k] for k in ("vf", "cl_mean",
+                                    "cd_mean", "area")}, area_ratio=f["area"] / self.area0, alpha_deg=
+                                    self.design.alpha_mean_deg + x[-1], newton_steps=info["newton_steps"],
+                                    solve_time_s=info["wall_time_s"], x=x.tolist()))
+                if self.progress:
+                    self.progress(f"  analysis {len(self.records)}: V_f {f['vf']:.6f}, C̄_l {f['cl_mean']:.5f}, "
+                                  f"C̄_d {f['cd_mean']:.6f}, S/S₀ {f['area'] / self.area0:.5f}, "
+                                  f"{info['newton_steps']} Newton steps, {info['wall_time_s']:.1f} s")
+            q, f, _ = self.states[key]
+            out = self._values(f)
+            if gradients:
+                names = ("vf", "cl_mean") + (("cd_mean",) if self.problem == "min-cd" else ())
+                grads, recs = self.design.gradients(x, q, names)
+                gj = self.design.geometry_jacobian(x)
+                self.records[self.states[key][2]]["adjoint_iterations"] = {n: recs[n]["iterations"] for n in names}
+                out.update(self._gradients(grads, gj))
+            return out
+        except DesignFailure as exc:
+            raise EvaluationFailed(str(exc)) from None
+
+    def _values(self, f):
+        area = f["area"] / self.area0
+        if self.problem == "max-vf":
+            return dict(f=-f["vf"], c_eq=[f["cl_mean"] - self.cl_target], c_ineq=[area - 1.0, 10.0 - area])
+        thick = f["thickness"] / self.thick0 - 0.75
+        return dict(f=f["cd_mean"] * 100.0, c_eq=[f["cl_mean"] - self.cl_target],
+                    c_ineq=np.r_[f["vf"] - self.vf_floor, area - 1.0, thick])
+
+    def _gradients(self, g, gj):
+        s = self.scale  # d/dz = d/dx · scale
+        darea = gj["area"] * s / self.area0
+        if self.problem == "max-vf":
+            return dict(df=-g["vf"] * s, dc_eq=[g["cl_mean"] * s], dc_ineq=[darea, -darea])
+        dthick = gj["thickness"] * s[None] / self.thick0[:, None]
+        return dict(df=g["cd_mean"] * s * 100.0, dc_eq=[g["cl_mean"] * s],
+                    dc_ineq=np.vstack([g["vf"] * s, darea, dthick]))
+
+
+def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_deg: float | None = 3.77,
+             amplitude_deg: float = 1.0, instances: int = 3, mesh: str = "medium", ffd: int = 16,
+             cl_target: float = 0.3, max_passes: int = 30, pass_iterations: int = 5, move: float = 0.1,
+             warm_start_from: float | None = None, resume: bool = False, out=None, progress=None,
+             inject_failure_at: int | None = None) -> Result:
+    """LCO-speed shape optimization of a typical section (§7.1.3): "max-vf" maximizes V_f (Table 7.3), "min-cd"
+    minimizes the mean C_d with V_f ≥ the baseline's, both s.t. mean C_l = `cl_target`, S ≥ S₀ (max-vf also
+    S ≤ 10 S₀; min-cd thickness ≥ 0.75 of the baseline's at 10 stations), |Δy| ≤ 0.01 c at 2·(ffd/2) FFD points
+    with the leading- and trailing-edge pairs tied, 0° ≤ α ≤ 10°. SLSQP with move limits
+    (`tsaero.solvers.optimize`); the accepted designs are checkpointed in ``<out>.checkpoint/`` and ``resume``
+    continues from the last one."""
+    import dataclasses
+
+    from ..aeroelastic.sweeps import load_state, save_state
+    from ..io.results import write_vts
+    from ..solvers.optimize import move_limit_slsqp
+    from .flow import wall_x
+
+    progress = progress_printer(progress)
+    checks.one_of(problem, OPTIMIZATION_PROBLEMS, "problem")
+    checks.number(cl_target, "cl_target", -2.0, 2.0)
+    case = resolve_case(case, "section")
+    if alpha_deg is not None:
+        checks.number(alpha_deg, "alpha", *ALPHA_RANGE_DEG, open_low=False)
+        case = dataclasses.replace(case, alpha_mean_deg=float(alpha_deg))
+    box = FFDBox(n_chord=ffd_box(ffd).n_chord, tie_edges=True)
+    t0 = time.perf_counter()
+    ck = None if out is None else Path(str(out).rstrip("/") + ".checkpoint")
+    saved = None
+    if resume and ck is not None and (ck / "accepted.json").exists():
+        saved = json.loads((ck / "accepted.json").read_text())
+        start_state = load_state(ck / "accepted_state.npz")
+        baseline = saved["baseline"]
+        if progress:
+            progress(f"resuming from pass {saved['pass']} ({ck})")
+    else:
+        primal = flutter(case, mach=mach, mesh=mesh, amplitude_deg=amplitude_deg, instances=instances,
+                         warm_start_from=warm_start_from, progress=progress)
+        if not primal.converged:
+            return Result(dict(analysis="optimize", problem=problem, case=case.name, converged=False,
+                               message=f"baseline analysis not converged: {primal.message}"), primal.history)
+        start_state = primal.solution
+        baseline = None
+    system = _system(case, mach, mesh, instances, amplitude_deg)
+    design = LCODesign(system, box, coupled_solver())
+    x0 = np.zeros(design.n_vars)
+    q0, _ = design.solve(x0, start_state if saved is None else load_state(ck / "baseline_state.npz"))
+    f0 = design.functions(x0, q0)
+    baseline = baseline or dict(vf=f0["vf"], cl_mean=f0["cl_mean"], cd_mean=f0["cd_mean"], area=f0["area"])
+    study = _Study(design, problem, cl_target, q0 if saved is None else start_state, vf_floor=baseline["vf"],
+                   progress=progress)
+    study.inject_failure_at = inject_failure_at
+    lower = np.r_[np.full(box.n_design, -1.0), ALPHA_RANGE_DEG[0] - case.alpha_mean_deg]
+    upper = np.r_[np.full(box.n_design, 1.0), ALPHA_RANGE_DEG[1] - case.alpha_mean_deg]
+    if ck is not None:
+        ck.mkdir(parents=True, exist_ok=True)
+        if saved is None:
+            save_state(ck / "baseline_state.npz", q0)
+
+    def on_accept(a):
+        if ck is None:
+            return
+        q = study.states[np.asarray(a["x"]).tobytes()][0]
+        save_state(ck / "accepted_state.npz", q)
+        (ck / "accepted.json").write_text(json.dumps(dict(x=np.asarray(a["x"]).tolist(), move=a["move"], pass_=a["pass_"],
+                                                         baseline=baseline, **{"pass": a["pass_"]})))
+
+    start = None if saved is None else dict(x=saved["x"], move=saved["move"], **{"pass": saved["pass"]})
+    res = move_limit_slsqp(study, x0, lower, upper, move=move, max_move=0.5, max_passes=max_passes,
+                           pass_iterations=pass_iterations, start=start, on_accept=on_accept, progress=progress)
+    x_opt = study.x(res.x)
+    q_opt = study.states[np.asarray(res.x).tobytes()][0] if np.asarray(res.x).tobytes() in study.states else None
+    if q_opt is None:  # resumed with no new accepted design: re-solve the saved one
+        q_opt, _ = design.solve(x_opt, start_state)
+    f_opt = design.functions(x_opt, q_opt)
+    final = study._values(f_opt)
+    summary = dict(analysis="optimize", problem=problem, case=case.name, mach=mach, mesh=mesh,
+                   grid=[system.flow.grid.ni, system.flow.grid.nj], alpha_mean_deg=case.alpha_mean_deg,
+                   amplitude_deg=amplitude_deg, instances=instances,
+                   ffd_points=ffd, variables=design.names, converged=res.converged, message=res.message,
+                   baseline=dict(baseline, area_ratio=1.0, alpha_deg=case.alpha_mean_deg),
+                   optimized=dict(vf=f_opt["vf"], cl_mean=f_opt["cl_mean"], cd_mean=f_opt["cd_mean"],
+                                  area_ratio=f_opt["area"] / baseline["area"], alpha_deg=case.alpha_mean_deg + x_opt[-1],
+                                  x=x_opt.tolist()),
+                   vf_ratio=f_opt["vf"] / baseline["vf"], cd_ratio=f_opt["cd_mean"] / baseline["cd_mean"],
+                   max_eq_violation=float(np.max(np.abs(final["c_eq"]))),
+                   max_ineq_violation=float(np.max(-np.asarray(final["c_ineq"]), initial=0.0)),
+                   analyses=design.analyses, evaluations=res.evaluations, passes=res.passes, failures=res.failures,
+                   wall_time_s=time.perf_counter() - t0, reference=OPTIMIZE_REFERENCE,
+                   comparison=[dict(quantity="baseline V_f", ours=baseline["vf"], thesis=OPTIMIZE_REFERENCE["vf_baseline"],
+                                    source="Table 7.4")] if problem == "max-vf" else [])
+    if problem == "max-vf":
+        summary["comparison"].append(dict(quantity="V_f optimized / baseline", ours=summary["vf_ratio"],
+                                          thesis=OPTIMIZE_REFERENCE["vf_optimized"] / OPTIMIZE_REFERENCE["vf_baseline"],
+                                          source="Table 7.4"))
+    if out is not None:
+        title = f"{case.name} {problem}, M = {mach}, {mesh}, n = {instances}, |α₁| = {amplitude_deg}°"
+        with ResultsFolder(out) as rf:
+            rf.json("summary.json", summary)
+            keys = ["evaluation", "vf", "cl_mean", "cd_mean", "area", "area_ratio", "alpha_deg", "newton_steps",
+                    "solve_time_s"]
+            rf.csv("history.csv", keys, [[r[k] for k in keys] for r in study.records])
+            plots.optimization_history(rf.path("history.png"), study.records, cl_target, title)
+            xw = np.asarray(design.grid.surface(np.zeros(box.n_design)))
+            xo = np.asarray(design.grid.surface(x_opt[:-1]))
+            plots.geometry_comparison(rf.path("geometry.png"), xw, xo, title)
+            rf.csv("geometry.csv", ["x_baseline", "y_baseline", "x_optimized", "y_optimized"],
+                   np.hstack([xw, xo]).tolist())
+            xm, _ = wall_x(system.flow)
+            cps = [np.asarray(jax.jit(system.flow.wall_cp)(jnp.asarray(q.flow), system.motion(q), nodes))
+                   for q, nodes in ((q0, design.nodes0(x0)), (q_opt, design.nodes0(x_opt)))]
+            plots.cp_comparison(rf.path("cp_instances.png"), xm, cps[0], cps[1], title)
+            write_vts(rf.path("optimized_grid.vts"), np.asarray(design.nodes0(x_opt)),
+                      dict(area=np.asarray(cell_areas(design.nodes0(x_opt)))))
+            save_state(rf.path("optimized_state.npz"), q_opt)
+    return Result(summary, study.records, q_opt)

@@ -1,0 +1,47 @@
+"""The optimizer (issue 10, item 4): the move-limit SLSQP on a problem with a known KKT point and an injected
+analysis failure, and the LCO-speed optimization on the tiny mesh with a failure injected in its loop and a resume."""
+import json
+
+import numpy as np
+import pytest
+
+import tsaero
+from tsaero.solvers.optimize import EvaluationFailed, move_limit_slsqp
+
+
+def test_move_limit_slsqp_reaches_the_kkt_point_past_a_failed_analysis():
+    failed = []
+
+    def evaluate(x, gradients):
+        if 0.2 < x[0] < 0.5 and not failed:
+            failed.append(x)
+            raise EvaluationFailed("injected")
+        out = dict(f=(x[0] - 1) ** 2 + 2 * (x[1] - 0.5) ** 2 + x[2] ** 2, c_eq=[x[0] + x[1] - 1.2],
+                   c_ineq=[1.0 - x[2] - x[0]])
+        if gradients:
+            out.update(df=np.array([2 * (x[0] - 1), 4 * (x[1] - 0.5), 2 * x[2]]), dc_eq=[[1, 1, 0]], dc_ineq=[[-1, 0, -1]])
+        return out
+
+    r = move_limit_slsqp(evaluate, [0, 0, 0.5], [-1] * 3, [2] * 3, move=0.1, max_move=0.5, ftol=1e-12)
+    # min (x−1)² + 2(y−½)² + z² s.t. x + y = 1.2: x = 2y → (0.8, 0.4, 0)
+    assert r.converged, r.message
+    assert np.allclose(r.x, [0.8, 0.4, 0.0], atol=1e-5)
+    assert len(failed) == 1 and len(r.failures) == 1
+    assert any(p["move_limit_active"] for p in r.passes)
+
+
+@pytest.mark.slow
+def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
+    out = tmp_path / "opt"
+    kw = dict(mach=0.6, alpha_deg=2.0, amplitude_deg=0.5, mesh="tiny", ffd=8, cl_target=0.06, move=0.2, out=out)
+    r = tsaero.optimize("max-vf", "isogai", max_passes=3, inject_failure_at=3, **kw)
+    s = r.summary
+    assert len(s["failures"]) == 1 and "injected" in s["failures"][0]["message"]
+    assert s["optimized"]["vf"] > s["baseline"]["vf"]
+    assert s["max_ineq_violation"] <= 1e-8
+    for f in ("summary.json", "history.csv", "history.png", "geometry.png", "cp_instances.png", "optimized_grid.vts"):
+        assert (out / f).stat().st_size > 0
+    saved = json.loads((tmp_path / "opt.checkpoint" / "accepted.json").read_text())
+    r2 = tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, **kw)
+    assert r2["passes"][0]["pass_"] == saved["pass"] + 1
+    assert r2["optimized"]["vf"] >= s["optimized"]["vf"] - 1e-9
