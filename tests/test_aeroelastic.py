@@ -190,6 +190,12 @@ def test_structure_preconditioners():
     np.testing.assert_allclose(corr.matrix[:2, :2], 1e-4 * np.eye(2))
     with pytest.raises(ValueError, match="precond"):
         StructurePreconditioner(Ps, "ilu")
+    # the adjoint's transposed blocks: ⟨w, P⁻¹y⟩ = ⟨(P⁻¹)ᵀw, y⟩ for every kind, with and without the correction
+    w = np.random.default_rng(4).standard_normal(8)
+    for kind in ("direct", "schur", "sps", "none"):
+        for eps in (0.0, 1e-3):
+            P = StructurePreconditioner(Ps, kind, eps)
+            assert abs(w @ P(y) - P.transpose(w) @ y) <= 1e-11 * max(1.0, abs(w @ P(y))), (kind, eps)
 
 
 ORDER = 1

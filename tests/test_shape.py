@@ -88,3 +88,27 @@ def test_residual_derivative_through_the_shape_chain(tiny):
     jv = np.asarray(jax.jvp(f, (d0,), (v,))[1])
     fd = central_difference(f, d0, v, eps=1e-4)
     assert np.linalg.norm(jv) > 0 and np.linalg.norm(jv - fd) / np.linalg.norm(jv) < 1e-6
+
+
+def test_design_grid_of_the_optimizer_is_the_grid_simulate_marches():
+    """The optimizer's design (LCODesign) and a problem definition carrying the same ShapeDesign (what `simulate
+    --design` marches) build one grid; the area and thickness functions see the FFD move."""
+    from tsaero.aeroelastic.design import LCODesign
+    from tsaero.aeroelastic.system import build_system
+    from tsaero.cases import ISOGAI
+    from tsaero.problem import ProblemDefinition, ShapeDesign
+
+    x = np.r_[np.linspace(-0.004, 0.006, 6), 0.7]
+    definition = ProblemDefinition.from_case(ISOGAI, 0.6, "tiny")
+    design = LCODesign(build_system(ISOGAI.section, definition, 3, np.radians(0.5)), FFDBox(n_chord=4, tie_edges=True))
+    shaped = definition.at(shape=ShapeDesign(8, True, tuple(x[:-1]), x[-1])).grid.nodes
+    assert np.max(np.abs(np.asarray(design.nodes0(x)) - shaped)) < 1e-14
+    g0, g = design.geometry(np.zeros(7)), design.geometry(x)
+    assert g["area"] != g0["area"] and design.geometry(np.r_[np.zeros(6), 3.0])["area"] == pytest.approx(g0["area"])
+    J = design.geometry_jacobian(x)
+    for k in (0, 2, 5):
+        e = np.eye(7)[k] * 1e-6
+        gp, gm = design.geometry(x + e), design.geometry(x - e)
+        assert abs(J["area"][k] - (gp["area"] - gm["area"]) / 2e-6) < 1e-9
+        assert np.allclose(J["thickness"][:, k], (gp["thickness"] - gm["thickness"]) / 2e-6, atol=1e-9)
+    assert J["area"][-1] == 0.0

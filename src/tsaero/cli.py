@@ -96,7 +96,7 @@ def _simulate(a, api):
 
     dtau = a.dt * get_case(a.case, "section").section.omega_alpha_rad_s if a.dt > 0 else a.dt
     return api.simulate(a.case, a.mach, a.vf, a.mesh, dtau, a.periods, a.alpha0, a.start_from, a.step_rtol,
-                        a.coupling_tol, gcl=a.gcl, out=a.out, progress=True)
+                        a.coupling_tol, gcl=a.gcl, design=a.design, out=a.out, progress=True)
 
 
 def _flutter(a, api):
@@ -117,7 +117,8 @@ def _lco(a, api):
 
 def _adjoint(a, api):
     return api.adjoint(a.case, a.mach, a.mesh, a.amplitude_deg, a.instances, a.functions, a.ffd,
-                       verify_fd=a.verify_fd, rtol=a.rtol, warm_start_from=a.warm_start_from, out=a.out, progress=True)
+                       verify_fd=a.verify_fd, rtol=a.rtol, warm_start_from=a.warm_start_from, start_from=a.start_from,
+                       out=a.out, progress=True)
 
 
 def _optimize(a, api):
@@ -184,7 +185,9 @@ def build_parser() -> argparse.ArgumentParser:
                               "mesh instead of from rest; its V_f is the default --vf")),
         ("--step-rtol", dict(type=float, default=1e-6, help="residual reduction of each flow step")),
         ("--coupling-tol", dict(type=float, default=1e-8, help="fixed-point tolerance of the sub-iterations")),
-        ("--gcl", dict(action="store_true", help="GCL-consistent area rates (eq. 2.42)")), _OUT("simulate"))
+        ("--gcl", dict(action="store_true", help="GCL-consistent area rates (eq. 2.42)")),
+        ("--design", dict(default=None, metavar="DIR|design.json", help="march an optimized section: the design.json "
+                          "of a `tsaero optimize` results folder (its shape, angle of attack)")), _OUT("simulate"))
     add("flutter", _flutter, "one flutter/LCO point of a typical section (coupled Newton–Krylov)", _CASE("isogai"),
         ("--mach", dict(type=float, default=None, help="free-stream Mach number, 0 < M < 1 (default: the case's)")),
         _MESH, ("--amplitude-deg", dict(type=float, default=None, help="prescribed pitch magnitude |α₁| (deg, > 0)")),
@@ -215,6 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
         ("--rtol", dict(type=float, default=1e-8, help="relative residual of the adjoint solves")),
         ("--warm-start-from", dict(type=float, default=None, metavar="M",
                                    help="solve the primal at Mach M first, then warm-start the requested Mach")),
+        ("--start-from", dict(default=None, metavar="STATE.npz", help="a converged point of a sweep "
+                              "(<out>.checkpoint/point_*.npz, same case, Mach, mesh, amplitude) instead of a new primal")),
         _OUT("adjoint"))
     add("optimize", _optimize, "LCO-speed shape optimization of a typical section (§7.1.3): max-vf (Table 7.3) or "
         "min-cd with V_f ≥ the baseline's", ("--problem", dict(default="max-vf", help="max-vf | min-cd")),

@@ -19,7 +19,35 @@ from .flow.bdf import TimeAccurateFlow
 from .flow.euler import FlowConditions
 from .flow.problem import TimeSpectralFlow
 from .geometry import get_airfoil
-from .mesh import OGrid, check_level, make_ogrid
+from .geometry.ffd import FFDBox
+from .mesh import OGrid, check_grid, check_level, make_ogrid
+from .mesh.warp import DesignGrid
+
+
+@dataclass(frozen=True)
+class ShapeDesign:
+    """A design of the shape variables (`tsaero.aeroelastic.design.LCODesign`): the FFD lattice (control points,
+    tied edge pairs), its y-displacements (chords) and the change of angle of attack Δα (deg), by which the grid
+    is turned about the pivot. Hashable, so a problem definition that carries one stays a value."""
+
+    ffd_points: int
+    tie_edges: bool
+    displacements: tuple
+    dalpha_deg: float = 0.0
+
+    def __post_init__(self):
+        box = self.box()
+        if len(self.displacements) != box.n_design:
+            raise ValueError(f"design: {self.ffd_points} FFD points{' (edges tied)' if self.tie_edges else ''} take "
+                             f"{box.n_design} displacements, got {len(self.displacements)}")
+        checks.number(self.dalpha_deg, "dalpha_deg")
+
+    def box(self) -> FFDBox:
+        return FFDBox(n_chord=self.ffd_points // 2, tie_edges=self.tie_edges)
+
+    def nodes(self, nodes0, pivot_x: float) -> np.ndarray:
+        grid = DesignGrid(np.asarray(nodes0), self.box(), pivot_x=pivot_x)
+        return np.asarray(grid.nodes(np.asarray(self.displacements, float), float(self.dalpha_deg)))
 
 
 @dataclass(frozen=True)
@@ -35,6 +63,7 @@ class ProblemDefinition:
     gcl: bool = False
     order: int = 2
     vortex_correction: bool = False
+    shape: ShapeDesign | None = None  # a design's grid (FFD + Δα) instead of the level's baseline grid
 
     def __post_init__(self):
         get_airfoil(self.airfoil)
@@ -55,7 +84,12 @@ class ProblemDefinition:
 
     @property
     def grid(self) -> OGrid:
-        return make_ogrid(self.airfoil, self.mesh)
+        base = make_ogrid(self.airfoil, self.mesh)
+        if self.shape is None:
+            return base
+        nodes = self.shape.nodes(base.nodes, self.pivot_x)
+        check_grid(nodes, "design grid", max_neighbour_ratio=np.inf)
+        return OGrid(nodes, base.airfoil, base.level)
 
     @property
     def conditions(self) -> FlowConditions:

@@ -36,10 +36,10 @@ def functional(problem: CoupledProblem, name: str):
 
 
 def transposed_preconditioner(problem: CoupledProblem, x, flow_block=None):
-    """v ↦ P⁻ᵀv for the primal block-Jacobi preconditioner at x (its motion/CSD block factorized densely; the
-    flow block's first-order factors transposed — ``flow_block`` if given, e.g. the primal's last one, else built
-    at x)."""
-    Ps = StructurePreconditioner(problem.structure_block(x), "direct", problem.correction)
+    """v ↦ P⁻ᵀv for the primal block-Jacobi preconditioner at x: its motion/CSD block of the problem's kind
+    (direct / schur / sps) transposed, and the flow block's first-order factors transposed — ``flow_block`` if
+    given, e.g. the primal's last one, else built at x."""
+    Ps = StructurePreconditioner(problem.structure_block(x), problem.precond, problem.correction)
     flow = problem.flow_preconditioner(x) if flow_block is None else flow_block
 
     def apply(v):
@@ -69,12 +69,13 @@ def coupled_adjoint(problem: CoupledProblem, x, functions=("vf",), rtol: float =
     tp = time.perf_counter()
     block = problem.last_flow_block if reuse_flow_block else None
     P = transposed_preconditioner(problem, np.asarray(x), block)
+    matvec = lambda w: np.array(problem._vjp(x, jnp.asarray(w), x0))  # noqa: E731
     out = dict(preconditioner=dict(wall_time_s=time.perf_counter() - tp, reused_flow_block=block is not None))
     for name in functions:
         t0 = time.perf_counter()
         dI_dq, dI_dx0 = _functional_gradient(problem, name)(x, x0)
         history = [dict(iteration=0, residual=float(np.linalg.norm(dI_dq)))]
-        kr = fgmres(lambda w: np.array(problem._vjp(x, jnp.asarray(w), x0)), np.asarray(dI_dq), P, rtol=rtol,
+        kr = fgmres(matvec, np.asarray(dI_dq), P, rtol=rtol,
                     restart=restart, maxiter=maxiter,
                     callback=lambda it, r, h=history: h.append(dict(iteration=it, residual=r)))
         d_nodes0 = dI_dx0 - problem._vjp_nodes(x, jnp.asarray(kr.x), x0)

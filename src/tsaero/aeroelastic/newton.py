@@ -72,10 +72,20 @@ class StructurePreconditioner:
         return np.concatenate([x1, x2])
 
     def transpose(self, y):
-        """P_s⁻ᵀ y (the adjoint's block; only the dense "direct" factorization is transposed)."""
-        if self.kind != "direct":
-            raise ValueError(f"precond: the transposed motion/CSD block needs 'direct', got {self.kind!r}")
-        return sla.lu_solve(self._lu, y, trans=1)
+        """The transpose of the applied operator, y ↦ (P_s⁻¹)ᵀ y (the adjoint's block), from the same factors:
+        "direct" P_s⁻ᵀ; "schur" the block elimination of P_sᵀ through S_Aᵀ; "sps" diag(S_A⁻ᵀ, A⁻ᵀ)."""
+        if self.kind == "none":
+            return np.array(y)
+        if self.kind == "direct":
+            return sla.lu_solve(self._lu, y, trans=1)
+        y1, y2 = y[:2], y[2:]
+        if self.kind == "sps":
+            return np.concatenate([sla.lu_solve(self._S, y1, trans=1), sla.lu_solve(self._A, y2, trans=1)])
+        # (P⁻¹)ᵀ with P⁻¹ = [I 0; −A⁻¹B₁ I] diag(S⁻¹, A⁻¹) [I −B₂ᵀA⁻¹; 0 I]: apply the factors' transposes in reverse
+        w2 = sla.lu_solve(self._A, y2, trans=1)
+        x1 = sla.lu_solve(self._S, y1 - self._AinvB1.T @ y2, trans=1)
+        x2 = w2 - sla.lu_solve(self._A, self._B2t.T @ x1, trans=1)
+        return np.concatenate([x1, x2])
 
 
 class CoupledProblem:
@@ -95,7 +105,9 @@ class CoupledProblem:
 
         self._F = jax.jit(F)
         self._jvp = jax.jit(lambda x, v, x0: jax.jvp(lambda y: F(y, x0), (x,), (v,))[1])
-        # the adjoint's products: (∂R/∂q)ᵀw and (∂R/∂x₀)ᵀw, jitted once per problem like the jvp
+        # the adjoint's products: (∂R/∂q)ᵀw and (∂R/∂x₀)ᵀw, jitted once per problem like the jvp. Storing the
+        # forward pass once per adjoint solve (jax.vjp outside jit, its transpose applied per product) was measured
+        # no faster per product and 90 s longer to compile (benchmarks/adjoint_cost.py, tiny grid)
         self._vjp = jax.jit(lambda x, w, x0: jax.vjp(lambda y: F(y, x0), x)[1](w)[0])
         self._vjp_nodes = jax.jit(lambda x, w, x0: jax.vjp(lambda n: F(x, n), x0)[1](w)[0])
         self.last_flow_block = None  # the flow block of the latest preconditioner (the adjoint may reuse it)

@@ -101,7 +101,8 @@ def _fd_rows(design, grads, fd, steps):
 
 def adjoint(case="thomas-lco", mach: float | None = 0.825, mesh: str = "medium", amplitude_deg: float = 0.1,
             instances: int = 3, functions=("vf", "cl_mean"), ffd: int = 8, verify_fd=None, rtol: float = 1e-8,
-            primal_rtol: float = 1e-10, warm_start_from: float | None = None, out=None, progress=None) -> Result:
+            primal_rtol: float = 1e-10, warm_start_from: float | None = None, start_from=None, out=None,
+            progress=None) -> Result:
     """Coupled-adjoint gradients at one LCO point (eqs. 4.3, 4.6, 4.11, 4.14) and, with ``verify_fd`` (a list of
     steps), their check against central differences of converged coupled solves (Table 7.2)."""
     progress = progress_printer(progress)
@@ -110,25 +111,34 @@ def adjoint(case="thomas-lco", mach: float | None = 0.825, mesh: str = "medium",
     checks.number(rtol, "rtol", 0.0, 1e-2)
     case = resolve_case(case, "section")
     box = ffd_box(ffd)
-    primal = flutter(case, mach=mach, mesh=mesh, amplitude_deg=amplitude_deg, instances=instances, rtol=primal_rtol,
-                     warm_start_from=warm_start_from, progress=progress)
-    summary = dict(analysis="adjoint", case=case.name, mach=primal["mach"], mesh=mesh, grid=primal["grid"],
-                   amplitude_deg=amplitude_deg, instances=instances, ffd_points=ffd, functions=list(names),
-                   variables=None, converged=False, reference=ADJOINT_REFERENCE, comparison=[],
-                   primal=dict(converged=primal.converged, message=primal.message, vf=primal["vf"],
-                               wall_time_s=primal["wall_time_s"], newton_time_s=primal["point"]["newton_time_s"],
-                               newton_steps=primal["newton_steps"], gmres_total=primal["gmres_total"]))
-    if not primal.converged:
-        summary["message"] = f"primal not converged: {primal.message}"
-        return Result(summary, primal.history)
-    solver = coupled_solver(rtol=primal_rtol)
-    system = _system(case, primal["mach"], mesh, instances, amplitude_deg)
-    design = LCODesign(system, box, solver)
+    if start_from is None:
+        primal = flutter(case, mach=mach, mesh=mesh, amplitude_deg=amplitude_deg, instances=instances,
+                         rtol=primal_rtol, warm_start_from=warm_start_from, progress=progress)
+        primal_rec = dict(converged=primal.converged, message=primal.message, vf=primal["vf"],
+                          wall_time_s=primal["wall_time_s"], newton_time_s=primal["point"]["newton_time_s"],
+                          newton_steps=primal["newton_steps"], gmres_total=primal["gmres_total"])
+        start, mach = primal.solution, primal["mach"]
+    else:
+        start, primal_rec = _saved_point(start_from)
+    system = _system(case, mach, mesh, instances, amplitude_deg)
+    summary = dict(analysis="adjoint", case=case.name, mach=system.mach, mesh=mesh,
+                   grid=[system.flow.grid.ni, system.flow.grid.nj], amplitude_deg=amplitude_deg, instances=instances,
+                   ffd_points=ffd, functions=list(names), variables=None, converged=False, reference=ADJOINT_REFERENCE,
+                   comparison=[], primal=primal_rec)
+    if not primal_rec["converged"]:
+        summary["message"] = f"primal not converged: {primal_rec['message']}"
+        return Result(summary, [])
+    design = LCODesign(system, box, coupled_solver(rtol=primal_rtol))
     x = np.zeros(design.n_vars)
     summary["variables"] = design.names
-    # The primal's last flow block is not at hand (flutter's own problem object); one re-solve (0–1 Newton steps)
-    # from its solution on this design's problem leaves one, as an optimizer iteration would.
-    q, info = design.solve(x, primal.solution)
+    # The primal's last flow block is not at hand (flutter's own problem object, or a saved state); one re-solve
+    # (0–1 Newton steps) from its solution on this design's problem leaves one, as an optimizer iteration would.
+    try:
+        q, info = design.solve(x, start)
+    except DesignFailure as exc:
+        summary["message"] = f"the start does not converge on this problem: {exc}"
+        return Result(summary, exc.history)
+    summary["primal"]["resolve"] = {k: info[k] for k in ("newton_steps", "wall_time_s")}
     t0 = time.perf_counter()
     try:
         grads, recs = design.gradients(x, q, names, rtol=rtol)
@@ -141,8 +151,9 @@ def adjoint(case="thomas-lco", mach: float | None = 0.825, mesh: str = "medium",
                    gradients={n: dict(zip(design.names, map(float, g))) for n, g in grads.items()},
                    adjoint={n: {k: v for k, v in r.items() if k != "history"} for n, r in recs.items()},
                    adjoint_wall_time_s=t_adj,
-                   adjoint_to_primal={"analysis": t_adj / primal["wall_time_s"],
-                                      "coupled_newton": t_adj / primal["point"]["newton_time_s"]},
+                   adjoint_to_primal={k: t_adj / primal_rec[t] for k, t in (("analysis", "wall_time_s"),
+                                                                               ("coupled_newton", "newton_time_s"))
+                                      if primal_rec.get(t)},
                    converged=True, message="adjoint converged")
     for n in names:
         r = recs[n]
@@ -151,8 +162,8 @@ def adjoint(case="thomas-lco", mach: float | None = 0.825, mesh: str = "medium",
                                           thesis=None if ref_it is None else float(ref_it), source="Table 7.1"))
     if progress:
         done = ", ".join(f"{n} {recs[n]['iterations']} GMRES, {recs[n]['wall_time_s']:.1f} s" for n in names)
-        progress(f"adjoint: {done} (primal {primal['wall_time_s']:.1f} s, its coupled Newton solve "
-                 f"{primal['point']['newton_time_s']:.1f} s)")
+        progress(f"adjoint: {done} (primal {primal_rec.get('wall_time_s')} s, its coupled Newton solve "
+                 f"{primal_rec.get('newton_time_s')} s)")
     if steps is not None:
         fd = finite_difference_check(design, x, q, names, steps, progress)
         rows = _fd_rows(design, grads, fd["values"], steps)
@@ -177,6 +188,36 @@ def adjoint(case="thomas-lco", mach: float | None = 0.825, mesh: str = "medium",
                                       f"|α₁| = {amplitude_deg}°: coupled adjoint (Fig. 7.1)")
     return Result(summary, [dict(function=n, **h) for n in names for h in recs[n]["history"]], q)
 
+
+
+def _saved_point(path):
+    from ..aeroelastic.sweeps import load_state
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"start_from: no such state file {str(path)!r}")
+    rec_path = path.with_suffix(".json")
+    rec = json.loads(rec_path.read_text()) if rec_path.is_file() else {}
+    keys = ("converged", "message", "vf", "wall_time_s", "newton_time_s", "newton_steps", "gmres_total")
+    return load_state(path), dict({k: rec.get(k) for k in keys}, converged=rec.get("converged", True), source=str(path))
+
+
+def load_design(design):
+    """(ShapeDesign, mean angle of attack in deg or None) from a `ShapeDesign` or an optimize run's design.json."""
+    from ..problem import ShapeDesign
+
+    if isinstance(design, ShapeDesign):
+        return design, None
+    path = Path(design)
+    if path.is_dir():
+        path = path / "design.json"
+    try:
+        d = json.loads(path.read_text())
+        shape = ShapeDesign(int(d["ffd_points"]), bool(d["tie_edges"]), tuple(float(v) for v in d["displacements"]),
+                            float(d["dalpha_deg"]))
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        raise ValueError(f"design: {str(path)!r} is not a design file written by optimize ({exc})") from None
+    return shape, d.get("alpha_mean_deg")
 
 
 def gradient_table(summary: dict) -> str:
@@ -388,4 +429,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
             write_vts(rf.path("optimized_grid.vts"), np.asarray(design.nodes0(x_opt)),
                       dict(area=np.asarray(cell_areas(design.nodes0(x_opt)))))
             save_state(rf.path("optimized_state.npz"), q_opt)
+            rf.json("design.json", dict(case=case.name, mach=mach, mesh=mesh, alpha_mean_deg=case.alpha_mean_deg,
+                                        ffd_points=ffd, tie_edges=True, displacements=x_opt[:-1].tolist(),
+                                        dalpha_deg=float(x_opt[-1]), vf=f_opt["vf"]))
     return Result(summary, study.records, q_opt)

@@ -145,16 +145,26 @@ def periodic_start(state: AeroelasticState, flow_shape, dtau: float):
 def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = None, mesh: str = "coarse",
              dtau: float = 0.08, periods: float = 60, alpha0_deg: float = 0.5, start_from=None,
              step_rtol: float = 1e-6, coupling_tol: float = 1e-8, reuse_preconditioner: int = 8, gcl: bool = False,
-             out=None, progress=False) -> Result:
+             design=None, out=None, progress=False) -> Result:
     """Free response of a typical-section case for `periods` pitch natural periods 2π/ω_α; Δτ = ω_α Δt.
 
     Start: from α(0) = α₀ at rest with the flow steady at α₀; or, with ``start_from`` (an `AeroelasticState` of
     the time-spectral system or the .npz file of one, e.g. an LCO point saved by `lco`), from that periodic motion:
     section position and velocity from its interpolant at τ = 0 (velocity = D(ω̄)·u, eq. 2.30), the flow at τ = 0
     and τ = −Δτ as the BDF2 history; its V_f is the default `vf`. The march then shows whether, and how fast, the
-    time-accurate motion leaves the time-spectral one.
+    time-accurate motion leaves the time-spectral one. ``design``: a shape design (`ShapeDesign`, or the
+    design.json an `optimize` run writes, whose mean angle then replaces the case's) marched on its own grid.
     """
     case = resolve_case(case, "section")
+    shape = None
+    if design is not None:
+        from .design import load_design
+
+        shape, alpha_mean = load_design(design)
+        if alpha_mean is not None:
+            import dataclasses
+
+            case = dataclasses.replace(case, alpha_mean_deg=alpha_mean)
     section = case.section
     state, label = start_from, None
     if isinstance(start_from, (str, Path)):
@@ -171,7 +181,7 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
     checks.positive(periods, "periods")
     checks.number(alpha0_deg, "alpha0")
     t_start = time.perf_counter()
-    definition = ProblemDefinition.from_case(case, mach, mesh, gcl=gcl)
+    definition = ProblemDefinition.from_case(case, mach, mesh, gcl=gcl, shape=shape)
     flow = definition.time_accurate()
     a0 = np.radians(alpha0_deg)
     m = AeroelasticMarcher(section, flow, definition.mach, vf, dtau, coupling_tol=coupling_tol,
@@ -195,6 +205,8 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
     ref = case.reference.get("simulate", {})
     summary = dict(
         analysis="simulate", case=case.name, airfoil=case.airfoil, alpha_mean_deg=case.alpha_mean_deg,
+        design=None if shape is None else dict(ffd_points=shape.ffd_points, tie_edges=shape.tie_edges,
+                                               displacements=list(shape.displacements), dalpha_deg=shape.dalpha_deg),
         mach=definition.mach, vf=vf, mesh=mesh, grid=[flow.grid.ni, flow.grid.nj],
         structure={k: getattr(section, k) for k in ("a", "x_alpha", "r_alpha2", "omega_h_ratio", "mu", "omega_alpha_rad_s")},
         integrator="Newmark-β average acceleration (β=1/4, γ=1/2), strongly coupled sub-iterations; flow BDF2 dual time",
