@@ -14,6 +14,7 @@ history) — a failed analysis is never returned as a value.
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import jax
@@ -21,9 +22,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import checks
+from ..flow.solve import solve_flow
 from ..geometry.ffd import FFDBox
 from ..mesh import check_grid
 from ..mesh.warp import DesignGrid
+from ..solvers.newton import NewtonKrylov
 from .adjoint import FUNCTIONALS, coupled_adjoint, design_gradient
 from .newton import CoupledNewtonKrylov
 from .system import AeroelasticState, AeroelasticSystem
@@ -108,16 +111,27 @@ class LCODesign:
         J = np.asarray(self._geo_jac(jnp.asarray(self.check(x))))
         return dict(area=J[0], thickness=J[1:])
 
-    def solve(self, x, start: AeroelasticState, reuse_preconditioner: bool = True) -> tuple[AeroelasticState, dict]:
-        """The converged coupled state of design x from `start` (the previous design's state); with
-        ``reuse_preconditioner`` the first Newton step uses the previous solve's flow block (a nearby design's)."""
-        self.problem.nodes0 = self.nodes0(x)
+    def solve(self, x, start: AeroelasticState, reuse_preconditioner: bool = True,
+              direct_steps: int = 12) -> tuple[AeroelasticState, dict]:
+        """The converged coupled state of design x from `start` (the previous design's state): a coupled Newton
+        solve of at most `direct_steps` steps, and if that fails, the warm start of §3.2 on the new grid — a
+        flow-only solve with the start's motion, then the coupled solve. With ``reuse_preconditioner`` the first
+        Newton step uses the previous solve's flow block (a nearby design's)."""
+        nodes0 = self.problem.nodes0 = self.nodes0(x)
         if reuse_preconditioner:
             self.problem.seed_flow_block = self.problem.last_flow_block
         t0 = time.perf_counter()
-        sol = self.solver.solve(self.problem, start)
+        sol = dataclasses.replace(self.solver, max_steps=direct_steps).solve(self.problem, start)
+        steps, method = sol.stats["steps"], "coupled"
+        if not sol.converged:
+            fs = solve_flow(self.system.flow, self.system.motion(start), q0=start.flow,
+                            solver=NewtonKrylov(rtol=1e-6), nodes0=nodes0)
+            if np.isfinite(fs.history[-1]["residual"]):
+                start = start._replace(flow=jnp.asarray(fs.value))
+            sol = self.solver.solve(self.problem, start)
+            steps, method = steps + sol.stats["steps"], "coupled, then flow-only + coupled"
         self.analyses += 1
-        info = dict(converged=sol.converged, message=sol.message, newton_steps=sol.stats["steps"],
+        info = dict(converged=sol.converged, message=sol.message, newton_steps=steps, method=method,
                     gmres_total=sol.stats["gmres_total"], wall_time_s=time.perf_counter() - t0,
                     history=[{k: h[k] for k in ("step", "residual", "gmres", "vf")} for h in sol.history])
         if not sol.converged:

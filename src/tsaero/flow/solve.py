@@ -108,10 +108,11 @@ def flow_system(flow: TimeSpectralFlow) -> FlowSystem:
 
 
 def solve_flow(flow: TimeSpectralFlow, motion: Motion, q0=None, solver: NewtonKrylov | None = None,
-               system: FlowSystem | None = None):
-    """Converge A_TS(ζ; motion) = 0 from q0 (free stream if None). Returns a `Solution` whose value is (n,4,ni,nj)."""
+               system: FlowSystem | None = None, nodes0=None):
+    """Converge A_TS(ζ; motion) = 0 from q0 (free stream if None) on the undeformed grid ``nodes0`` (default: the
+    problem's own). Returns a `Solution` whose value is (n,4,ni,nj)."""
     system = system or flow_system(flow)
-    system.motion, system.nodes0 = motion, flow.nodes0
+    system.motion, system.nodes0 = motion, flow.nodes0 if nodes0 is None else nodes0
     solver = solver or NewtonKrylov()
     u0 = np.asarray(flow.freestream() if q0 is None else q0).reshape(-1)
     sol = solver.solve(system, u0)
