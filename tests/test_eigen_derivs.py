@@ -185,9 +185,13 @@ def test_factorizations_are_reused():
     eigh_vjp(M, K, lam, Phi, None, Pb, "improved_modal", cache=cache)
     eigh_jvp(M, K, lam, Phi, M, K, "improved_modal", cache=cache)
     assert cache.stats["K_factorizations"] == 1
+    # the deflated form (default) solves with the factorization of K only
     eigh_vjp(M, K, lam, Phi, None, Pb, "adjoint", cache=cache)
     eigh_jvp(M, K, lam, Phi, M, K, "direct", cache=cache)
-    eigh_vjp(M, K, lam, Phi, np.ones(6), None, "adjoint", cache=cache)
+    assert cache.stats["K_factorizations"] == 1 and cache.stats["bordered_factorizations"] == 0
+    eigh_vjp(M, K, lam, Phi, None, Pb, "adjoint", cache=cache, form="bordered")
+    eigh_jvp(M, K, lam, Phi, M, K, "direct", cache=cache, form="bordered")
+    eigh_vjp(M, K, lam, Phi, np.ones(6), None, "adjoint", cache=cache, form="bordered")
     assert cache.stats["bordered_factorizations"] == 6  # one per eigenpair, shared fwd/rev
     with pytest.raises(ValueError, match="different \\(M, K\\) pair"):
         eigh_vjp(M.copy(), K, lam, Phi, None, Pb, "adjoint", cache=cache)

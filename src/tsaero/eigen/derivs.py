@@ -27,11 +27,15 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import _checks as chk
+from .deflated import adjoint_solve, direct_solve
 from .lowrank import LowRank
 from .solve import FactorCache, get_cache
 
 REVERSE_METHODS = ("adjoint", "modal", "improved_modal")
 FORWARD_METHODS = ("direct", "modal", "improved_modal")
+#: how the bordered systems (5.16)/(B.10) are solved: "deflated" (modal part closed-form, complement by conjugate
+#: gradients on the K^{-1}-premultiplied system, see tsaero.eigen.deflated) or "bordered" (LU of J as written)
+BORDERED_FORMS = ("deflated", "bordered")
 
 
 def f_matrix(lam: np.ndarray) -> np.ndarray:
@@ -69,7 +73,7 @@ def _modal_cores(lam, P, lam_bar, improved):
 
 
 def eigh_vjp(M, K, lam, Phi, lam_bar=None, Phi_bar=None, method: str = "adjoint",
-             dense: bool = False, *, cache: FactorCache | None = None):
+             dense: bool = False, *, cache: FactorCache | None = None, form: str = "deflated"):
     """Reverse seeds (M_bar, K_bar) of eq. (5.10) for the r eigenpairs (lam, Phi).
 
     Parameters
@@ -84,13 +88,21 @@ def eigh_vjp(M, K, lam, Phi, lam_bar=None, Phi_bar=None, method: str = "adjoint"
         True -> two dense (n, n) arrays.
     cache : optional :class:`FactorCache` of (M, K) whose factorization of K and bordered
         LUs are reused (§5.4.2).
+    form : how the adjoint system (5.16) is solved, "deflated" (default, well conditioned) or "bordered" (an LU of
+        the bordered matrix as eq. (5.16) writes it); ignored by the modal methods.
     """
     chk.check_method(method, REVERSE_METHODS)
+    if form not in BORDERED_FORMS:
+        raise ValueError(f"form must be one of {BORDERED_FORMS}, got {form!r}")
     cache, lam, Phi = _prepare(M, K, lam, Phi, cache)
     n, r = Phi.shape
     lam_bar, Phi_bar = chk.check_seeds(n, r, lam_bar, Phi_bar)
 
-    if method == "adjoint":
+    if method == "adjoint" and form == "deflated":
+        Psi1, psi2, _ = adjoint_solve(cache, lam, Phi, Phi_bar, lam_bar)
+        L_M = -(Psi1 + Phi * psi2[None, :])  # eq. (5.20)
+        L_K = Psi1 * lam[None, :]
+    elif method == "adjoint":
         L_M = np.zeros((n, r))
         L_K = np.zeros((n, r))
         for i in range(r):
@@ -133,14 +145,17 @@ def _as_op(A, n, name):
 
 
 def eigh_jvp(M, K, lam, Phi, M_dot=None, K_dot=None, method: str = "direct", *,
-             cache: FactorCache | None = None):
+             cache: FactorCache | None = None, form: str = "deflated"):
     """Tangents (lam_dot, Phi_dot) of the r eigenpairs for input tangents (M_dot, K_dot).
 
     method : "direct" (eq. (B.10), exact, one bordered solve per eigenpair), "modal"
         (eq. (5.21) restricted to the r modes) or "improved_modal" (eq. (5.29)).
     M_dot, K_dot : (n, n) dense, sparse or :class:`LowRank` (None = zero).
+    form : how the direct system (B.10) is solved, "deflated" (default) or "bordered" (LU), as in :func:`eigh_vjp`.
     """
     chk.check_method(method, FORWARD_METHODS)
+    if form not in BORDERED_FORMS:
+        raise ValueError(f"form must be one of {BORDERED_FORMS}, got {form!r}")
     cache, lam, Phi = _prepare(M, K, lam, Phi, cache)
     n, r = Phi.shape
     Md = _as_op(M_dot, n, "M_dot")
@@ -148,6 +163,11 @@ def eigh_jvp(M, K, lam, Phi, M_dot=None, K_dot=None, method: str = "direct", *,
     MdPhi = np.zeros((n, r)) if Md is None else np.asarray(Md @ Phi)
     KdPhi = np.zeros((n, r)) if Kd is None else np.asarray(Kd @ Phi)
 
+    if method == "direct" and form == "deflated":
+        F = -MdPhi + KdPhi * lam[None, :]
+        g = -np.sum(Phi * MdPhi, axis=0)
+        Phi_dot, lam_dot, _ = direct_solve(cache, lam, Phi, F, g)
+        return lam_dot, Phi_dot
     if method == "direct":
         lam_dot = np.zeros(r)
         Phi_dot = np.zeros((n, r))

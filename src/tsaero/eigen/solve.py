@@ -267,6 +267,10 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
         # the converged eigenvectors (and tight comparisons downstream) depend on what ran before.
         v0 = np.random.default_rng(0).standard_normal(n)
         w, V = spla.eigsh(cache.K, k=k, M=cache.M, sigma=0.0, which="LM", OPinv=OPinv, v0=v0)
+        # ARPACK stops with eigenvectors good to ~1e-10 that jitter by ~1e-8 between nearby (M, K) (measured on
+        # the 2000-DOF beam), which central differences of a mode-shape function divide by the step; two block
+        # inverse iterations with the factorization of K already held bring them to ~1e-13.
+        V = _refine(cache, _refine(cache, V))
     else:
         Md = cache.M.toarray() if cache.sparse else cache.M
         Kd = cache.K.toarray() if cache.sparse else cache.K
