@@ -137,8 +137,18 @@ class CantileverBeam:
         dK = ElementSensitivity(var, dofs, dke[:, None, None] * _k_hat(L), self.n_x, self.n_dof)
         return dM, dK
 
-    def matrices_jax(self, x):
-        """Dense (M, K) as JAX arrays, differentiable in x (for :func:`jax_generalized_eigh`)."""
+    def pattern(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(keep, rows, cols) of the element entries that survive the clamp: ``Ae[keep]`` are the COO values of
+        the assembled matrix at (rows, cols) (duplicates add)."""
+        dofs = self.element_dofs()
+        rows = np.repeat(dofs, 4, axis=1).reshape(-1, 4, 4)
+        cols = np.tile(dofs, (1, 4)).reshape(-1, 4, 4)
+        keep = (rows >= 0) & (cols >= 0)
+        return keep, rows[keep], cols[keep]
+
+    def matrices_jax(self, x, sparse: bool = False):
+        """(M, K) as JAX values differentiable in x (for :func:`jax_generalized_eigh`): dense arrays, or with
+        ``sparse=True`` two :class:`~tsaero.eigen.jax_wrap.SparseMatrix` on the element pattern (O(n) memory)."""
         import jax.numpy as jnp
 
         x = jnp.asarray(x)
@@ -148,8 +158,14 @@ class CantileverBeam:
         me = self.rho * self.width * h * L / 420.0
         Ke = ke[:, None, None] * jnp.asarray(_k_hat(L))
         Me = me[:, None, None] * jnp.asarray(_m_hat(L))
-        dofs = self.element_dofs()
         n = self.n_dof
+        if sparse:
+            from .jax_wrap import SparseMatrix
+
+            keep, rows, cols = self.pattern()
+            rows, cols = jnp.asarray(rows, jnp.int32), jnp.asarray(cols, jnp.int32)
+            return SparseMatrix(Me[keep], rows, cols, n), SparseMatrix(Ke[keep], rows, cols, n)
+        dofs = self.element_dofs()
         idx = np.where(dofs < 0, n, dofs)  # scatter clamped DOFs into a dropped row/col
         r = np.repeat(idx, 4, axis=1).reshape(-1, 4, 4)
         c = np.tile(idx, (1, 4)).reshape(-1, 4, 4)

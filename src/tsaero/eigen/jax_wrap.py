@@ -1,78 +1,284 @@
-"""JAX ``custom_vjp`` wrapper around the host-side eigensolver and reverse formulae.
+"""The generalized symmetric eigenproblem M phi = K phi lambda (eq. (5.1)) as a differentiable JAX function.
 
-``jax_generalized_eigh(M, K, r, method)`` returns (lam, Phi) like
-:func:`tsaero.eigen.generalized_eigh`; its VJP is :func:`tsaero.eigen.eigh_vjp` (eq. (5.10)
-by eqs. (5.20), (5.25) or (5.30)) evaluated on the host through ``jax.pure_callback``, so
-``jax.grad`` of any function of (lam, Phi) reaches M and K and, through JAX, any M(x), K(x)
-built by the caller.  Only reverse mode is defined (no jvp); M and K are dense.
+``jax_generalized_eigh(M, K, r, method)`` returns the r eigenpairs with the largest lambda = 1/omega^2, usable
+inside ``jax.jit`` and ``jax.vmap``, for dense arrays, ``jax.experimental.sparse.BCOO`` matrices or a
+:class:`SparseMatrix` (a fixed pattern plus traced values).  The eigensolve is a host callback
+(``jax.pure_callback``) to :func:`tsaero.eigen.generalized_eigh` (shift-invert Lanczos for sparse input).
+
+Derivatives are one ``custom_jvp`` per method whose tangent map is linear in (M_dot, K_dot) and transposable, so
+forward and reverse mode come from the same rule:
+
+* ``"adjoint"`` (alias ``"direct"``): the bordered system of eq. (B.10) through ``jax.lax.custom_linear_solve``
+  with the matrix J as its matvec, J^{-1} by the deflated host solve for jvp and J^{-T} (the adjoint equation
+  (5.16)) for vjp; transposing the right-hand side of (B.10) gives eq. (5.20).  Exact.
+* ``"modal"``: eq. (5.21) in jnp; its transpose is eq. (5.25).
+* ``"improved_modal"``: eq. (5.29), the K^{-1} of eq. (5.31) by a symmetric ``custom_linear_solve`` on the host
+  factorization; its transpose is eq. (5.30).
+
+The forward and reverse rules of one method are exact transposes (the dot-product identity (5.22)).  Cotangents of
+sparse input are gathered on its pattern, O(nnz r), never the dense rank-r matrices of §5.4.1.  Host
+factorizations of K are kept for the last few (M, K) seen, so the derivative solves reuse the eigensolve's (§5.4.2).
 """
 from __future__ import annotations
 
+from collections import OrderedDict
+from dataclasses import dataclass
 from functools import partial
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.sparse as sp
 
 from . import _checks as chk
-from .derivs import REVERSE_METHODS, eigh_vjp
-from .solve import generalized_eigh
+from .deflated import adjoint_solve, direct_solve
+from .solve import FactorCache, generalized_eigh
+
+#: method names accepted by jax_generalized_eigh; "direct" and "adjoint" name the same exact pair
+JAX_METHODS = ("adjoint", "direct", "modal", "improved_modal")
+JAX_FORMS = ("deflated", "bordered")
 
 
-def _host_eigh(M, K, r):
-    lam, Phi = generalized_eigh(np.asarray(M, dtype=float), np.asarray(K, dtype=float), r)
+@jax.tree_util.register_pytree_node_class
+@dataclass(frozen=True)
+class SparseMatrix:
+    """An n x n sparse matrix as COO values on a pattern: A[rows[k], cols[k]] += data[k] (duplicates add).
+
+    ``data`` is the traced, differentiable leaf; ``rows``, ``cols`` are integer arrays (traced or not, never
+    differentiated); ``n`` is static.  Build from SciPy with :meth:`from_scipy`, from a BCOO with :meth:`from_bcoo`.
+    """
+
+    data: jax.Array
+    rows: jax.Array
+    cols: jax.Array
+    n: int
+
+    def tree_flatten(self):
+        return (self.data, self.rows, self.cols), self.n
+
+    @classmethod
+    def tree_unflatten(cls, n, children):
+        return cls(*children, n)
+
+    @classmethod
+    def from_scipy(cls, A) -> "SparseMatrix":
+        A = sp.coo_matrix(A)
+        if A.shape[0] != A.shape[1]:
+            raise ValueError(f"A must be square, got shape {A.shape}")
+        return cls(jnp.asarray(A.data, dtype=float), jnp.asarray(A.row, dtype=jnp.int32),
+                   jnp.asarray(A.col, dtype=jnp.int32), int(A.shape[0]))
+
+    @classmethod
+    def from_bcoo(cls, A) -> "SparseMatrix":
+        if A.ndim != 2 or A.shape[0] != A.shape[1] or A.n_batch or A.n_dense:
+            raise ValueError(f"A must be a square 2-D BCOO without batch or dense dimensions, got shape {A.shape}, "
+                             f"n_batch={A.n_batch}, n_dense={A.n_dense}")
+        return cls(A.data, A.indices[:, 0], A.indices[:, 1], int(A.shape[0]))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.n, self.n)
+
+    def __matmul__(self, X):
+        return jax.ops.segment_sum(self.data[:, None] * X[self.cols], self.rows, num_segments=self.n)
+
+    def todense(self):
+        return jnp.zeros((self.n, self.n), self.data.dtype).at[self.rows, self.cols].add(self.data)
+
+
+class _Config(NamedTuple):
+    n: int
+    r: int
+    method: str
+    form: str
+    sparse: bool
+
+
+# ----------------------------------------------------------------------------- host side
+_CACHES: OrderedDict = OrderedDict()
+_CACHE_SIZE = 4
+
+
+def _host_cache(cfg: _Config, Mv, Kv, Mi, Ki) -> FactorCache:
+    """The FactorCache of one (M, K), kept for the derivative callbacks that follow its eigensolve."""
+    arrays = [np.ascontiguousarray(a) for a in (Mv, Kv, Mi, Ki)]
+    key = (cfg.n, cfg.sparse) + tuple(hash(a.tobytes()) for a in arrays)
+    cache = _CACHES.get(key)
+    if cache is not None:
+        _CACHES.move_to_end(key)
+        return cache
+    if cfg.sparse:
+        M = sp.csr_matrix((arrays[0], (arrays[2][0], arrays[2][1])), shape=(cfg.n, cfg.n))
+        K = sp.csr_matrix((arrays[1], (arrays[3][0], arrays[3][1])), shape=(cfg.n, cfg.n))
+    else:
+        M, K = arrays[0].astype(float), arrays[1].astype(float)
+    cache = FactorCache(M, K)
+    _CACHES[key] = cache
+    while len(_CACHES) > _CACHE_SIZE:
+        _CACHES.popitem(last=False)
+    return cache
+
+
+def _host_eigh(cfg, Mv, Kv, Mi, Ki):
+    cache = _host_cache(cfg, Mv, Kv, Mi, Ki)
+    lam, Phi = generalized_eigh(*cache._src, cfg.r, cache=cache)
     return lam, Phi
 
 
-def _host_vjp(M, K, lam, Phi, lam_bar, Phi_bar, method):
-    Mb, Kb = eigh_vjp(np.asarray(M), np.asarray(K), np.asarray(lam), np.asarray(Phi),
-                      np.asarray(lam_bar), np.asarray(Phi_bar), method=method, dense=True)
-    return Mb, Kb
+def _host_direct(cfg, Mv, Kv, Mi, Ki, lam, Phi, F, g):
+    cache = _host_cache(cfg, Mv, Kv, Mi, Ki)
+    lam, Phi, F, g = (np.asarray(a, dtype=float) for a in (lam, Phi, F, g))
+    if cfg.form == "bordered":
+        out = [cache.bordered(lam[i], Phi[:, i]).solve(F[:, i], g[i]) for i in range(cfg.r)]
+        return np.stack([o[0] for o in out], axis=1), np.array([o[1] for o in out])
+    Phi_dot, lam_dot, _ = direct_solve(cache, lam, Phi, F, g)
+    return Phi_dot, lam_dot
 
 
-@partial(jax.custom_vjp, nondiff_argnums=(2, 3))
-def _eigh(M, K, r, method):
-    return _eigh_fwd(M, K, r, method)[0]
+def _host_adjoint(cfg, Mv, Kv, Mi, Ki, lam, Phi, Phi_bar, lam_bar):
+    cache = _host_cache(cfg, Mv, Kv, Mi, Ki)
+    lam, Phi, Phi_bar, lam_bar = (np.asarray(a, dtype=float) for a in (lam, Phi, Phi_bar, lam_bar))
+    if cfg.form == "bordered":
+        out = [cache.bordered(lam[i], Phi[:, i]).solve_T(Phi_bar[:, i], lam_bar[i]) for i in range(cfg.r)]
+        return np.stack([o[0] for o in out], axis=1), np.array([o[1] for o in out])
+    Psi1, psi2, _ = adjoint_solve(cache, lam, Phi, Phi_bar, lam_bar)
+    return Psi1, psi2
 
 
-def _eigh_fwd(M, K, r, method):
-    n = M.shape[0]
-    out = (jax.ShapeDtypeStruct((r,), M.dtype), jax.ShapeDtypeStruct((n, r), M.dtype))
-    lam, Phi = jax.pure_callback(partial(_host_eigh, r=r), out, M, K, vmap_method="sequential")
-    return (lam, Phi), (M, K, lam, Phi)
+def _host_K_solve(cfg, Mv, Kv, Mi, Ki, B):
+    return _host_cache(cfg, Mv, Kv, Mi, Ki).K_solve(np.asarray(B, dtype=float))
 
 
-def _eigh_bwd(r, method, res, g):
-    M, K, lam, Phi = res
-    lam_bar, Phi_bar = g
-    out = (jax.ShapeDtypeStruct(M.shape, M.dtype), jax.ShapeDtypeStruct(K.shape, K.dtype))
-    Mb, Kb = jax.pure_callback(partial(_host_vjp, method=method), out, M, K, lam, Phi,
-                               lam_bar, Phi_bar, vmap_method="sequential")
-    return Mb, Kb
+# ----------------------------------------------------------------------------- traced side
+def _matmul(cfg, Av, Ai, X):
+    if cfg.sparse:
+        return jax.ops.segment_sum(Av[:, None] * X[Ai[1]], Ai[0], num_segments=cfg.n)
+    return Av @ X
 
 
-_eigh.defvjp(_eigh_fwd, _eigh_bwd)
+def _callback(fn, cfg, out, *args):
+    return jax.pure_callback(partial(fn, cfg), out, *args, vmap_method="sequential")
 
 
-def jax_generalized_eigh(M, K, r: int, method: str = "adjoint"):
-    """Differentiable (reverse mode) r dominant eigenpairs of M phi = K phi lambda.
+def _bordered_solve(cfg, Mv, Kv, Mi, Ki, lam, Phi, F, g):
+    """(Phi_dot, lam_dot) = J^{-1} [F; g], J the bordered matrix of eq. (B.10), column i with (lambda_i, phi_i).
+
+    Its transpose (reverse mode) is the adjoint equation (5.16), J^{-T}; both by host callbacks."""
+    n, r = cfg.n, cfg.r
+    KPhi = _matmul(cfg, Kv, Ki, Phi)
+    out = (jax.ShapeDtypeStruct((n, r), Phi.dtype), jax.ShapeDtypeStruct((r,), Phi.dtype))
+
+    def matvec(x):  # J [phi_dot; lam_dot] = [(M - lam K) phi_dot - K phi lam_dot; 2 phi^T M phi_dot]
+        P, ld = x
+        MP = _matmul(cfg, Mv, Mi, P)
+        return MP - _matmul(cfg, Kv, Ki, P) * lam[None, :] - KPhi * ld[None, :], 2.0 * jnp.sum(Phi * MP, axis=0)
+
+    def solve(_, b):
+        return _callback(_host_direct, cfg, out, Mv, Kv, Mi, Ki, lam, Phi, *b)
+
+    def transpose_solve(_, b):
+        return _callback(_host_adjoint, cfg, out, Mv, Kv, Mi, Ki, lam, Phi, *b)
+
+    return jax.lax.custom_linear_solve(matvec, (F, g), solve, transpose_solve)
+
+
+def _K_solve(cfg, Mv, Kv, Mi, Ki, B):
+    """K^{-1} B (eq. (5.31)), symmetric, so forward and reverse use the same host solve."""
+    out = jax.ShapeDtypeStruct(B.shape, B.dtype)
+    return jax.lax.custom_linear_solve(
+        lambda X: _matmul(cfg, Kv, Ki, X), B,
+        lambda _, b: _callback(_host_K_solve, cfg, out, Mv, Kv, Mi, Ki, b), symmetric=True)
+
+
+def _f_matrix(lam):
+    """F_ij = lambda_i / (lambda_j - lambda_i), F_ii = 0 (eq. (5.21))."""
+    eye = jnp.eye(lam.shape[0], dtype=bool)
+    D = jnp.where(eye, 1.0, lam[None, :] - lam[:, None])
+    return jnp.where(eye, 0.0, lam[:, None] / D)
+
+
+@partial(jax.custom_jvp, nondiff_argnums=(0,))
+def _eigh(cfg, Mv, Kv, Mi, Ki):
+    out = (jax.ShapeDtypeStruct((cfg.r,), Mv.dtype), jax.ShapeDtypeStruct((cfg.n, cfg.r), Mv.dtype))
+    return _callback(_host_eigh, cfg, out, Mv, Kv, Mi, Ki)
+
+
+@_eigh.defjvp
+def _eigh_jvp(cfg, primals, tangents):
+    """Tangents of eq. (5.1): (B.10) for "adjoint"/"direct", (5.21) for "modal", (5.29) for "improved_modal"."""
+    Mv, Kv, Mi, Ki = primals
+    dMv, dKv = tangents[0], tangents[1]
+    lam, Phi = _eigh(cfg, Mv, Kv, Mi, Ki)
+    MdPhi = _matmul(cfg, dMv, Mi, Phi)
+    KdPhi = _matmul(cfg, dKv, Ki, Phi)
+    if cfg.method in ("adjoint", "direct"):
+        F = -MdPhi + KdPhi * lam[None, :]  # -(M_dot - lambda K_dot) phi, the R_1 rows of (B.10)
+        g = -jnp.sum(Phi * MdPhi, axis=0)  # -phi^T M_dot phi, the normalization row
+        Phi_dot, lam_dot = _bordered_solve(cfg, Mv, Kv, Mi, Ki, lam, Phi, F, g)
+        return (lam, Phi), (lam_dot, Phi_dot)
+    Sm = Phi.T @ MdPhi
+    B = Sm - (Phi.T @ KdPhi) * lam[None, :]
+    lam_dot = lam * jnp.diagonal(B)  # eq. (5.21), first line
+    H = _f_matrix(lam)
+    if cfg.method == "improved_modal":
+        H = H - lam[:, None] / lam[None, :]  # F - G, eq. (5.29)
+    Phi_dot = Phi @ (H * B - 0.5 * jnp.diag(jnp.diagonal(Sm)))
+    if cfg.method == "improved_modal":
+        Phi_dot = Phi_dot + _K_solve(cfg, Mv, Kv, Mi, Ki, -KdPhi + MdPhi / lam[None, :])
+    return (lam, Phi), (lam_dot, Phi_dot)
+
+
+def _unpack(name, A):
+    """(values, indices, n, sparse) of a dense array, a BCOO or a SparseMatrix."""
+    if isinstance(A, SparseMatrix):
+        return jnp.asarray(A.data), jnp.stack([jnp.asarray(A.rows), jnp.asarray(A.cols)]), A.n, True
+    try:
+        from jax.experimental import sparse as jsparse
+    except ImportError:  # pragma: no cover
+        jsparse = None
+    if jsparse is not None and isinstance(A, jsparse.BCOO):
+        S = SparseMatrix.from_bcoo(A)
+        return S.data, jnp.stack([S.rows, S.cols]), S.n, True
+    if sp.issparse(A):
+        S = SparseMatrix.from_scipy(A)
+        return S.data, jnp.stack([S.rows, S.cols]), S.n, True
+    A = jnp.asarray(A)
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ValueError(f"{name} must be a square n x n matrix, got shape {A.shape}")
+    return A, jnp.zeros((2, 0), jnp.int32), int(A.shape[0]), False
+
+
+def jax_generalized_eigh(M, K, r: int, method: str = "adjoint", *, form: str = "deflated"):
+    """The r eigenpairs of M phi = K phi lambda (eq. (5.1)) with the largest lambda, differentiable in M and K.
 
     Parameters
     ----------
-    M, K : (n, n) JAX/NumPy float arrays (symmetric positive definite; checked on the host).
-    r : number of eigenpairs, static Python int in [1, n].
-    method : reverse formula used by the VJP, one of "adjoint", "modal", "improved_modal".
+    M, K : (n, n) symmetric positive definite, both dense arrays or both sparse (BCOO, :class:`SparseMatrix`, or
+        SciPy sparse, taken as constants' patterns with traced values); checked on the host.
+    r : number of eigenpairs, static int in [1, n].
+    method : derivative formula pair: "adjoint"/"direct" (eqs. (5.16), (5.20) / (B.10), exact), "modal"
+        (eqs. (5.25) / (5.21)) or "improved_modal" (eqs. (5.30), (5.31) / (5.29)).
+    form : how the bordered systems of the exact pair are solved: "deflated" (default, well conditioned, see
+        :mod:`tsaero.eigen.deflated`) or "bordered" (LU of the matrix as written).
 
-    Returns (lam (r,), Phi (n, r)) as JAX arrays; the cotangents returned for M and K are
-    the (unsymmetric) seeds of eqs. (5.20)/(5.25)/(5.30).
+    Returns (lam (r,) descending, Phi (n, r) with Phi^T M Phi = I).  Cotangents of M, K are those of M, K taken as
+    general matrices (eq. (5.20) is not symmetrized); for sparse input, on its pattern.  Repeated (or near-repeated,
+    relative gap <= 1e-10) eigenvalues among the r + 1 largest raise a ValueError from the host.
     """
-    chk.check_method(method, REVERSE_METHODS)
-    M = jnp.asarray(M)
-    K = jnp.asarray(K)
-    if M.ndim != 2 or M.shape[0] != M.shape[1] or K.shape != M.shape:
-        raise ValueError(f"M and K must be square arrays of equal shape, got {M.shape}, {K.shape}")
-    r = chk.check_r(r, M.shape[0])
-    if not jnp.issubdtype(M.dtype, jnp.floating):
-        M = M.astype(float)
-    K = K.astype(M.dtype)
-    return _eigh(M, K, r, method)
+    if method not in JAX_METHODS:
+        raise ValueError(f"method must be one of {JAX_METHODS}, got {method!r}")
+    if form not in JAX_FORMS:
+        raise ValueError(f"form must be one of {JAX_FORMS}, got {form!r}")
+    Mv, Mi, n, m_sparse = _unpack("M", M)
+    Kv, Ki, nk, k_sparse = _unpack("K", K)
+    if m_sparse != k_sparse:
+        raise ValueError("M and K must both be dense or both be sparse")
+    if nk != n:
+        raise ValueError(f"K must have the same shape as M ({n} x {n}), got {nk} x {nk}")
+    r = chk.check_r(r, n)
+    dtype = jnp.result_type(Mv.dtype, Kv.dtype, jnp.float32)
+    if not jnp.issubdtype(dtype, jnp.floating):  # pragma: no cover
+        dtype = float
+    cfg = _Config(n=n, r=r, method=method, form=form, sparse=m_sparse)
+    return _eigh(cfg, Mv.astype(dtype), Kv.astype(dtype), Mi.astype(jnp.int32), Ki.astype(jnp.int32))

@@ -116,25 +116,31 @@ def dot_product_table(M, K, rng: np.random.Generator, r: int | None = None):
 
 
 # ----------------------------------------------------------------------------- reference
+def jax_dense_eigh(M, K, r: int):
+    """The independent dense reference of Table 5.3, pure jnp: Cholesky K = L L^T, the standard ``eigh`` of
+    L^{-1} M L^{-T}, back-substitution; JAX differentiates it op by op (its own eigh rule)."""
+    import jax.numpy as jnp
+    from jax.scipy.linalg import solve_triangular
+
+    L = jnp.linalg.cholesky(K)
+    X = solve_triangular(L, M, lower=True)
+    A = solve_triangular(L, X.T, lower=True)
+    A = 0.5 * (A + A.T)
+    w, U = jnp.linalg.eigh(A)
+    lam = w[::-1][:r]
+    U = U[:, ::-1][:, :r]
+    Phi = solve_triangular(L.T, U, lower=False) / jnp.sqrt(lam)[None, :]
+    return lam, Phi
+
+
 def jax_reference_vjp(M, K, r: int, lam_bar, Phi_bar, Phi_ours):
     """Reverse-mode JAX AD of an independent dense solver (Cholesky of K, standard
     ``eigh``), returning symmetric (M_bar, K_bar).  Signs are matched to Phi_ours."""
     import jax
     import jax.numpy as jnp
-    from jax.scipy.linalg import solve_triangular
-
-    s = None
 
     def solver(Mj, Kj):
-        L = jnp.linalg.cholesky(Kj)
-        X = solve_triangular(L, Mj, lower=True)
-        A = solve_triangular(L, X.T, lower=True)
-        A = 0.5 * (A + A.T)
-        w, U = jnp.linalg.eigh(A)
-        lam = w[::-1][:r]
-        U = U[:, ::-1][:, :r]
-        Phi = solve_triangular(L.T, U, lower=False) / jnp.sqrt(lam)[None, :]
-        return lam, Phi
+        return jax_dense_eigh(Mj, Kj, r)
 
     lam_j, Phi_j = solver(jnp.asarray(M), jnp.asarray(K))
     s = np.sign(np.sum(np.asarray(Phi_j) * Phi_ours, axis=0))
