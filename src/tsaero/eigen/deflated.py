@@ -89,7 +89,8 @@ def complement_solve(cache: FactorCache, lam: np.ndarray, Phi: np.ndarray, G: np
         else:
             stall = 0
         best = np.minimum(best, res)
-    return project(X), {"iterations": it, "residual": float(np.max(best)) if best.size else 0.0}
+    # Twice: Phi is M-orthonormal only to the eigensolver's accuracy, and one pass leaves (I - Phi^T M Phi) Phi^T M X.
+    return project(project(X)), {"iterations": it, "residual": float(np.max(best)) if best.size else 0.0}
 
 
 def _off_diagonal_weights(lam):
