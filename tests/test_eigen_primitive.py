@@ -101,8 +101,10 @@ def test_deflated_solves_invert_the_bordered_matrix():
     psi1, psi2, _ = adjoint_solve(cache, lam, Phi, Pb, lb)
     top_T = M @ psi1 - (K @ psi1) * lam + 2 * (M @ Phi) * psi2
     assert np.linalg.norm(cache.K_solve(top_T - Pb)) <= 1e-10 * np.linalg.norm(cache.K_solve(Pb))
-    # the last row -phi^T K psi, as -phi^T M psi / lambda (K phi = M phi / lambda): K's scale would swamp it
-    np.testing.assert_allclose(-np.sum(Phi * (M @ psi1), axis=0) / lam, lb, rtol=1e-10)
+    # the last row -phi^T K psi, as -phi^T M psi / lambda (K phi = M phi / lambda): K's scale would swamp it;
+    # to round-off on phi^T M psi, whose complement part is large for a random seed
+    last = -np.sum(Phi * (M @ psi1), axis=0) / lam
+    assert np.all(np.abs(last - lb) <= 1e-12 * np.sqrt(np.sum(psi1 * (M @ psi1), axis=0)) / lam)
 
 
 def test_adjoint_and_direct_agree_on_2000_dof_beam():

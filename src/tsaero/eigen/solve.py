@@ -98,6 +98,7 @@ class _Bordered:
                     f"singular ({exc}); lam must hold distinct (simple) eigenvalues"
                 ) from None
             self._solve = lambda b, trans: lu.solve(b, trans="T" if trans else "N")
+            self.matrix = J  # kept for condition estimates (benchmarks/eigen/conditioning.py)
         else:
             n = A_n = np.asarray(M).shape[0]
             J = np.empty((A_n + 1, A_n + 1))
@@ -113,6 +114,7 @@ class _Bordered:
                 )
             self._solve = lambda b, trans: sla.lu_solve(lu, b, trans=1 if trans else 0,
                                                         check_finite=False)
+            self.matrix = J
 
     def solve(self, b_phi: np.ndarray, b_lam: float) -> tuple[np.ndarray, float]:
         """x = J^{-1} [b_phi; b_lam]  ->  (phi_dot, lambda_dot)  (eq. (B.10))."""
@@ -283,8 +285,13 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
     if not np.all(w > 0):
         raise ValueError("K must be positive definite: got omega^2 <= 0, allowed range (0, inf)")
     MV = cache.M @ V
-    KV = cache.K @ V
-    lam_all = np.sum(V * MV, axis=0) / np.sum(V * KV, axis=0)  # Rayleigh quotient, eq. (5.1)
+    if k < n:
+        # Rayleigh quotient of K^{-1} M in the M inner product: v^T K v sums entries ~1e12 down to ~1e3 on the
+        # 2000-DOF beam (relative noise ~1e-9 that central differences divide by the step); this form cancels
+        # nothing and is still second order in the eigenvector error.
+        lam_all = np.sum(MV * cache.K_solve(MV), axis=0) / np.sum(V * MV, axis=0)
+    else:
+        lam_all = np.sum(V * MV, axis=0) / np.sum(V * (cache.K @ V), axis=0)  # Rayleigh quotient, eq. (5.1)
     order = np.argsort(-lam_all)
     lam_all, V = lam_all[order], V[:, order]
     if not np.all(lam_all > 0):
