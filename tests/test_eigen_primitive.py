@@ -192,3 +192,24 @@ def test_end_to_end_design_gradient_vs_fd_and_dense_reference():
     h = 1e-4
     fd = (float(J(x0 + h * xdot)) - float(J(x0 - h * xdot))) / (2 * h)
     assert abs(fd - g @ xdot) <= 1e-6 * abs(fd)
+
+
+@pytest.mark.slow
+def test_fd_random_direction_2000_dof_beam():
+    """Acceptance of issue 14: adjoint vs central FD along a random direction <= 1e-6 (best step), the FD of the
+    float64 matrices moved along (dM/dx xdot, dK/dx xdot) in extended precision (study.fd_directional)."""
+    from tsaero.eigen.study import fd_directional
+
+    beam = CantileverBeam(n_elements=1000)
+    x0 = beam.x0()
+    M, K = beam.matrices(x0, sparse=True)
+    r = 10
+    lam, Phi = generalized_eigh(M, K, r)
+    rng = np.random.default_rng(0)
+    lb, Pb = rng.standard_normal(r) / lam[0], rng.standard_normal((beam.n_dof, r))
+    xdot = rng.standard_normal(beam.n_x) * x0
+    dM, dK = beam.sensitivities(x0)
+    Mb, Kb = eigh_vjp(M, K, lam, Phi, lb, Pb, "adjoint")
+    adj = Mb.inner(dM.apply(xdot)) + Kb.inner(dK.apply(xdot))
+    fds = fd_directional(beam, r, lb, Pb, Phi, xdot, (1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6))
+    assert min(abs(fd - adj) / abs(fd) for fd in fds.values()) <= 1e-6

@@ -8,7 +8,10 @@ For the beams of Table 5.1 with 40, 200, 1000 and 5000 elements (n = 80, 400, 20
   lambda_{r+1}) of the deflated complement operator (SPD in the M inner product), for modes 1 and r;
 * accuracy: adjoint vs direct disagreement <g_adj, xdot> vs <g_dir, xdot> for each form, and both against a
   central finite difference along a random direction xdot (relative heights), best step over 1e-2 .. 1e-6, for
-  J = <lam_bar, lam> + <Phi_bar, Phi> with random seeds (and, separately, an eigenvalue-only J);
+  J = <lam_bar, lam> + <Phi_bar, Phi> with random seeds (and, separately, an eigenvalue-only J), the FD of three
+  kinds (tsaero.eigen.study.fd_directional): heights in float64, heights in extended precision, and the float64
+  matrices moved along (dM/dx xdot, dK/dx xdot) in extended precision -- float64 assembly round-off moves
+  lambda_1 of the 2000-DOF beam by ~2e-7, which the first kind cannot see past;
 * CG iterations of the deflated solve, and time of one adjoint (all r pairs) for each form.
 
 Run:  .venv/bin/python benchmarks/eigen/conditioning.py [--out DIR] [--quick]
@@ -26,8 +29,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 import tsaero  # noqa: F401
-from tsaero.eigen import CantileverBeam, FactorCache, align_signs, eigh_jvp, eigh_vjp, generalized_eigh
+from tsaero.eigen import CantileverBeam, FactorCache, eigh_jvp, eigh_vjp, generalized_eigh
 from tsaero.eigen.deflated import complement_solve
+from tsaero.eigen.study import FD_KINDS, fd_directional
 
 STEPS = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6, 1e-6)
 
@@ -123,20 +127,15 @@ def study(n_elements, r, rng):
         proj[form + "_eigval"] = Mv.inner(Md) + Kv.inner(Kd)
     row["bordered_vs_deflated"] = abs(proj["bordered"] - proj["deflated"]) / abs(proj["deflated"])
 
-    def J(x, eigval_only=False):
-        Mx, Kx = beam.matrices(x, sparse=True)
-        lx, Px = generalized_eigh(Mx, Kx, r)
-        if eigval_only:
-            return lb @ lx
-        return lb @ lx + np.sum(Pb * align_signs(Px, Phi))
-
-    for kind, only in (("", False), ("_eigval", True)):
-        fds = {h: (J(x0 + h * xdot, only) - J(x0 - h * xdot, only)) / (2 * h) for h in STEPS}
-        for form in ("bordered", "deflated"):
-            errs = {h: abs(fd - proj[form + kind]) / abs(fd) for h, fd in fds.items()}
-            h_best = min(errs, key=errs.get)
-            row[f"fd_best{kind}_{form}"] = errs[h_best]
-            row[f"fd_best_step{kind}_{form}"] = h_best
+    # FD along xdot, central, best step (tsaero.eigen.study.fd_directional for the three kinds)
+    for kind, seeds in (("", (lb, Pb)), ("_eigval", (lb, np.zeros_like(Pb)))):
+        for fd_kind in FD_KINDS:
+            fds = fd_directional(beam, r, *seeds, Phi, xdot, STEPS, kind=fd_kind)
+            for form in ("bordered", "deflated"):
+                errs = {h: abs(fd - proj[form + kind]) / abs(fd) for h, fd in fds.items()}
+                h_best = min(errs, key=errs.get)
+                row[f"fd_{fd_kind}_best{kind}_{form}"] = errs[h_best]
+                row[f"fd_{fd_kind}_best_step{kind}_{form}"] = h_best
     print({k: (f"{v:.3g}" if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
     return row
 

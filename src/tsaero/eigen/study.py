@@ -280,6 +280,108 @@ def directional_check(beam: CantileverBeam, r: int, seed: str, rng: np.random.Ge
     return out
 
 
+# ----------------------------------------------------------------------------- extended precision
+def matrices_extended(beam: CantileverBeam, x):
+    """(M, K) of ``beam`` assembled in extended precision (np.longdouble CSR).
+
+    Float64 assembly perturbs each entry of K by ~1e-16 relative, and the low eigenvalues of the long beams feel
+    that ~1e8 times more (lambda_1 of the 2000-DOF beam moves by ~2e-7 between the two assemblies), a noise that
+    central differences in x divide by the step.  The finite-difference reference is therefore taken in
+    extended precision."""
+    ld = np.longdouble
+    x = np.asarray(x, dtype=ld)
+    h = x[beam.element_var()]
+    L = ld(beam.length) / beam.n_elements
+    ke = ld(beam.E) * ld(beam.width) * h**3 / 12 / L**3
+    me = ld(beam.rho) * ld(beam.width) * h * L / 420
+    powers = np.array([[1, L, 1, L], [L, L * L, L, L * L], [1, L, 1, L], [L, L * L, L, L * L]], dtype=ld)
+    from .beam import _k_hat, _m_hat
+
+    Ke = ke[:, None, None] * (np.array(_k_hat(1.0), dtype=ld) * powers)
+    Me = me[:, None, None] * (np.array(_m_hat(1.0), dtype=ld) * powers)
+    keep, rows, cols = beam.pattern()
+    n = beam.n_dof
+    import scipy.sparse as sp
+
+    M = sp.coo_matrix((Me[keep], (rows, cols)), shape=(n, n)).tocsr()
+    K = sp.coo_matrix((Ke[keep], (rows, cols)), shape=(n, n)).tocsr()
+    return M, K
+
+
+def eigh_extended_matrices(ML, KL, r: int, Phi_ref, iterations: int = 3):
+    """r eigenpairs of extended-precision (M, K) (np.longdouble CSR): the float64 solution refined by block
+    inverse iteration whose K solves (float64 factorization) are corrected with extended-precision residuals;
+    Rayleigh-Ritz, normalization and the eigenvalue quotient in extended precision.  Signs aligned to Phi_ref.
+    Verification only."""
+    import scipy.linalg as sla
+
+    ld = np.longdouble
+    M64, K64 = ML.astype(float), KL.astype(float)
+    cache = FactorCache(M64, K64)
+    _, V = generalized_eigh(M64, K64, r + 1, cache=cache)
+    V = V.astype(ld)
+
+    def K_solve(B):
+        X = cache.K_solve(B.astype(float)).astype(ld)
+        for _ in range(3):
+            X = X + cache.K_solve((B - KL @ X).astype(float)).astype(ld)
+        return X
+
+    for _ in range(iterations):
+        MV = ML @ V
+        X = K_solve(MV)
+        A = (X.T @ (ML @ X)).astype(float)
+        B = (X.T @ MV).astype(float)
+        _, C = sla.eigh(0.5 * (A + A.T), 0.5 * (B + B.T))
+        V = X @ C[:, ::-1].astype(ld)
+    V = V[:, :r]
+    V = V / np.sqrt(np.sum(V * (ML @ V), axis=0))
+    MV = ML @ V
+    lam = np.sum(MV * K_solve(MV), axis=0)
+    s = np.sign(np.sum(V.astype(float) * Phi_ref, axis=0))
+    s[s == 0] = 1.0
+    return lam, V * s.astype(ld)
+
+
+#: finite-difference variants of :func:`fd_directional`
+FD_KINDS = ("x_float64", "x_extended", "matrix_extended")
+
+
+def fd_directional(beam: CantileverBeam, r: int, lam_bar, Phi_bar, Phi_ref, xdot, steps, kind="matrix_extended"):
+    """Central differences of J = <lam_bar, lam> + <Phi_bar, Phi> along a direction, {h: dJ/dt estimate}.
+
+    kind : "x_float64"  -- heights x0 + h xdot, float64 assembly and solve (what a user would do);
+           "x_extended" -- the same in extended precision (:func:`matrices_extended`);
+           "matrix_extended" -- (M, K) + h (M_dot, K_dot) with M_dot, K_dot = dM/dx xdot, dK/dx xdot, starting
+           from the float64 matrices, solved in extended precision: the derivative of exactly the matrices the
+           adjoint sees, free of the assembly round-off of the other two.
+    """
+    if kind not in FD_KINDS:
+        raise ValueError(f"kind must be one of {FD_KINDS}, got {kind!r}")
+    ld = np.longdouble
+    x0 = beam.x0()
+    lb = np.asarray(lam_bar, dtype=ld)
+    Pb = np.asarray(Phi_bar, dtype=ld)
+    if kind == "x_float64":
+        def J(h):
+            lam, Phi = generalized_eigh(*beam.matrices(x0 + h * xdot, sparse=True), r)
+            return lb @ lam + np.sum(Pb * align_signs(Phi, Phi_ref))
+    elif kind == "x_extended":
+        def J(h):
+            lam, Phi = eigh_extended_matrices(*matrices_extended(beam, x0 + ld(h) * np.asarray(xdot, dtype=ld)),
+                                              r, Phi_ref)
+            return lb @ lam + np.sum(Pb * Phi)
+    else:
+        M, K = (A.astype(ld) for A in beam.matrices(x0, sparse=True))
+        dM, dK = beam.sensitivities(x0)
+        Md, Kd = dM.apply(xdot).astype(ld), dK.apply(xdot).astype(ld)
+
+        def J(h):
+            lam, Phi = eigh_extended_matrices(M + ld(h) * Md, K + ld(h) * Kd, r, Phi_ref)
+            return lb @ lam + np.sum(Pb * Phi)
+    return {h: float((J(h) - J(-h)) / (2 * ld(h))) for h in steps}
+
+
 # ----------------------------------------------------------------------------- runner
 def _write_csv(path, rows):
     import csv
