@@ -161,6 +161,23 @@ def test_vmap_bcoo_and_dense_agree():
     np.testing.assert_allclose(gs, gd[Mb.indices[:, 0], Mb.indices[:, 1]], rtol=1e-9, atol=1e-9 * np.abs(gs).max())
 
 
+def test_factored_stiffness_matches_assembled():
+    """K = G^T diag(E I / L^3) G (FactoredMatrix) is the assembled K, and gives the same eigenpairs and gradient."""
+    beam = CantileverBeam(n_elements=10)
+    x = beam.x0() * (1 + 0.2 * np.random.default_rng(4).standard_normal(beam.n_x))
+    _, Kf = beam.matrices_jax(x, factored=True)
+    K = beam.matrices(x)[1]
+    np.testing.assert_allclose(Kf.todense(), K, atol=1e-14 * np.abs(K).max())
+    np.testing.assert_allclose(Kf @ jnp.eye(beam.n_dof), K, atol=1e-14 * np.abs(K).max())
+
+    def f(x, factored):
+        lam, Phi = jax_generalized_eigh(*beam.matrices_jax(x, sparse=True, factored=factored), 3)
+        return jnp.sum(lam) / lam[0] + jnp.sum(Phi[::2] ** 2)
+
+    g = jax.jit(jax.grad(lambda x: f(x, True)))(x)
+    np.testing.assert_allclose(g, jax.jit(jax.grad(lambda x: f(x, False)))(x), rtol=1e-9)
+
+
 def test_repeated_eigenvalues_raise():
     M = jnp.diag(jnp.array([3.0, 3.0, 2.0, 1.0]))
     with pytest.raises(Exception, match="repeated eigenvalues"):

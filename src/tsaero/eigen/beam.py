@@ -146,9 +146,27 @@ class CantileverBeam:
         keep = (rows >= 0) & (cols >= 0)
         return keep, rows[keep], cols[keep]
 
-    def matrices_jax(self, x, sparse: bool = False):
+    def strain_operator(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(g_rows, g_cols, g_data) with k_hat(L) = C^T C per element (C: 2 x 4, the range of k_hat,
+        blind to the two rigid motions), so K = G^T diag(d) G, G stacking the C of every element on its DOFs
+        (two rows per element, clamped DOFs dropped) and d = E I / L^3 of the element repeated twice."""
+        L = self.element_length
+        w, V = np.linalg.eigh(_k_hat(L))
+        C = np.sqrt(w[2:])[:, None] * V[:, 2:].T  # the two zero eigenvalues belong to the rigid motions
+        dofs = self.element_dofs()
+        ne = self.n_elements
+        rows = np.repeat(2 * np.arange(ne)[:, None] + np.arange(2)[None, :], 4, axis=1).reshape(ne, 2, 4)
+        cols = np.broadcast_to(dofs[:, None, :], (ne, 2, 4))
+        data = np.broadcast_to(C[None], (ne, 2, 4))
+        keep = cols >= 0
+        return rows[keep], cols[keep], data[keep]
+
+    def matrices_jax(self, x, sparse: bool = False, factored: bool = False):
         """(M, K) as JAX values differentiable in x (for :func:`jax_generalized_eigh`): dense arrays, or with
-        ``sparse=True`` two :class:`~tsaero.eigen.jax_wrap.SparseMatrix` on the element pattern (O(n) memory)."""
+        ``sparse=True`` two :class:`~tsaero.eigen.jax_wrap.SparseMatrix` on the element pattern (O(n) memory);
+        ``factored=True`` (implies sparse) gives K as a :class:`~tsaero.eigen.jax_wrap.FactoredMatrix`
+        G^T diag(E I / L^3) G (:meth:`strain_operator`), whose derivative contractions avoid the nodal-force
+        cancellation of the long beams."""
         import jax.numpy as jnp
 
         x = jnp.asarray(x)
@@ -159,6 +177,15 @@ class CantileverBeam:
         Ke = ke[:, None, None] * jnp.asarray(_k_hat(L))
         Me = me[:, None, None] * jnp.asarray(_m_hat(L))
         n = self.n_dof
+        if factored:
+            from .jax_wrap import FactoredMatrix, SparseMatrix
+
+            keep, rows, cols = self.pattern()
+            M = SparseMatrix(Me[keep], jnp.asarray(rows, jnp.int32), jnp.asarray(cols, jnp.int32), n)
+            g_rows, g_cols, g_data = self.strain_operator()
+            d = jnp.repeat(ke, 2)
+            return M, FactoredMatrix(d, jnp.asarray(g_data), jnp.asarray(g_rows, jnp.int32),
+                                     jnp.asarray(g_cols, jnp.int32), 2 * self.n_elements, n)
         if sparse:
             from .jax_wrap import SparseMatrix
 

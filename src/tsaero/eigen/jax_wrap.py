@@ -87,12 +87,59 @@ class SparseMatrix:
         return jnp.zeros((self.n, self.n), self.data.dtype).at[self.rows, self.cols].add(self.data)
 
 
+@jax.tree_util.register_pytree_node_class
+@dataclass(frozen=True)
+class FactoredMatrix:
+    """An n x n matrix A = G^T diag(d) G with G a fixed m x n sparse operator in COO form (``g_rows`` in [0, m),
+    ``g_cols`` in [0, n), ``g_data``) and ``d`` (m,) the traced, differentiable weights.
+
+    For a stiffness matrix, G maps nodal DOFs to element strains and d holds the element rigidities; then
+    K_dot phi = G^T (d_dot * (G phi)) and the cotangent of d, (G psi) * (G phi), are formed from strains instead of
+    from nodal forces, which for smooth modes cancel to ~(k L)^4 of their terms (the 2000-DOF beam loses ~8 digits
+    that way, see benchmarks/eigen/conditioning.py).  G is a constant: no derivative flows to ``g_data``.
+    """
+
+    d: jax.Array
+    g_data: jax.Array
+    g_rows: jax.Array
+    g_cols: jax.Array
+    m: int
+    n: int
+
+    def tree_flatten(self):
+        return (self.d, self.g_data, self.g_rows, self.g_cols), (self.m, self.n)
+
+    @classmethod
+    def tree_unflatten(cls, aux, children):
+        return cls(*children, *aux)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.n, self.n)
+
+    def __matmul__(self, X):
+        GX = jax.ops.segment_sum(self.g_data[:, None] * X[self.g_cols], self.g_rows, num_segments=self.m)
+        return jax.ops.segment_sum(self.g_data[:, None] * (self.d[:, None] * GX)[self.g_rows], self.g_cols,
+                                   num_segments=self.n)
+
+    def todense(self):
+        G = jnp.zeros((self.m, self.n), self.g_data.dtype).at[self.g_rows, self.g_cols].add(self.g_data)
+        return G.T @ (self.d[:, None] * G)
+
+
 class _Config(NamedTuple):
     n: int
     r: int
     method: str
     form: str
-    sparse: bool
+    m_kind: str  # "dense", "sparse" or "factored" (FactoredMatrix), for M and K
+    k_kind: str
+    m_rows: int  # rows of G of a FactoredMatrix (0 otherwise)
+    k_rows: int
+
+    @property
+    def sparse(self) -> bool:
+        return self.m_kind != "dense"
 
 
 # ----------------------------------------------------------------------------- host side
@@ -100,19 +147,28 @@ _CACHES: OrderedDict = OrderedDict()
 _CACHE_SIZE = 4
 
 
+def _host_matrix(kind, rows, n, values, aux):
+    values = np.asarray(values, dtype=float)
+    if kind == "dense":
+        return values
+    if kind == "sparse":
+        idx = np.asarray(aux[0])
+        return sp.csr_matrix((values, (idx[0], idx[1])), shape=(n, n))
+    idx, g = np.asarray(aux[0]), np.asarray(aux[1], dtype=float)
+    G = sp.csr_matrix((g, (idx[0], idx[1])), shape=(rows, n))
+    return sp.csr_matrix(G.T @ sp.diags(values) @ G)
+
+
 def _host_cache(cfg: _Config, Mv, Kv, Mi, Ki) -> FactorCache:
     """The FactorCache of one (M, K), kept for the derivative callbacks that follow its eigensolve."""
-    arrays = [np.ascontiguousarray(a) for a in (Mv, Kv, Mi, Ki)]
-    key = (cfg.n, cfg.sparse) + tuple(hash(a.tobytes()) for a in arrays)
+    leaves = [np.ascontiguousarray(a) for a in jax.tree_util.tree_leaves((Mv, Kv, Mi, Ki))]
+    key = cfg[4:] + (cfg.n,) + tuple(hash(a.tobytes()) for a in leaves)
     cache = _CACHES.get(key)
     if cache is not None:
         _CACHES.move_to_end(key)
         return cache
-    if cfg.sparse:
-        M = sp.csr_matrix((arrays[0], (arrays[2][0], arrays[2][1])), shape=(cfg.n, cfg.n))
-        K = sp.csr_matrix((arrays[1], (arrays[3][0], arrays[3][1])), shape=(cfg.n, cfg.n))
-    else:
-        M, K = arrays[0].astype(float), arrays[1].astype(float)
+    M = _host_matrix(cfg.m_kind, cfg.m_rows, cfg.n, Mv, Mi)
+    K = _host_matrix(cfg.k_kind, cfg.k_rows, cfg.n, Kv, Ki)
     cache = FactorCache(M, K)
     _CACHES[key] = cache
     while len(_CACHES) > _CACHE_SIZE:
@@ -151,10 +207,24 @@ def _host_K_solve(cfg, Mv, Kv, Mi, Ki, B):
 
 
 # ----------------------------------------------------------------------------- traced side
-def _matmul(cfg, Av, Ai, X):
-    if cfg.sparse:
-        return jax.ops.segment_sum(Av[:, None] * X[Ai[1]], Ai[0], num_segments=cfg.n)
-    return Av @ X
+def _matmul(kind, rows, n, Av, Ai, X):
+    """A X for A given by (kind, values, aux): dense, COO values on a pattern, or G^T diag(d) G."""
+    if kind == "dense":
+        return Av @ X
+    if kind == "sparse":
+        idx = Ai[0]
+        return jax.ops.segment_sum(Av[:, None] * X[idx[1]], idx[0], num_segments=n)
+    idx, g = Ai
+    GX = jax.ops.segment_sum(g[:, None] * X[idx[1]], idx[0], num_segments=rows)
+    return jax.ops.segment_sum(g[:, None] * (Av[:, None] * GX)[idx[0]], idx[1], num_segments=n)
+
+
+def _M_mul(cfg, Mv, Mi, X):
+    return _matmul(cfg.m_kind, cfg.m_rows, cfg.n, Mv, Mi, X)
+
+
+def _K_mul(cfg, Kv, Ki, X):
+    return _matmul(cfg.k_kind, cfg.k_rows, cfg.n, Kv, Ki, X)
 
 
 def _callback(fn, cfg, out, *args):
@@ -166,13 +236,13 @@ def _bordered_solve(cfg, Mv, Kv, Mi, Ki, lam, Phi, F, g):
 
     Its transpose (reverse mode) is the adjoint equation (5.16), J^{-T}; both by host callbacks."""
     n, r = cfg.n, cfg.r
-    KPhi = _matmul(cfg, Kv, Ki, Phi)
+    KPhi = _K_mul(cfg, Kv, Ki, Phi)
     out = (jax.ShapeDtypeStruct((n, r), Phi.dtype), jax.ShapeDtypeStruct((r,), Phi.dtype))
 
     def matvec(x):  # J [phi_dot; lam_dot] = [(M - lam K) phi_dot - K phi lam_dot; 2 phi^T M phi_dot]
         P, ld = x
-        MP = _matmul(cfg, Mv, Mi, P)
-        return MP - _matmul(cfg, Kv, Ki, P) * lam[None, :] - KPhi * ld[None, :], 2.0 * jnp.sum(Phi * MP, axis=0)
+        MP = _M_mul(cfg, Mv, Mi, P)
+        return MP - _K_mul(cfg, Kv, Ki, P) * lam[None, :] - KPhi * ld[None, :], 2.0 * jnp.sum(Phi * MP, axis=0)
 
     def solve(_, b):
         return _callback(_host_direct, cfg, out, Mv, Kv, Mi, Ki, lam, Phi, *b)
@@ -187,7 +257,7 @@ def _K_solve(cfg, Mv, Kv, Mi, Ki, B):
     """K^{-1} B (eq. (5.31)), symmetric, so forward and reverse use the same host solve."""
     out = jax.ShapeDtypeStruct(B.shape, B.dtype)
     return jax.lax.custom_linear_solve(
-        lambda X: _matmul(cfg, Kv, Ki, X), B,
+        lambda X: _K_mul(cfg, Kv, Ki, X), B,
         lambda _, b: _callback(_host_K_solve, cfg, out, Mv, Kv, Mi, Ki, b), symmetric=True)
 
 
@@ -210,8 +280,8 @@ def _eigh_jvp(cfg, primals, tangents):
     Mv, Kv, Mi, Ki = primals
     dMv, dKv = tangents[0], tangents[1]
     lam, Phi = _eigh(cfg, Mv, Kv, Mi, Ki)
-    MdPhi = _matmul(cfg, dMv, Mi, Phi)
-    KdPhi = _matmul(cfg, dKv, Ki, Phi)
+    MdPhi = _M_mul(cfg, dMv, Mi, Phi)
+    KdPhi = _K_mul(cfg, dKv, Ki, Phi)
     if cfg.method in ("adjoint", "direct"):
         F = -MdPhi + KdPhi * lam[None, :]  # -(M_dot - lambda K_dot) phi, the R_1 rows of (B.10)
         g = -jnp.sum(Phi * MdPhi, axis=0)  # -phi^T M_dot phi, the normalization row
@@ -230,23 +300,26 @@ def _eigh_jvp(cfg, primals, tangents):
 
 
 def _unpack(name, A):
-    """(values, indices, n, sparse) of a dense array, a BCOO or a SparseMatrix."""
-    if isinstance(A, SparseMatrix):
-        return jnp.asarray(A.data), jnp.stack([jnp.asarray(A.rows), jnp.asarray(A.cols)]), A.n, True
-    try:
-        from jax.experimental import sparse as jsparse
-    except ImportError:  # pragma: no cover
-        jsparse = None
-    if jsparse is not None and isinstance(A, jsparse.BCOO):
-        S = SparseMatrix.from_bcoo(A)
-        return S.data, jnp.stack([S.rows, S.cols]), S.n, True
+    """(values, aux, n, kind, rows) of a dense array, BCOO, SciPy sparse, SparseMatrix or FactoredMatrix."""
+    if isinstance(A, FactoredMatrix):
+        idx = jnp.stack([jnp.asarray(A.g_rows), jnp.asarray(A.g_cols)]).astype(jnp.int32)
+        return jnp.asarray(A.d), (idx, jax.lax.stop_gradient(jnp.asarray(A.g_data))), A.n, "factored", A.m
     if sp.issparse(A):
-        S = SparseMatrix.from_scipy(A)
-        return S.data, jnp.stack([S.rows, S.cols]), S.n, True
+        A = SparseMatrix.from_scipy(A)
+    else:
+        try:
+            from jax.experimental import sparse as jsparse
+        except ImportError:  # pragma: no cover
+            jsparse = None
+        if jsparse is not None and isinstance(A, jsparse.BCOO):
+            A = SparseMatrix.from_bcoo(A)
+    if isinstance(A, SparseMatrix):
+        idx = jnp.stack([jnp.asarray(A.rows), jnp.asarray(A.cols)]).astype(jnp.int32)
+        return jnp.asarray(A.data), (idx,), A.n, "sparse", 0
     A = jnp.asarray(A)
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
         raise ValueError(f"{name} must be a square n x n matrix, got shape {A.shape}")
-    return A, jnp.zeros((2, 0), jnp.int32), int(A.shape[0]), False
+    return A, (), int(A.shape[0]), "dense", 0
 
 
 def jax_generalized_eigh(M, K, r: int, method: str = "adjoint", *, form: str = "deflated"):
@@ -254,8 +327,9 @@ def jax_generalized_eigh(M, K, r: int, method: str = "adjoint", *, form: str = "
 
     Parameters
     ----------
-    M, K : (n, n) symmetric positive definite, both dense arrays or both sparse (BCOO, :class:`SparseMatrix`, or
-        SciPy sparse, taken as constants' patterns with traced values); checked on the host.
+    M, K : (n, n) symmetric positive definite, both dense arrays or both sparse: BCOO, :class:`SparseMatrix`
+        (pattern + traced values), :class:`FactoredMatrix` (G^T diag(d) G, traced d; the better-conditioned
+        derivative contraction for stiffness matrices) or SciPy sparse (constants); checked on the host.
     r : number of eigenpairs, static int in [1, n].
     method : derivative formula pair: "adjoint"/"direct" (eqs. (5.16), (5.20) / (B.10), exact), "modal"
         (eqs. (5.25) / (5.21)) or "improved_modal" (eqs. (5.30), (5.31) / (5.29)).
@@ -270,15 +344,13 @@ def jax_generalized_eigh(M, K, r: int, method: str = "adjoint", *, form: str = "
         raise ValueError(f"method must be one of {JAX_METHODS}, got {method!r}")
     if form not in JAX_FORMS:
         raise ValueError(f"form must be one of {JAX_FORMS}, got {form!r}")
-    Mv, Mi, n, m_sparse = _unpack("M", M)
-    Kv, Ki, nk, k_sparse = _unpack("K", K)
-    if m_sparse != k_sparse:
-        raise ValueError("M and K must both be dense or both be sparse")
+    Mv, Mi, n, m_kind, m_rows = _unpack("M", M)
+    Kv, Ki, nk, k_kind, k_rows = _unpack("K", K)
+    if (m_kind == "dense") != (k_kind == "dense"):
+        raise ValueError("M and K must both be dense or both be sparse (BCOO, SparseMatrix, FactoredMatrix)")
     if nk != n:
         raise ValueError(f"K must have the same shape as M ({n} x {n}), got {nk} x {nk}")
     r = chk.check_r(r, n)
     dtype = jnp.result_type(Mv.dtype, Kv.dtype, jnp.float32)
-    if not jnp.issubdtype(dtype, jnp.floating):  # pragma: no cover
-        dtype = float
-    cfg = _Config(n=n, r=r, method=method, form=form, sparse=m_sparse)
-    return _eigh(cfg, Mv.astype(dtype), Kv.astype(dtype), Mi.astype(jnp.int32), Ki.astype(jnp.int32))
+    cfg = _Config(n=n, r=r, method=method, form=form, m_kind=m_kind, k_kind=k_kind, m_rows=m_rows, k_rows=k_rows)
+    return _eigh(cfg, Mv.astype(dtype), Kv.astype(dtype), Mi, Ki)
