@@ -109,7 +109,7 @@ def test_deflated_solves_invert_the_bordered_matrix():
 
 def test_adjoint_and_direct_agree_on_2000_dof_beam():
     """Acceptance of issue 14: deflated adjoint (5.16) and direct (B.10) derivatives agree to 1e-9 (the LU of the
-    bordered matrix as written gives ~1e-8 here)."""
+    bordered matrix as written: 2e-9 for these seeds, 6e-7 for others)."""
     beam = CantileverBeam(n_elements=1000)
     x0 = beam.x0()
     M, K = beam.matrices(x0, sparse=True)

@@ -11,14 +11,14 @@ eigh_jvp(M, K, lam, Phi, M_dot, K_dot, method)
 jax_generalized_eigh(M, K, r, method, form)
                                      differentiable in JAX (jit, vmap, jvp, vjp): one custom_jvp per
                                      method, reverse by transposition; dense, BCOO or SparseMatrix
-SparseMatrix                         pattern + traced values for jax_generalized_eigh
+SparseMatrix, FactoredMatrix         pattern + traced values, and G^T diag(d) G, for jax_generalized_eigh
 LowRank, ElementSensitivity          low-rank seeds (§5.4.1) and dA/dx element contributions
 FactorCache                          reused factorizations (§5.4.2)
 CantileverBeam                       the beam FEM of Table 5.1
 """
 from .beam import CantileverBeam
 from .derivs import FORWARD_METHODS, REVERSE_METHODS, eigh_jvp, eigh_vjp, f_matrix, g_matrix
-from .jax_wrap import SparseMatrix, jax_generalized_eigh
+from .jax_wrap import FactoredMatrix, SparseMatrix, jax_generalized_eigh
 from .lowrank import ElementSensitivity, LowRank, frobenius_inner, to_dense
 from .solve import FactorCache, align_signs, fix_signs, generalized_eigh
 
@@ -26,6 +26,7 @@ __all__ = [
     "CantileverBeam",
     "ElementSensitivity",
     "FactorCache",
+    "FactoredMatrix",
     "FORWARD_METHODS",
     "LowRank",
     "REVERSE_METHODS",

@@ -2,7 +2,8 @@
 
 The bordered matrix J_i = [[M - lambda_i K, -K phi_i], [2 phi_i^T M, 0]] of eqs. (5.16), (B.10) inherits the
 spread of M - lambda_i K, which maps mode j to (lambda_j - lambda_i) K phi_j: from the gap to the neighbouring
-modes up to ~lambda_i omega_n^2 times the stiffness scale, so its condition number grows like n^4 (measured in
+modes up to ~lambda_i omega_n^2 times the stiffness scale, so its condition number grows like n^4 (1-norm
+estimates for mode 1 of the beam: 1.7e7, 1.0e10, 6.1e12, 3.8e15 at n = 80, 400, 2000, 10 000;
 benchmarks/eigen/conditioning.py) and an LU of it costs adjoint/direct agreement digits.  The solution splits
 exactly into
 
@@ -11,7 +12,8 @@ exactly into
   * the component w in the M-orthogonal complement of span(Phi), where (M - lambda_i K) w = Q^T g with
     Q = I - Phi Phi^T M.  Premultiplied by K^{-1} this is (lambda_i I - K^{-1} M) w = -Q K^{-1} g, a system that is
     symmetric positive definite in the M inner product with eigenvalues lambda_i - lambda_j (j > r), i.e.
-    condition number lambda_i / (lambda_i - lambda_{r+1}) (~3 for the beam's first ten modes, whatever n).
+    condition number lambda_i / (lambda_i - lambda_{r+1}) (3.03 for the beam's tenth of ten modes, whatever n;
+    12-14 CG iterations to 1e-14).
 
 Conjugate gradients on that system started from its first Neumann term -Q K^{-1} g / lambda_i -- which *is* the
 correction of the improved modal method, eqs. (5.29), (5.31) -- converge in a few tens of K solves, all with the one

@@ -1,9 +1,10 @@
 """The generalized symmetric eigenproblem M phi = K phi lambda (eq. (5.1)) as a differentiable JAX function.
 
 ``jax_generalized_eigh(M, K, r, method)`` returns the r eigenpairs with the largest lambda = 1/omega^2, usable
-inside ``jax.jit`` and ``jax.vmap``, for dense arrays, ``jax.experimental.sparse.BCOO`` matrices or a
-:class:`SparseMatrix` (a fixed pattern plus traced values).  The eigensolve is a host callback
-(``jax.pure_callback``) to :func:`tsaero.eigen.generalized_eigh` (shift-invert Lanczos for sparse input).
+inside ``jax.jit`` and ``jax.vmap``, for dense arrays, ``jax.experimental.sparse.BCOO`` matrices, a
+:class:`SparseMatrix` (a fixed pattern plus traced values) or a :class:`FactoredMatrix` (G^T diag(d) G).
+The eigensolve is a host callback (``jax.pure_callback``) to :func:`tsaero.eigen.generalized_eigh`
+(shift-invert Lanczos for sparse input).
 
 Derivatives are one ``custom_jvp`` per method whose tangent map is linear in (M_dot, K_dot) and transposable, so
 forward and reverse mode come from the same rule:
