@@ -228,8 +228,25 @@ def _K_mul(cfg, Kv, Ki, X):
     return _matmul(cfg.k_kind, cfg.k_rows, cfg.n, Kv, Ki, X)
 
 
+def _unpacked(fn, cfg, treedef, specs, flat):
+    """Host side of :func:`_callback`: one float64 vector back into the callback's arrays."""
+    flat = np.asarray(flat)
+    leaves, k = [], 0
+    for shape, dtype in specs:
+        size = int(np.prod(shape, dtype=np.int64))
+        leaves.append(flat[k:k + size].reshape(shape).astype(dtype))
+        k += size
+    return fn(cfg, *jax.tree_util.tree_unflatten(treedef, leaves))
+
+
 def _callback(fn, cfg, out, *args):
-    return jax.pure_callback(partial(fn, cfg), out, *args, vmap_method="sequential")
+    """``fn(cfg, *args)`` on the host.  The operands travel as one float64 vector (indices < 2^53 are exact):
+    with several operands of ~1e6 entries, JAX's copy of the second onto the host device inside the callback
+    never completed (the 10^5-DOF beam hung there, jax 0.10 on one core)."""
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    specs = tuple((tuple(a.shape), np.dtype(a.dtype)) for a in leaves)
+    flat = jnp.concatenate([jnp.ravel(a).astype(jnp.float64) for a in leaves])
+    return jax.pure_callback(partial(_unpacked, fn, cfg, treedef, specs), out, flat, vmap_method="sequential")
 
 
 def _bordered_solve(cfg, Mv, Kv, Mi, Ki, lam, Phi, F, g):
