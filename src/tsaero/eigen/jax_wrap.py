@@ -228,9 +228,13 @@ def _K_mul(cfg, Kv, Ki, X):
     return _matmul(cfg.k_kind, cfg.k_rows, cfg.n, Kv, Ki, X)
 
 
-def _unpacked(fn, cfg, treedef, specs, flat):
-    """Host side of :func:`_callback`: one float64 vector back into the callback's arrays."""
-    flat = np.asarray(flat)
+#: entries per callback operand; PJRT copies host buffers this small synchronously
+_CHUNK = 8192
+
+
+def _unpacked(fn, cfg, treedef, specs, *chunks):
+    """Host side of :func:`_callback`: the float64 chunks back into the callback's arrays."""
+    flat = np.concatenate([np.asarray(c) for c in chunks])
     leaves, k = [], 0
     for shape, dtype in specs:
         size = int(np.prod(shape, dtype=np.int64))
@@ -240,13 +244,15 @@ def _unpacked(fn, cfg, treedef, specs, flat):
 
 
 def _callback(fn, cfg, out, *args):
-    """``fn(cfg, *args)`` on the host.  The operands travel as one float64 vector (indices < 2^53 are exact):
-    with several operands of ~1e6 entries, JAX's copy of the second onto the host device inside the callback
-    never completed (the 10^5-DOF beam hung there, jax 0.10 on one core)."""
+    """``fn(cfg, *args)`` on the host.  The operands travel as float64 chunks of at most 8192 entries (indices
+    < 2^53 are exact): JAX re-places callback operands on the CPU device inside the callback, and for large
+    buffers that copy waited on the thread running the callback (jax 0.10 on one core hung on the 10^5-DOF
+    beam, nondeterministically, with one or several ~1e6-entry operands)."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
     specs = tuple((tuple(a.shape), np.dtype(a.dtype)) for a in leaves)
     flat = jnp.concatenate([jnp.ravel(a).astype(jnp.float64) for a in leaves])
-    return jax.pure_callback(partial(_unpacked, fn, cfg, treedef, specs), out, flat, vmap_method="sequential")
+    chunks = [flat[k:k + _CHUNK] for k in range(0, flat.shape[0], _CHUNK)]
+    return jax.pure_callback(partial(_unpacked, fn, cfg, treedef, specs), out, *chunks, vmap_method="sequential")
 
 
 def _bordered_solve(cfg, Mv, Kv, Mi, Ki, lam, Phi, F, g):
