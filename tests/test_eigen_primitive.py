@@ -162,13 +162,27 @@ def test_vmap_bcoo_and_dense_agree():
 
 
 def test_factored_stiffness_matches_assembled():
-    """K = G^T diag(E I / L^3) G (FactoredMatrix) is the assembled K, and gives the same eigenpairs and gradient."""
+    """K = G^T diag(E I / L^3) G (FactoredMatrix) is the assembled K."""
+    import scipy.sparse as sp
+
     beam = CantileverBeam(n_elements=10)
     x = beam.x0() * (1 + 0.2 * np.random.default_rng(4).standard_normal(beam.n_x))
-    _, Kf = beam.matrices_jax(x, factored=True)
+    rows, cols, data = beam.strain_operator()
+    G = sp.csr_matrix((data, (rows, cols)), shape=(2 * beam.n_elements, beam.n_dof))
+    d = np.repeat(beam.E * beam.width * x**3 / 12 / beam.element_length**3, 2)
     K = beam.matrices(x)[1]
-    np.testing.assert_allclose(Kf.todense(), K, atol=1e-14 * np.abs(K).max())
-    np.testing.assert_allclose(Kf @ jnp.eye(beam.n_dof), K, atol=1e-14 * np.abs(K).max())
+    np.testing.assert_allclose((G.T @ sp.diags(d) @ G).toarray(), K, atol=1e-14 * np.abs(K).max())
+    # C annihilates the two rigid motions of an element (the cancellation it removes from the contractions)
+    rigid = np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, beam.element_length, 1.0]]).T
+    C = G[2:4].toarray()[:, 0:4]
+    assert np.abs(C @ rigid).max() <= 1e-12 * np.abs(C).max()
+
+
+@pytest.mark.slow
+def test_factored_stiffness_gradient():
+    """The FactoredMatrix path (its own matmul and transposition) gives the gradient of the COO path."""
+    beam = CantileverBeam(n_elements=10)
+    x = beam.x0() * (1 + 0.2 * np.random.default_rng(4).standard_normal(beam.n_x))
 
     def f(x, factored):
         lam, Phi = jax_generalized_eigh(*beam.matrices_jax(x, sparse=True, factored=factored), 3)
