@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from ..mesh import cell_areas
-from .gas import GAMMA, freestream_primitive, primitive
+from .gas import GAMMA, dot, freestream_primitive, primitive
 
 LIMITER_EPS = 1e-8
 
@@ -92,41 +92,44 @@ def _abs_entropy_fixed(lam, delta):
 
 
 def roe_flux(WL, WR, normal, vgn, cond: FlowConditions):
-    """Roe flux through faces with length-weighted normal `normal` (2, ...) moving at normal speed vgn (·|n|)."""
+    """Roe flux through faces with area-weighted normal `normal` (d, ...) moving at normal speed vgn (·|n|).
+
+    WL, WR are the primitive states (ρ, u_1 … u_d, p) on either side (axis 0), d = 2 or 3; only ``cond.gamma``
+    and ``cond.entropy_fix`` are read, so the 2-D and 3-D residuals share this one flux (eqs. 2.35–2.37).
+    """
     g = cond.gamma
-    rl, ul, vl, pl = WL
-    rr, ur, vr, pr = WR
-    nx, ny = normal[0], normal[1]
-    length = jnp.sqrt(nx * nx + ny * ny)
-    nx, ny = nx / length, ny / length
+    d = normal.shape[0]
+    rl, pl, ul = WL[0], WL[d + 1], tuple(WL[1 + m] for m in range(d))
+    rr, pr, ur = WR[0], WR[d + 1], tuple(WR[1 + m] for m in range(d))
+    n = tuple(normal[m] for m in range(d))
+    length = jnp.sqrt(dot(n, n))
+    n = tuple(c / length for c in n)
     vg = vgn / length
 
-    unl = ul * nx + vl * ny
-    unr = ur * nx + vr * ny
-    El = pl / (g - 1.0) + 0.5 * rl * (ul * ul + vl * vl)
-    Er = pr / (g - 1.0) + 0.5 * rr * (ur * ur + vr * vr)
+    unl = dot(ul, n)
+    unr = dot(ur, n)
+    El = pl / (g - 1.0) + 0.5 * rl * dot(ul, ul)
+    Er = pr / (g - 1.0) + 0.5 * rr * dot(ur, ur)
     Hl = (El + pl) / rl
     Hr = (Er + pr) / rr
     ql_rel = unl - vg
     qr_rel = unr - vg
-    fl = (rl * ql_rel, rl * ul * ql_rel + pl * nx, rl * vl * ql_rel + pl * ny, El * ql_rel + pl * unl)
-    fr = (rr * qr_rel, rr * ur * qr_rel + pr * nx, rr * vr * qr_rel + pr * ny, Er * qr_rel + pr * unr)
+    fl = (rl * ql_rel, *(rl * ul[m] * ql_rel + pl * n[m] for m in range(d)), El * ql_rel + pl * unl)
+    fr = (rr * qr_rel, *(rr * ur[m] * qr_rel + pr * n[m] for m in range(d)), Er * qr_rel + pr * unr)
 
     sl, sr = jnp.sqrt(rl), jnp.sqrt(rr)
     wsum = sl + sr
     rho = sl * sr
-    u = (sl * ul + sr * ur) / wsum
-    v = (sl * vl + sr * vr) / wsum
+    u = tuple((sl * ul[m] + sr * ur[m]) / wsum for m in range(d))
     H = (sl * Hl + sr * Hr) / wsum
-    c2 = (g - 1.0) * (H - 0.5 * (u * u + v * v))
+    c2 = (g - 1.0) * (H - 0.5 * dot(u, u))
     c = jnp.sqrt(c2)
-    un = u * nx + v * ny
+    un = dot(u, n)
     urel = un - vg
 
     dp = pr - pl
     dr = rr - rl
-    du = ur - ul
-    dv = vr - vl
+    du = tuple(ur[m] - ul[m] for m in range(d))
     dun = unr - unl
     delta = cond.entropy_fix * c
     l1 = _abs_entropy_fixed(urel - c, delta)
@@ -136,25 +139,17 @@ def roe_flux(WL, WR, normal, vgn, cond: FlowConditions):
     a2 = l2 * (dr - dp / c2)
     a3 = l3 * (dp + rho * c * dun) / (2.0 * c2)
     a4 = l2 * rho
-    dut = du - dun * nx
-    dvt = dv - dun * ny
     d0 = a1 + a2 + a3
-    d1 = a1 * (u - c * nx) + a2 * u + a3 * (u + c * nx) + a4 * dut
-    d2 = a1 * (v - c * ny) + a2 * v + a3 * (v + c * ny) + a4 * dvt
-    d3 = (
+    dm = tuple(a1 * (u[m] - c * n[m]) + a2 * u[m] + a3 * (u[m] + c * n[m]) + a4 * (du[m] - dun * n[m])
+               for m in range(d))
+    dE = (
         a1 * (H - c * un)
-        + a2 * 0.5 * (u * u + v * v)
+        + a2 * 0.5 * dot(u, u)
         + a3 * (H + c * un)
-        + a4 * (u * du + v * dv - un * dun)
+        + a4 * (dot(u, du) - un * dun)
     )
-    return jnp.stack(
-        [
-            0.5 * (fl[0] + fr[0] - d0) * length,
-            0.5 * (fl[1] + fr[1] - d1) * length,
-            0.5 * (fl[2] + fr[2] - d2) * length,
-            0.5 * (fl[3] + fr[3] - d3) * length,
-        ]
-    )
+    diss = (d0, *dm, dE)
+    return jnp.stack([0.5 * (fl[m] + fr[m] - diss[m]) * length for m in range(d + 2)])
 
 
 def point_vortex_freestream(xy, cl, cond: FlowConditions, centre=(0.25, 0.0)):
@@ -179,32 +174,37 @@ def point_vortex_freestream(xy, cl, cond: FlowConditions, centre=(0.25, 0.0)):
 
 
 def farfield_state(W_in, normal, vgn, cond: FlowConditions, W_ref=None):
-    """Boundary state from the Riemann invariants normal to the far-field face (outward normal).
+    """Boundary state from the Riemann invariants normal to the far-field face (outward normal), 2-D or 3-D.
 
-    W_ref is the outside state (ρ, u, v, p), the free stream unless given (e.g. with the point-vortex correction).
+    W_ref is the outside state (ρ, u_1 … u_d, p), the free stream unless given (e.g. with the point-vortex
+    correction; the 3-D residual always gives it). Where the relative normal Mach number exceeds one, both
+    invariants come from the upwind side (supersonic inflow: all outside; supersonic outflow: all inside).
     """
     g = cond.gamma
-    r, u, v, p = W_in
-    rinf, uinf, vinf, pinf = freestream_primitive(cond.mach, cond.alpha_inf, g) if W_ref is None else W_ref
-    nx, ny = normal[0], normal[1]
-    length = jnp.sqrt(nx * nx + ny * ny)
-    nx, ny = nx / length, ny / length
+    d = normal.shape[0]
+    r, p, vel = W_in[0], W_in[d + 1], tuple(W_in[1 + m] for m in range(d))
+    W_ref = freestream_primitive(cond.mach, cond.alpha_inf, g) if W_ref is None else W_ref
+    rinf, pinf, vinf = W_ref[0], W_ref[d + 1], tuple(W_ref[1 + m] for m in range(d))
+    n = tuple(normal[m] for m in range(d))
+    length = jnp.sqrt(dot(n, n))
+    n = tuple(c / length for c in n)
     vg = vgn / length
     c_in = jnp.sqrt(g * p / r)
     c_inf = jnp.sqrt(g * pinf / rinf)
-    un_in = u * nx + v * ny - vg
-    un_inf = uinf * nx + vinf * ny - vg
+    un_in = dot(vel, n) - vg
+    un_inf = dot(vinf, n) - vg
     r_plus = un_in + 2.0 * c_in / (g - 1.0)
     r_minus = un_inf - 2.0 * c_inf / (g - 1.0)
+    r_plus = jnp.where(un_inf < -c_inf, un_inf + 2.0 * c_inf / (g - 1.0), r_plus)
+    r_minus = jnp.where(un_in > c_in, un_in - 2.0 * c_in / (g - 1.0), r_minus)
     un_b = 0.5 * (r_plus + r_minus)
     c_b = 0.25 * (g - 1.0) * (r_plus - r_minus)
     outflow = un_b > 0.0
     s_b = jnp.where(outflow, p / r**g, pinf / rinf**g)
-    ut_x = jnp.where(outflow, u - (u * nx + v * ny) * nx, uinf - (uinf * nx + vinf * ny) * nx)
-    ut_y = jnp.where(outflow, v - (u * nx + v * ny) * ny, vinf - (uinf * nx + vinf * ny) * ny)
+    ut = tuple(jnp.where(outflow, vel[m] - dot(vel, n) * n[m], vinf[m] - dot(vinf, n) * n[m]) for m in range(d))
     rho_b = (c_b * c_b / (g * s_b)) ** (1.0 / (g - 1.0))
     p_b = rho_b * c_b * c_b / g
-    return rho_b, ut_x + (un_b + vg) * nx, ut_y + (un_b + vg) * ny, p_b
+    return (rho_b, *(ut[m] + (un_b + vg) * n[m] for m in range(d)), p_b)
 
 
 def _slopes(W, axis):

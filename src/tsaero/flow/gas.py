@@ -7,13 +7,20 @@ import numpy as np
 GAMMA = 1.4
 
 
+def dot(a, b):
+    """Σ_m a_m b_m over the velocity components (tuples of arrays, 2 or 3 of them), summed in order."""
+    out = a[0] * b[0]
+    for x, y in zip(a[1:], b[1:]):
+        out = out + x * y
+    return out
+
+
 def primitive(q, gamma=GAMMA):
-    """(ρ, ρu, ρv, ρE) stacked on axis 0 → (ρ, u, v, p)."""
-    rho, mx, my, E = q[0], q[1], q[2], q[3]
-    u = mx / rho
-    v = my / rho
-    p = (gamma - 1.0) * (E - 0.5 * rho * (u * u + v * v))
-    return rho, u, v, p
+    """(ρ, ρu, ρv[, ρw], ρE) stacked on axis 0 → (ρ, u, v[, w], p): 2-D and 3-D states alike."""
+    rho, E = q[0], q[-1]
+    vel = tuple(q[m] / rho for m in range(1, q.shape[0] - 1))
+    p = (gamma - 1.0) * (E - 0.5 * rho * dot(vel, vel))
+    return (rho, *vel, p)
 
 
 def conservative(rho, u, v, p, gamma=GAMMA):

@@ -58,16 +58,31 @@ def _naca0012() -> Airfoil:
     return Airfoil("naca0012", x, naca4_symmetric(0.12, x))
 
 
-def _naca64a010() -> Airfoil:
-    text = resources.files("tsaero.data").joinpath("naca64a010_halfthickness.dat").read_text()
+def _tabulated_closed(name: str, filename: str) -> Airfoil:
+    """A tabulated upper surface with its open trailing edge closed by removing the linear ramp x·t(1)."""
+    text = resources.files("tsaero.data").joinpath(filename).read_text()
     xy = np.loadtxt(text.splitlines(), comments="#")
     x, t = xy[:, 0], xy[:, 1]
+    return Airfoil(name, x, t - x * t[-1])
+
+
+def _naca64a010() -> Airfoil:
     # The tabulated trailing edge is open (0.0013 c); the thesis's Euler mesh is sharp.
-    t = t - x * t[-1]
-    return Airfoil("naca64a010", x, t)
+    return _tabulated_closed("naca64a010", "naca64a010_halfthickness.dat")
 
 
-AIRFOILS = {"naca0012": _naca0012, "naca64a010": _naca64a010}
+def _naca65a004() -> Airfoil:
+    # AGARD 445.6 section (AGARD R-765 ordinates); its trailing edge is open by only 0.00009 c each side.
+    return _tabulated_closed("naca65a004", "naca65a004_halfthickness.dat")
+
+
+def _onera_m6() -> Airfoil:
+    # The wind-tunnel model's streamwise section has a blunt base (±0.0007 c); the Euler grids here use a sharp one,
+    # the same closure as NACA 64A010 (the change is < 0.0008 c, below the experiment's tap accuracy).
+    return _tabulated_closed("onera_m6", "onera_m6_halfthickness.dat")
+
+
+AIRFOILS = {"naca0012": _naca0012, "naca64a010": _naca64a010, "naca65a004": _naca65a004, "onera_m6": _onera_m6}
 
 
 def get_airfoil(name: str) -> Airfoil:
