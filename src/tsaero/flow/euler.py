@@ -211,8 +211,9 @@ def _slopes(W, axis):
     """van Albada-limited slopes of each primitive along `axis` from padded arrays (one ghost each side)."""
     dm = jnp.diff(W, axis=axis)
     n = W.shape[axis]
-    left = jnp.take(dm, jnp.arange(0, n - 2), axis=axis)
-    right = jnp.take(dm, jnp.arange(1, n - 1), axis=axis)
+    # Static slices, not gathers: their transposes are pads, which keeps the vjp cheap to compile (3-D above all).
+    left = jax.lax.slice_in_dim(dm, 0, n - 2, axis=axis)
+    right = jax.lax.slice_in_dim(dm, 1, n - 1, axis=axis)
     return _van_albada(left, right)
 
 

@@ -302,3 +302,26 @@ def check_grid3d(nodes: np.ndarray, name: str = "grid", max_neighbour_ratio: flo
                          f"(i={i}, j={j}, k={k}) (allowed ≤ {max_neighbour_ratio})")
     return {"min_volume": float(vol.min()), "max_volume": float(vol.max()), "total_volume": float(vol.sum()),
             "max_neighbour_volume_ratio": dict(zip("ijk", worst))}
+
+
+def _smoothstep_down(t):
+    t = np.clip(t, 0.0, 1.0)
+    return 1.0 - t * t * (3.0 - 2.0 * t)
+
+
+def bending_shape(grid: WingGrid) -> np.ndarray:
+    """An analytic first-bending-like volume shape (ni, nj+1, nk+1, 3): the wall moves in z by (y/b)² (held at the
+    tip's value past the tip), blended smoothly to zero at the far field (radially and spanwise), no motion in x, y.
+
+    A stand-in until the modal table (shared/reference/agard445) is interpolated onto the wall: it keeps the
+    symmetry plane fixed and moves the slit's coincident upper and lower nodes together.
+    """
+    x = grid.nodes
+    b = grid.wing.planform.semi_span
+    y = x[..., 1]
+    span = np.minimum(y / b, 1.0) ** 2 * _smoothstep_down((y - b) / (grid.span_nodes[-1] - b))
+    d = np.linalg.norm(x - x[:, :1], axis=-1)
+    radial = _smoothstep_down(d / d[:, -1:])
+    shape = np.zeros_like(x)
+    shape[..., 2] = span * radial
+    return shape
