@@ -129,7 +129,8 @@ def spatial_residual3d(q, geom: FaceGeometry3D, cond: WingFlowConditions, interf
 
     ``interface`` (nk,) marks the spanwise layers whose j = 0 faces are the slit interface (static, NumPy).
     ``freeze_interface`` cuts the mirror cell's state out of the derivative, which keeps the Jacobian
-    stencil-local (7-point) for the coloured preconditioner assembly; the residual's value is unchanged.
+    stencil-local (7-point) for the coloured preconditioner assembly; the residual's value changes only by
+    round-off.
     """
     W = jnp.stack(primitive(q, cond.gamma))  # (5, ni, nj, nk)
     ni = W.shape[1]
@@ -174,9 +175,12 @@ def spatial_residual3d(q, geom: FaceGeometry3D, cond: WingFlowConditions, interf
     S_w, vg_w = geom.Sj[:, :, 0], geom.vgj[:, 0]
     pw = wall_pressure3d(W, geom)
     F_wall = jnp.stack([jnp.zeros_like(pw), pw * S_w[0], pw * S_w[1], pw * S_w[2], pw * vg_w])
-    half = ni // 2
-    F_pair = Fj[:, :half, 0]
-    F_slit = jnp.concatenate([F_pair, -jnp.flip(F_pair, axis=1)], axis=1)  # cell ni−1−i: same flux, opposite normal
+    if freeze_interface:
+        F_slit = Fj[:, :, 0]  # each cell its own flux (equal to round-off): no dependence on the mirror's state
+    else:
+        half = ni // 2
+        F_pair = Fj[:, :half, 0]
+        F_slit = jnp.concatenate([F_pair, -jnp.flip(F_pair, axis=1)], axis=1)  # cell ni−1−i: same flux, −normal
     Fj = jnp.concatenate([jnp.where(iface, F_slit, F_wall)[:, :, None], Fj[:, :, 1:]], axis=2)
 
     # ---- k direction: k = 0 the mirror state (symmetry plane), k = nk the far-field state ----

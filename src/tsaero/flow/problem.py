@@ -118,6 +118,11 @@ class TimeSpectralFlow(MovingGridFlow):
         D = spectral_derivative_matrix(self.n, motion.omega_flow)
         return nodes, jax.vmap(face_geometry)(nodes, apply_instances(D, nodes)), D
 
+    @staticmethod
+    def cell_measure(geom):
+        """The cell areas (n, ni, nj): the mass matrix of the time term."""
+        return geom.area
+
     def _spatial(self, q, geom, nodes, order=None, freeze_circulation=False):
         cond = self.conditions(order)
         return jax.vmap(lambda qq, gg, xx: spatial_residual(qq, gg, cond, xx, freeze_circulation))(q, geom, nodes)

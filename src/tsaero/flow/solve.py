@@ -16,6 +16,7 @@ import numpy as np
 from ..mesh import MESH_LEVELS, check_level
 from ..solvers.jacobian import StructuredJacobian, block_diagonal_solver, circulant_kronecker_solver
 from ..solvers.newton import NewtonKrylov
+from .gas import dot
 from .problem import Motion, TimeSpectralFlow
 
 
@@ -29,14 +30,15 @@ class FlowSystem:
     benchmarks/flow_core.py).
     """
 
-    def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str = "nested_dissection",
-                 max_relative_change: float = 0.2, time_coupling: str = "spectral"):
+    def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str | None = None,
+                 max_relative_change: float = 0.2, time_coupling: str = "spectral", seed_batch: int | None = None):
         if time_coupling not in ("spectral", "block_jacobi"):
             raise ValueError(f"time_coupling must be 'spectral' or 'block_jacobi', got {time_coupling!r}")
         self.time_coupling = time_coupling
         self.flow, self.motion, self.nodes0 = flow, motion, flow.nodes0
         self.shape = flow.shape
-        self.ordering = ordering
+        # nested dissection of the 2-D ring; SuperLU's COLAMD on a 3-D grid (TimeSpectralWingFlow)
+        self.ordering = ordering or ("nested_dissection" if len(self.shape) == 4 else "colamd")
         self._geometry = jax.jit(flow.geometry)
         self._residual = jax.jit(flow.residual)
         # A plain jitted jvp: it costs ~2× a residual here, and compiles in half the time `jax.linearize` does.
@@ -44,7 +46,7 @@ class FlowSystem:
         self._scale = jax.jit(flow.pseudo_time_scale)
         self.is_physical = jax.jit(lambda q: is_physical(q, flow.cond.gamma))
         self.step_fraction_limit = jax.jit(lambda q, dq: step_fraction_limit(q, dq, flow.cond.gamma, max_relative_change))
-        self.jacobian = StructuredJacobian(flow.local_residual, self.shape)
+        self.jacobian = StructuredJacobian(flow.local_residual, self.shape, seed_batch)
 
     def _q(self, u):
         return jnp.asarray(u).reshape(self.shape)
@@ -63,13 +65,14 @@ class FlowSystem:
     def preconditioner(self, u, shift, reuse=None):
         if reuse is not None:
             return reuse
-        n, nvar, ni, nj = self.shape
+        n, nvar, *cells = self.shape
         diag = None if shift is None else shift.reshape(n, -1)
         mats = self.jacobian.matrices(self._q(u), self.motion, self.nodes0, diag=diag)
         perm, timings = self.jacobian.permutation(self.ordering), self.jacobian.timings
         if n > 1 and self.time_coupling == "spectral":
             _, geom, D = self._geometry(self.motion, self.nodes0)
-            area = np.broadcast_to(np.asarray(geom.area).mean(axis=0)[None], (nvar, ni, nj)).reshape(-1)
+            measure = np.asarray(self.flow.cell_measure(geom)).mean(axis=0)  # areas (2-D) or volumes (3-D)
+            area = np.broadcast_to(measure[None], (nvar, *cells)).reshape(-1)
             return circulant_kronecker_solver(sum(mats) / n, area, np.asarray(D)[:, 0], perm, timings)
         return block_diagonal_solver(mats, perm, timings)
 
@@ -81,17 +84,21 @@ class FlowSystem:
 
 
 def is_physical(q, gamma):
-    rho = q[:, 0]
-    p = (gamma - 1.0) * (q[:, 3] - 0.5 * (q[:, 1] ** 2 + q[:, 2] ** 2) / rho)
+    """ρ > 0, p > 0 and finite everywhere in q (n, nvar, ...), 2-D or 3-D."""
+    rho, nvar = q[:, 0], q.shape[1]
+    p = (gamma - 1.0) * (q[:, nvar - 1] - 0.5 * dot(tuple(q[:, m] for m in range(1, nvar - 1)),
+                                                     tuple(q[:, m] for m in range(1, nvar - 1))) / rho)
     return jnp.all(rho > 0) & jnp.all(p > 0) & jnp.all(jnp.isfinite(q))
 
 
 def step_fraction_limit(q, dq, gamma, max_change):
     """Largest λ ≤ 1 keeping the linearized relative change of ρ and p in every cell within `max_change`."""
-    rho = q[:, 0]
-    u, v = q[:, 1] / rho, q[:, 2] / rho
-    p = (gamma - 1.0) * (q[:, 3] - 0.5 * rho * (u * u + v * v))
-    dp = (gamma - 1.0) * (dq[:, 3] - u * dq[:, 1] - v * dq[:, 2] + 0.5 * (u * u + v * v) * dq[:, 0])
+    rho, nvar = q[:, 0], q.shape[1]
+    vel = tuple(q[:, m] / rho for m in range(1, nvar - 1))
+    dmom = tuple(dq[:, m] for m in range(1, nvar - 1))
+    kin = dot(vel, vel)
+    p = (gamma - 1.0) * (q[:, nvar - 1] - 0.5 * rho * kin)
+    dp = (gamma - 1.0) * (dq[:, nvar - 1] - dot(vel, dmom) + 0.5 * kin * dq[:, 0])
     worst = jnp.maximum(jnp.max(jnp.abs(dq[:, 0]) / rho), jnp.max(jnp.abs(dp) / p))
     return jnp.minimum(1.0, max_change / jnp.maximum(worst, 1e-300))
 

@@ -4,8 +4,9 @@ For a residual whose cell (i, j) depends only on the 5-point cross around it (i 
 can share a colour when no row touches both, i.e. when they are not within L1 distance 2. The colouring
 c(i, j) = (i mod 3) + 3 (j mod 3) satisfies that with 9 colours; with 4 variables per cell this is 36 seed vectors,
 pushed through one vmapped `jax.jvp`, after which every Jacobian entry is read off its unique compressed column.
-All instances of a time-spectral state are assembled together: the seeds are the same for each instance, and the
-instance-local residual never couples them.
+A 3-D grid (i periodic, j and k bounded, 7-point star) is coloured the same way with (i mod 3) + 3 (j mod 3)
++ 9 (k mod 3): 27 colours. All instances of a time-spectral state are assembled together: the seeds are the same
+for each instance, and the instance-local residual never couples them.
 """
 from __future__ import annotations
 
@@ -18,8 +19,6 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-
-OFFSETS = ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))
 
 
 @lru_cache(maxsize=16)
@@ -67,69 +66,93 @@ def _period(ni: int) -> int:
 @dataclass(frozen=True)
 class ColouringPattern:
     nvar: int
-    ni: int
-    nj: int
-    seeds: np.ndarray  # (ncolour*nvar, nvar, ni, nj)
+    cells: tuple  # (ni, nj) or (ni, nj, nk); i periodic
+    seeds: np.ndarray  # (ncolour*nvar, nvar, *cells)
     rows: np.ndarray
     cols: np.ndarray
-    gather: np.ndarray  # flat index into the compressed output (ncolour*nvar, nvar, ni, nj) per entry
+    gather: np.ndarray  # flat index into the compressed output (ncolour*nvar, nvar, *cells) per entry
 
     @property
     def n_seeds(self) -> int:
         return self.seeds.shape[0]
 
 
-def structured_colouring(nvar: int, ni: int, nj: int) -> ColouringPattern:
+def structured_colouring(nvar: int, ni: int, *rest: int) -> ColouringPattern:
+    """Distance-2 colouring of the star stencil (the cell and its ±1 neighbours along each axis) on an
+    ni × nj (× nk) grid, i periodic: colour (i mod p) + p (j mod 3) (+ 3p (k mod 3))."""
+    cells = (ni, *rest)
     p = _period(ni)
-    ii, jj = np.meshgrid(np.arange(ni), np.arange(nj), indexing="ij")
-    colour = (ii % p) + p * (jj % 3)
-    ncol = 3 * p
-    seeds = np.zeros((ncol * nvar, nvar, ni, nj))
+    idx = np.meshgrid(*(np.arange(c) for c in cells), indexing="ij")
+    colour, ncol = idx[0] % p, p
+    for x in idx[1:]:
+        colour, ncol = colour + ncol * (x % 3), ncol * 3
+    seeds = np.zeros((ncol * nvar, nvar, *cells))
     for c in range(ncol):
         for v in range(nvar):
             seeds[c * nvar + v, v][colour == c] = 1.0
+    offsets = [(0,) * len(cells)]
+    for a in range(len(cells)):
+        for sgn in (1, -1):
+            offsets.append(tuple(sgn if b == a else 0 for b in range(len(cells))))
     rows, cols, gather = [], [], []
-    n_cells = ni * nj
-    for di, dj in OFFSETS:
-        ic_all = (ii + di) % ni
-        jc_all = jj + dj
-        ok = (jc_all >= 0) & (jc_all < nj)
-        ir, jr, ic, jc = ii[ok], jj[ok], ic_all[ok], jc_all[ok]
-        cc = colour[ic, jc]
+    n_cells = int(np.prod(cells))
+    for off in offsets:
+        nb = [x + o for x, o in zip(idx, off)]
+        nb[0] = nb[0] % ni
+        ok = np.ones(cells, dtype=bool)
+        for x, c in zip(nb[1:], cells[1:]):
+            ok &= (x >= 0) & (x < c)
+        here = [x[ok] for x in idx]
+        there = [x[ok] for x in nb]
+        r_flat = np.ravel_multi_index(here, cells)
+        c_flat = np.ravel_multi_index(there, cells)
+        cc = colour[tuple(there)]
         for w in range(nvar):
             for v in range(nvar):
-                rows.append(w * n_cells + ir * nj + jr)
-                cols.append(v * n_cells + ic * nj + jc)
-                gather.append(np.ravel_multi_index((cc * nvar + v, w, ir, jr), (ncol * nvar, nvar, ni, nj)))
-    return ColouringPattern(nvar, ni, nj, seeds, np.concatenate(rows), np.concatenate(cols), np.concatenate(gather))
+                rows.append(w * n_cells + r_flat)
+                cols.append(v * n_cells + c_flat)
+                gather.append(np.ravel_multi_index((cc * nvar + v, np.full_like(cc, w), *here),
+                                                   (ncol * nvar, nvar, *cells)))
+    return ColouringPattern(nvar, cells, seeds, np.concatenate(rows), np.concatenate(cols), np.concatenate(gather))
 
 
 class StructuredJacobian:
-    """Assemble the per-instance Jacobians of a stencil-local residual f(q), q of shape (n, nvar, ni, nj).
+    """Assemble the per-instance Jacobians of a stencil-local residual f(q), q of shape (n, nvar, ni, nj) or
+    (n, nvar, ni, nj, nk).
+
+    ``seed_batch`` caps how many colour seeds go through one vmapped jvp (None: all at once); a 3-D grid needs
+    it, as every seed holds a whole state.
 
     ``matrices(q, …, diag)`` builds J_k + diag(diag_k) for every instance k; `block_diagonal_solver` and
     `circulant_kronecker_solver` factorize what a problem makes of them. Timings of the last build: `timings`.
     """
 
-    def __init__(self, local_residual, shape):
+    def __init__(self, local_residual, shape, seed_batch: int | None = None):
         self.shape = tuple(shape)
-        n, nvar, ni, nj = self.shape
-        self.pattern = structured_colouring(nvar, ni, nj)
-        seeds = jnp.asarray(np.broadcast_to(self.pattern.seeds[:, None], (self.pattern.n_seeds, n, nvar, ni, nj)))
+        n, nvar, *cells = self.shape
+        self.pattern = structured_colouring(nvar, *cells)
+        n_seeds = self.pattern.n_seeds
+        self.seed_batch = n_seeds if seed_batch is None else min(int(seed_batch), n_seeds)
+        seeds = np.broadcast_to(self.pattern.seeds[:, None], (n_seeds, n, nvar, *cells))
+        self._seeds = [jnp.asarray(seeds[a:a + self.seed_batch]) for a in range(0, n_seeds, self.seed_batch)]
+        if len(self._seeds) > 1 and self._seeds[-1].shape[0] != self.seed_batch:  # one shape: one compilation
+            pad = np.zeros((self.seed_batch - self._seeds[-1].shape[0], n, nvar, *cells))
+            self._seeds[-1] = jnp.concatenate([self._seeds[-1], jnp.asarray(pad)])
 
-        def compressed(q, *args):
+        def compressed(q, seed_block, *args):
             f = lambda x: local_residual(x, *args)  # noqa: E731
-            return jax.vmap(lambda s: jax.jvp(f, (q,), (s,))[1])(seeds)
+            return jax.vmap(lambda s: jax.jvp(f, (q,), (s,))[1])(seed_block)
 
         self._compressed = jax.jit(compressed)
         self.timings = {}
 
     def matrices(self, q, *args, diag=None):
-        n, nvar, ni, nj = self.shape
+        n, nvar, *cells = self.shape
         t0 = time.perf_counter()
-        out = np.asarray(self._compressed(q, *args))  # (nseed, n, nvar, ni, nj)
+        out = np.concatenate([np.asarray(self._compressed(q, s, *args)) for s in self._seeds])
+        out = out[: self.pattern.n_seeds]  # (nseed, n, nvar, *cells)
         t1 = time.perf_counter()
-        m = nvar * ni * nj
+        m = nvar * int(np.prod(cells))
         mats = []
         for k in range(n):
             vals = out[:, k].reshape(-1)[self.pattern.gather]
@@ -147,6 +170,8 @@ class StructuredJacobian:
             raise ValueError(f"ordering must be one of {', '.join(ORDERINGS)}, got {ordering!r}")
         if ordering == "colamd":
             return None
+        if len(self.shape) != 4:
+            raise ValueError(f"ordering: nested_dissection is for 2-D grids; a {len(self.shape) - 2}-D grid needs 'colamd'")
         _, nvar, ni, nj = self.shape
         cells = nested_dissection_order(ni, nj)
         return (np.arange(nvar)[None, :] * (ni * nj) + cells[:, None]).reshape(-1)
