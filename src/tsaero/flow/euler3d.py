@@ -141,35 +141,55 @@ def spatial_residual3d(q, geom: FaceGeometry3D, cond: WingFlowConditions, interf
         W_across = jax.lax.stop_gradient(W_across)
     W_inf = cond.freestream_primitive()
 
-    # One Roe flux per index direction over all its faces, boundaries included (left/right states concatenated):
-    # the flux is the bulk of the compiled program, and each separate call of it costs compile time.
+    # One far-field state and one Roe flux call for all faces of the block, boundaries included (left and right
+    # states concatenated, flattened): the flux is the bulk of the compiled program, and every separate call of it
+    # adds compile time (measured: three calls compile the vjp in 16 s on the tiny grid, one in about half that).
+    nj, nk = W.shape[2], W.shape[3]
+    Wff = jnp.stack(farfield_state(
+        jnp.concatenate([W[:, :, -1].reshape(5, -1), W[..., -1].reshape(5, -1)], axis=1),
+        jnp.concatenate([geom.Sj[:, :, -1].reshape(3, -1), geom.Sk[..., -1].reshape(3, -1)], axis=1),
+        jnp.concatenate([geom.vgj[:, -1].reshape(-1), geom.vgk[..., -1].reshape(-1)]), cond, W_inf))
+    Wb = Wff[:, : ni * nk].reshape(5, ni, nk)  # outside state of the j = nj faces
+    Wbk = Wff[:, ni * nk:].reshape(5, ni, nj)  # outside state of the k = nk faces
+    S_sym, vg_sym = geom.Sk[:, :, :, 0], geom.vgk[:, :, 0]
 
-    # ---- i direction (periodic) ----
     if cond.order == 2:
-        Wp = jnp.concatenate([W[:, -1:], W, W[:, :1]], axis=1)
+        Wp = jnp.concatenate([W[:, -1:], W, W[:, :1]], axis=1)  # i periodic
         si = _slopes(Wp, axis=1)
-        WLi = jnp.roll(W + 0.5 * si, 1, axis=1)
-        WRi = W - 0.5 * si
-    else:
-        WLi, WRi = jnp.roll(W, 1, axis=1), W
-    Fi = roe_flux(WLi, WRi, geom.Si, geom.vgi, cond)
-
-    # ---- j direction: j = 0 the slit's other side (used only there), j = nj the far-field state ----
-    Wb = jnp.stack(farfield_state(W[:, :, -1], geom.Sj[:, :, -1], geom.vgj[:, -1], cond, W_inf))  # (5, ni, nk)
-    if cond.order == 2:
         ghost = jnp.where(iface, W_across, 2.0 * W[:, :, 0] - W[:, :, 1])  # across the slit, or extrapolated
-        Wp = jnp.concatenate([ghost[:, :, None], W, Wb[:, :, None]], axis=2)
-        sj = _slopes(Wp, axis=2)
-        WL_face = W + 0.5 * sj  # at each cell's +j face
-        WR_face = W - 0.5 * sj  # at each cell's −j face
+        sj = _slopes(jnp.concatenate([ghost[:, :, None], W, Wb[:, :, None]], axis=2), axis=2)
+        Wp = jnp.concatenate([symmetry_state(W[..., 0], S_sym, vg_sym)[..., None], W, Wbk[..., None]], axis=3)
+        sk = _slopes(Wp, axis=3)
+        # the reconstruction at each cell's + and − face along each direction
+        Wi_p, Wi_m = W + 0.5 * si, W - 0.5 * si
+        Wj_p, Wj_m = W + 0.5 * sj, W - 0.5 * sj
+        Wk_p, Wk_m = W + 0.5 * sk, W - 0.5 * sk
     else:
-        WL_face = WR_face = W
-    W_face0_across = jnp.flip(WR_face[:, :, 0], axis=1)  # the mirror cell's reconstruction at the same face
+        Wi_p = Wi_m = Wj_p = Wj_m = Wk_p = Wk_m = W
+
+    # i faces: face i between cells i−1 and i
+    WLi, WRi = jnp.roll(Wi_p, 1, axis=1), Wi_m
+    # j faces: j = 0 the slit's other side (its flux is used only on the slit), j = nj the far-field state
+    W_face0_across = jnp.flip(Wj_m[:, :, 0], axis=1)  # the mirror cell's reconstruction at the same face
     if freeze_interface:
         W_face0_across = jax.lax.stop_gradient(W_face0_across)
-    WLj = jnp.concatenate([W_face0_across[:, :, None], WL_face[:, :, :-1], W[:, :, -1:]], axis=2)
-    WRj = jnp.concatenate([WR_face, Wb[:, :, None]], axis=2)
-    Fj = roe_flux(WLj, WRj, geom.Sj, geom.vgj, cond)  # (5, ni, nj+1, nk)
+    WLj = jnp.concatenate([W_face0_across[:, :, None], Wj_p[:, :, :-1], W[:, :, -1:]], axis=2)
+    WRj = jnp.concatenate([Wj_m, Wb[:, :, None]], axis=2)
+    # k faces: k = 0 the mirror state (symmetry plane), k = nk the far-field state
+    W_sym = symmetry_state(Wk_m[..., 0], S_sym, vg_sym)
+    WLk = jnp.concatenate([W_sym[..., None], Wk_p[..., :-1], W[..., -1:]], axis=3)
+    WRk = jnp.concatenate([Wk_m, Wbk[..., None]], axis=3)
+
+    sizes = (ni * nj * nk, ni * (nj + 1) * nk, ni * nj * (nk + 1))
+
+    def flat(a, b, c, lead):
+        return jnp.concatenate([a.reshape(*lead, -1), b.reshape(*lead, -1), c.reshape(*lead, -1)], axis=-1)
+
+    F = roe_flux(flat(WLi, WLj, WLk, (5,)), flat(WRi, WRj, WRk, (5,)), flat(geom.Si, geom.Sj, geom.Sk, (3,)),
+                 flat(geom.vgi, geom.vgj, geom.vgk, ()), cond)
+    Fi = F[:, : sizes[0]].reshape(5, ni, nj, nk)
+    Fj = F[:, sizes[0]: sizes[0] + sizes[1]].reshape(5, ni, nj + 1, nk)
+    Fk = F[:, sizes[0] + sizes[1]:].reshape(5, ni, nj, nk + 1)
 
     # j = 0: slip wall (pressure only), or the slit interface: one flux per pair, ± to the two cells
     S_w, vg_w = geom.Sj[:, :, 0], geom.vgj[:, 0]
@@ -182,20 +202,6 @@ def spatial_residual3d(q, geom: FaceGeometry3D, cond: WingFlowConditions, interf
         F_pair = Fj[:, :half, 0]
         F_slit = jnp.concatenate([F_pair, -jnp.flip(F_pair, axis=1)], axis=1)  # cell ni−1−i: same flux, −normal
     Fj = jnp.concatenate([jnp.where(iface, F_slit, F_wall)[:, :, None], Fj[:, :, 1:]], axis=2)
-
-    # ---- k direction: k = 0 the mirror state (symmetry plane), k = nk the far-field state ----
-    S_sym, vg_sym = geom.Sk[:, :, :, 0], geom.vgk[:, :, 0]
-    Wbk = jnp.stack(farfield_state(W[..., -1], geom.Sk[..., -1], geom.vgk[..., -1], cond, W_inf))
-    if cond.order == 2:
-        Wp = jnp.concatenate([symmetry_state(W[..., 0], S_sym, vg_sym)[..., None], W, Wbk[..., None]], axis=3)
-        sk = _slopes(Wp, axis=3)
-        WLk_face, WRk_face = W + 0.5 * sk, W - 0.5 * sk
-    else:
-        WLk_face = WRk_face = W
-    W_sym = symmetry_state(WRk_face[..., 0], S_sym, vg_sym)
-    WLk = jnp.concatenate([W_sym[..., None], WLk_face[..., :-1], W[..., -1:]], axis=3)
-    WRk = jnp.concatenate([WRk_face, Wbk[..., None]], axis=3)
-    Fk = roe_flux(WLk, WRk, geom.Sk, geom.vgk, cond)
 
     return (jnp.roll(Fi, -1, axis=1) - Fi) + (Fj[:, :, 1:] - Fj[:, :, :-1]) + (Fk[..., 1:] - Fk[..., :-1])
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import lru_cache
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -203,6 +204,10 @@ def _fine_wing_nodes(name: str):
     # The 2-D grid runs clockwise in (x, y); reflecting y → −z makes (i, j, k = +y) right-handed, with i then
     # running from the trailing edge over the upper surface first.
     unit = np.stack([unit[..., 0], -unit[..., 1]], axis=-1)
+    # Make the wall exactly symmetric (cos θ is not, by an ulp), so the slit's upper and lower nodes coincide.
+    i = np.arange(1, ni // 2)
+    unit[ni - i, 0, 0] = unit[i, 0, 0]
+    unit[ni - i, 0, 1] = -unit[i, 0, 1]
     pf = wing.planform
     tip_chord = float(pf.chord(pf.semi_span))
     ys = _span_stations(pf, tip_chord)
@@ -273,6 +278,9 @@ def cell_volumes(nodes):
     return flux / 3.0
 
 
+_cell_volumes_jit = jax.jit(cell_volumes)  # one compilation per grid shape, not one per operation
+
+
 def check_grid3d(nodes: np.ndarray, name: str = "grid", max_neighbour_ratio: float = 50.0) -> dict:
     """Check that every cell of a 3-D O-H grid has a positive volume and that neighbours do not jump in size.
 
@@ -283,7 +291,7 @@ def check_grid3d(nodes: np.ndarray, name: str = "grid", max_neighbour_ratio: flo
         raise ValueError(f"{name}: nodes must have shape (ni, nj+1, nk+1, 3), got {nodes.shape}")
     if not np.all(np.isfinite(nodes)):
         raise ValueError(f"{name}: non-finite node coordinates")
-    vol = np.asarray(cell_volumes(jnp.asarray(nodes)))
+    vol = np.asarray(_cell_volumes_jit(jnp.asarray(nodes)))
     bad = np.argwhere(vol <= 0.0)
     if bad.size:
         i, j, k = bad[0]
