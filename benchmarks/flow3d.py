@@ -1,0 +1,132 @@
+"""3-D wing flow core: residual / jvp / vjp cost per cell and per instance with compile times, the coloured
+first-order preconditioner's build and apply (SuperLU, COLAMD), and a steady Newton–Krylov solve with its
+residual history, wall time, loads and peak memory.
+
+    PYTHONPATH=src python benchmarks/flow3d.py --kernels tiny:3 coarse:1 coarse:3 --solve onera-m6:coarse
+
+The persistent XLA cache is switched off here so compile times are real. Writes benchmarks/out/flow3d.json
+(merged with what an earlier run wrote).
+"""
+import os
+
+os.environ["TSAERO_JAX_CACHE"] = "0"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import resource  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import tsaero  # noqa: E402,F401
+from tsaero.flow.euler3d import WingFlowConditions  # noqa: E402
+from tsaero.flow.solve import FlowSystem, solve_flow  # noqa: E402
+from tsaero.flow.wing import TimeSpectralWingFlow, modal_motion, steady_wing_motion  # noqa: E402
+from tsaero.mesh.wing import bending_shape, make_wing_grid  # noqa: E402
+from tsaero.solvers.newton import NewtonKrylov  # noqa: E402
+
+OUT = Path(__file__).parent / "out" / "flow3d.json"
+CASES = {"onera-m6": (0.8395, 3.06), "agard445.6": (0.954, 0.0)}  # Mach, α (deg)
+
+
+def peak_rss_gib():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+
+
+def timeit(f, reps=10):
+    f()
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        f()
+    return (time.perf_counter() - t0) / reps
+
+
+def kernel_costs(level, n, wing="agard445.6"):
+    g = make_wing_grid(wing, level)
+    flow = TimeSpectralWingFlow(g, WingFlowConditions(0.8, 0.02), n=n, gcl=True)
+    motion = modal_motion(n, 0.3, bending_shape(g), 0.05) if n > 1 else steady_wing_motion(g)
+    q = flow.freestream() * (1 + 0.01 * np.random.default_rng(0).uniform(-1, 1, flow.shape))
+    v = jnp.ones(flow.shape)
+    res = jax.jit(flow.residual)
+    jvp = jax.jit(lambda q, v, m: jax.jvp(lambda x: flow.residual(x, m), (q,), (v,))[1])
+    vjp = jax.jit(lambda q, w, m: jax.vjp(lambda x: flow.residual(x, m), q)[1](w)[0])
+    comp = {}
+    for name, fn in (("residual", lambda: res(q, motion)), ("jvp", lambda: jvp(q, v, motion)),
+                     ("vjp", lambda: vjp(q, v, motion))):
+        t0 = time.perf_counter()
+        fn().block_until_ready()
+        comp[name] = time.perf_counter() - t0
+    cells = g.cells
+    out = dict(level=level, n=n, cells=cells, compile_s=comp)
+    for name, fn in (("residual", lambda: res(q, motion)), ("jvp", lambda: jvp(q, v, motion)),
+                     ("vjp", lambda: vjp(q, v, motion))):
+        t = timeit(lambda: fn().block_until_ready())
+        out[f"{name}_ms_per_instance"] = 1e3 * t / n
+        out[f"{name}_us_per_cell_instance"] = 1e6 * t / (n * cells)
+    out["peak_rss_gib"] = peak_rss_gib()
+    return out
+
+
+def steady_solve(wing, level, rtol=1e-10, seed_batch=27, max_steps=80):
+    mach, alpha = CASES[wing]
+    g = make_wing_grid(wing, level)
+    flow = TimeSpectralWingFlow(g, WingFlowConditions(mach, np.radians(alpha)), n=1)
+    motion = steady_wing_motion(g)
+    system = FlowSystem(flow, motion, seed_batch=seed_batch)
+
+    def show(h):
+        print(f"  step {h['step']:3d}  residual {h['residual']:.3e}  gmres {h['gmres']:3d}  cfl {h['cfl']:.1e}  "
+              f"t {h['time']:.1f} s", flush=True)
+
+    t0 = time.perf_counter()
+    sol = solve_flow(flow, motion, solver=NewtonKrylov(rtol=rtol, max_steps=max_steps, callback=show), system=system)
+    wall = time.perf_counter() - t0
+    # The preconditioner alone, at the converged state and a large CFL (its build and one apply).
+    u = np.asarray(sol.value).reshape(-1)
+    shift = system.time_scale(u) / 1e3
+    t1 = time.perf_counter()
+    P = system.preconditioner(u, shift)
+    build = time.perf_counter() - t1
+    apply_s = timeit(lambda: P(np.ones_like(u)), reps=3)
+    cl, cd, cm = (float(x) for x in np.asarray(flow.loads(jnp.asarray(sol.value), motion))[0])
+    h = sol.history
+    return dict(wing=wing, level=level, mach=mach, alpha_deg=alpha, cells=g.cells, converged=sol.converged,
+                message=sol.message, orders=float(np.log10(h[0]["residual"] / h[-1]["residual"])),
+                steps=len(h) - 1, wall_s=wall, time_to_first_step_s=h[1]["time"] if len(h) > 1 else None,
+                stats={k: v for k, v in sol.stats.items() if isinstance(v, (int, float))},
+                preconditioner=dict(build_s=build, apply_s=apply_s, **system.jacobian.timings),
+                CL=cl, CD=cd, CM=cm, history=[dict(step=e["step"], residual=e["residual"], gmres=e["gmres"],
+                                                   time=e["time"]) for e in h],
+                peak_rss_gib=peak_rss_gib())
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--kernels", nargs="*", default=["tiny:3", "coarse:1", "coarse:3"], help="level:n pairs")
+    ap.add_argument("--solve", nargs="*", default=[], help="wing:level pairs (e.g. onera-m6:coarse)")
+    args = ap.parse_args()
+    OUT.parent.mkdir(exist_ok=True)
+    results = json.loads(OUT.read_text()) if OUT.exists() else {}
+    results.setdefault("kernels", {})
+    results.setdefault("solves", {})
+    results["device"] = str(jax.devices()[0])
+    for spec in args.kernels:
+        level, n = spec.split(":")
+        r = kernel_costs(level, int(n))
+        print(json.dumps(r))
+        results["kernels"][spec] = r
+        OUT.write_text(json.dumps(results, indent=1))
+    for spec in args.solve:
+        wing, level = spec.split(":")
+        print(f"steady {wing} {level}", flush=True)
+        r = steady_solve(wing, level)
+        print(json.dumps({k: v for k, v in r.items() if k != "history"}))
+        results["solves"][spec] = r
+        OUT.write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
