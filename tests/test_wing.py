@@ -148,3 +148,27 @@ def test_steady_tiny_wing_converges_ten_orders(wing, mach, alpha_deg):
     assert sol.converged, sol.message
     cl, cd, cm = np.asarray(flow.loads(jnp.asarray(sol.value), motion))[0]
     assert 0.15 < cl < 0.4 and cd > 0
+
+
+def test_generalized_forces_of_rigid_modes_are_the_loads(grid):
+    """Σ f·φ̄ for rigid translations and the nose-up rotation about the moment reference give back C_L, C_D and
+    C_M: the two load paths agree in sign and scale (on a non-uniform state, α = 3°)."""
+    flow = TimeSpectralWingFlow(grid, WingFlowConditions(0.7, np.radians(3.0)), n=1, moment_ref=(0.3, 0.0, 0.01))
+    motion = steady_wing_motion(grid)
+    upper = (np.arange(grid.ni) < grid.ni // 2)[None, None, :, None, None]
+    q = perturbed(flow, seed=5) * np.where(upper, 0.97, 1.0)  # lower pressure on the upper surface: lift
+    x = grid.nodes[:, 0]  # wall nodes (ni, nk+1, 3)
+    xr, _, zr = flow.moment_ref
+    modes = np.zeros((3,) + x.shape)
+    modes[0, ..., 0] = 1.0  # x translation
+    modes[1, ..., 2] = 1.0  # z translation
+    modes[2, ..., 0], modes[2, ..., 2] = x[..., 2] - zr, -(x[..., 0] - xr)  # small nose-up rotation about +y
+    loads, Q = jax.jit(lambda q: (flow.loads(q, motion)[0], flow.generalized_forces(q, motion, modes)[0]))(q)
+    pf = grid.wing.planform
+    qS = 0.5 * 0.7**2 * pf.area
+    a = np.radians(3.0)
+    Fx, Fz, My = np.asarray(Q)
+    expected = [(Fz * np.cos(a) - Fx * np.sin(a)) / qS, (Fx * np.cos(a) + Fz * np.sin(a)) / qS,
+                My / (qS * pf.mean_aerodynamic_chord)]
+    np.testing.assert_allclose(np.asarray(loads), expected, rtol=1e-12)
+    assert float(loads[0]) > 0.05

@@ -30,15 +30,14 @@ class FlowSystem:
     benchmarks/flow_core.py).
     """
 
-    def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str | None = None,
+    def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str = "nested_dissection",
                  max_relative_change: float = 0.2, time_coupling: str = "spectral", seed_batch: int | None = None):
         if time_coupling not in ("spectral", "block_jacobi"):
             raise ValueError(f"time_coupling must be 'spectral' or 'block_jacobi', got {time_coupling!r}")
         self.time_coupling = time_coupling
         self.flow, self.motion, self.nodes0 = flow, motion, flow.nodes0
         self.shape = flow.shape
-        # nested dissection of the 2-D ring; SuperLU's COLAMD on a 3-D grid (TimeSpectralWingFlow)
-        self.ordering = ordering or ("nested_dissection" if len(self.shape) == 4 else "colamd")
+        self.ordering = ordering
         self._geometry = jax.jit(flow.geometry)
         self._residual = jax.jit(flow.residual)
         # A plain jitted jvp: it costs ~2× a residual here, and compiles in half the time `jax.linearize` does.

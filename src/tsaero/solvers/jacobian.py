@@ -56,6 +56,43 @@ def nested_dissection_order(ni: int, nj: int, leaf: int = 64) -> np.ndarray:
     return order
 
 
+@lru_cache(maxsize=16)
+def nested_dissection_order3d(ni: int, nj: int, nk: int, leaf: int = 64) -> np.ndarray:
+    """Cell ordering (flat (i·nj + j)·nk + k) by nested dissection of the i-periodic ni×nj×nk block.
+
+    As in 2-D: one i-plane of cells cuts the ring into a box, which is halved recursively across its longest side,
+    each separating plane numbered after the two halves.
+    """
+    out = []
+
+    def cells(i0, i1, j0, j1, k0, k1):
+        i, j, k = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), np.arange(k0, k1), indexing="ij")
+        return ((i * nj + j) * nk + k).ravel()
+
+    def rec(b):
+        (i0, i1), (j0, j1), (k0, k1) = b
+        w = (i1 - i0, j1 - j0, k1 - k0)
+        if min(w) <= 0:
+            return
+        if w[0] * w[1] * w[2] <= leaf:
+            out.append(cells(i0, i1, j0, j1, k0, k1))
+            return
+        a = int(np.argmax(w))
+        lo, hi = b[a]
+        m = (lo + hi) // 2
+        left, right, sep = list(b), list(b), list(b)
+        left[a], right[a], sep[a] = (lo, m), (m + 1, hi), (m, m + 1)
+        rec(left)
+        rec(right)
+        out.append(cells(*sep[0], *sep[1], *sep[2]))
+
+    rec([(1, ni), (0, nj), (0, nk)])
+    out.append(cells(0, 1, 0, nj, 0, nk))  # the plane i = 0 that cut the ring
+    order = np.concatenate(out)
+    assert np.array_equal(np.sort(order), np.arange(ni * nj * nk))
+    return order
+
+
 def _period(ni: int) -> int:
     for p in (3, 4, 5, 6, 7):
         if ni % p == 0:
@@ -170,11 +207,10 @@ class StructuredJacobian:
             raise ValueError(f"ordering must be one of {', '.join(ORDERINGS)}, got {ordering!r}")
         if ordering == "colamd":
             return None
-        if len(self.shape) != 4:
-            raise ValueError(f"ordering: nested_dissection is for 2-D grids; a {len(self.shape) - 2}-D grid needs 'colamd'")
-        _, nvar, ni, nj = self.shape
-        cells = nested_dissection_order(ni, nj)
-        return (np.arange(nvar)[None, :] * (ni * nj) + cells[:, None]).reshape(-1)
+        _, nvar, *dims = self.shape
+        cells = nested_dissection_order(*dims) if len(dims) == 2 else nested_dissection_order3d(*dims)
+        n_cells = int(np.prod(dims))
+        return (np.arange(nvar)[None, :] * n_cells + cells[:, None]).reshape(-1)
 
 
 ORDERINGS = ("nested_dissection", "colamd")
