@@ -1,6 +1,6 @@
-"""3-D wing flow core: residual / jvp / vjp cost per cell and per instance with compile times, the coloured
-first-order preconditioner's build and apply (SuperLU, COLAMD), and a steady Newton–Krylov solve with its
-residual history, wall time, loads and peak memory.
+"""3-D wing flow core: residual / jvp / vjp cost per cell and per instance with compile times, and a steady
+Newton–Krylov solve (coloured first-order Jacobian, SuperLU in 3-D nested-dissection order) with its residual
+history, wall time, last preconditioner build (jvp, assembly, factor, fill), loads and peak memory.
 
     PYTHONPATH=src python benchmarks/flow3d.py --kernels tiny:3 coarse:1 coarse:3 --solve onera-m6:coarse
 
@@ -70,7 +70,7 @@ def kernel_costs(level, n, wing="agard445.6"):
     return out
 
 
-def steady_solve(wing, level, rtol=1e-10, seed_batch=27, max_steps=80):
+def steady_solve(wing, level, rtol=1e-10, seed_batch=27, max_steps=80, refresh_every=3):
     mach, alpha = CASES[wing]
     g = make_wing_grid(wing, level)
     flow = TimeSpectralWingFlow(g, WingFlowConditions(mach, np.radians(alpha)), n=1)
@@ -82,22 +82,18 @@ def steady_solve(wing, level, rtol=1e-10, seed_batch=27, max_steps=80):
               f"t {h['time']:.1f} s", flush=True)
 
     t0 = time.perf_counter()
-    sol = solve_flow(flow, motion, solver=NewtonKrylov(rtol=rtol, max_steps=max_steps, callback=show), system=system)
+    solver = NewtonKrylov(rtol=rtol, max_steps=max_steps, refresh_every=refresh_every, callback=show)
+    sol = solve_flow(flow, motion, solver=solver, system=system)
     wall = time.perf_counter() - t0
-    # The preconditioner alone, at the converged state and a large CFL (its build and one apply).
-    u = np.asarray(sol.value).reshape(-1)
-    shift = system.time_scale(u) / 1e3
-    t1 = time.perf_counter()
-    P = system.preconditioner(u, shift)
-    build = time.perf_counter() - t1
-    apply_s = timeit(lambda: P(np.ones_like(u)), reps=3)
+    # The last preconditioner build's costs (coloured jvp, assembly, LU factor and fill) as the solver left them.
+    precond = dict(system.jacobian.timings)
     cl, cd, cm = (float(x) for x in np.asarray(flow.loads(jnp.asarray(sol.value), motion))[0])
     h = sol.history
     return dict(wing=wing, level=level, mach=mach, alpha_deg=alpha, cells=g.cells, converged=sol.converged,
                 message=sol.message, orders=float(np.log10(h[0]["residual"] / h[-1]["residual"])),
                 steps=len(h) - 1, wall_s=wall, time_to_first_step_s=h[1]["time"] if len(h) > 1 else None,
                 stats={k: v for k, v in sol.stats.items() if isinstance(v, (int, float))},
-                preconditioner=dict(build_s=build, apply_s=apply_s, **system.jacobian.timings),
+                preconditioner=precond, refresh_every=refresh_every,
                 CL=cl, CD=cd, CM=cm, history=[dict(step=e["step"], residual=e["residual"], gmres=e["gmres"],
                                                    time=e["time"]) for e in h],
                 peak_rss_gib=peak_rss_gib())
@@ -107,6 +103,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--kernels", nargs="*", default=["tiny:3", "coarse:1", "coarse:3"], help="level:n pairs")
     ap.add_argument("--solve", nargs="*", default=[], help="wing:level pairs (e.g. onera-m6:coarse)")
+    ap.add_argument("--refresh-every", type=int, default=3, help="Newton steps per preconditioner rebuild (at most)")
     args = ap.parse_args()
     OUT.parent.mkdir(exist_ok=True)
     results = json.loads(OUT.read_text()) if OUT.exists() else {}
@@ -122,7 +119,7 @@ def main():
     for spec in args.solve:
         wing, level = spec.split(":")
         print(f"steady {wing} {level}", flush=True)
-        r = steady_solve(wing, level)
+        r = steady_solve(wing, level, refresh_every=args.refresh_every)
         print(json.dumps({k: v for k, v in r.items() if k != "history"}))
         results["solves"][spec] = r
         OUT.write_text(json.dumps(results, indent=1))
