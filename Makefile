@@ -14,9 +14,11 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/tsaero flutter --case isogai --mach 0.6 --mesh coarse --out results/demo
 
+# Two pytest workers (one per core of the reference machine); a test module stays on one worker, so its
+# module-scoped fixtures (a converged solution, compiled functions) are built once.
 test: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow

@@ -41,6 +41,7 @@ def test_adjoint_gradients_match_finite_differences(adjoint_run):
         assert (out / f).stat().st_size > 0
 
 
+@pytest.mark.slow  # the FD check above already fails if the vjp is not the jvp's transpose; this isolates it
 def test_adjoint_matvec_is_the_transpose_of_the_jvp(adjoint_run):
     q = adjoint_run[0].solution
     system = build_system(ISOGAI.section, ProblemDefinition.from_case(ISOGAI, 0.6, "tiny"), 3, np.radians(0.5))
