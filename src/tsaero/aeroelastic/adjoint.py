@@ -8,7 +8,8 @@ For a functional I(q, x) of the coupled state q (eq. 3.2) and the design x, with
 The adjoint system is solved by restarted FGMRES whose matvecs are `jax.vjp` of the same coupled residual the
 Newton solver uses, right-preconditioned by the transpose of the primal block preconditioner (the transposed
 motion/CSD LU and the transposed first-order flow factors). ψᵀ ∂R/∂x comes from one more vjp of the residual with
-respect to the undeformed grid nodes, carried through the shape chain (`tsaero.mesh.warp.DesignGrid`) by its vjp.
+respect to the undeformed grid nodes, carried through the shape chain (`tsaero.mesh.warp.DesignGrid`) by its vjp
+in `tsaero.aeroelastic.design.LCODesign`.
 Functionals: "vf" (the LCO speed index), "cl_mean" and "cd_mean" (the mean of the instances' loads, eq. 7.1).
 """
 from __future__ import annotations
@@ -84,9 +85,3 @@ def coupled_adjoint(problem: CoupledProblem, x, functions=("vf",), rtol: float =
                          wall_time_s=time.perf_counter() - t0)
     return out
 
-
-def design_gradient(d_nodes0, design_grid, design, alpha_deg=0.0):
-    """dI/d(design, Δα) from dI/dx₀ through the vjp of the shape chain."""
-    _, vjp = jax.vjp(design_grid.nodes, jnp.asarray(design, dtype=float), jnp.asarray(float(alpha_deg)))
-    g_design, g_alpha = vjp(d_nodes0)
-    return np.asarray(g_design), float(g_alpha)

@@ -27,7 +27,7 @@ from ..geometry.ffd import FFDBox
 from ..mesh import check_grid
 from ..mesh.warp import DesignGrid
 from ..solvers.newton import NewtonKrylov
-from .adjoint import FUNCTIONALS, coupled_adjoint, design_gradient
+from .adjoint import FUNCTIONALS, coupled_adjoint
 from .newton import CoupledNewtonKrylov
 from .system import AeroelasticState, AeroelasticSystem
 
@@ -71,11 +71,15 @@ class LCODesign:
         self.ffd = ffd
         self.n_vars = ffd.n_design + 1
         self.alpha_mean_deg = system.definition.alpha_mean_deg
-        self._nodes = jax.jit(lambda x: self.grid.nodes(x[:-1], x[-1]))
+        nodes_of = lambda x: self.grid.nodes(x[:-1], x[-1])  # noqa: E731
+        self._nodes = jax.jit(nodes_of)
+        # dI/dx from dI/dx₀: the vjp of the shape chain (FFD → warp → rotation), jitted once
+        self._nodes_vjp = jax.jit(lambda x, g: jax.vjp(nodes_of, x)[1](g)[0])
+        self._last_grid = (None, None)  # (design bytes, its checked grid): solve, functions, gradients share it
         self._iu, self._il = thickness_stations(np.asarray(system.flow.grid.nodes)[:, 0], thickness_at)
         self.thickness_at = np.asarray(thickness_at)
         self._geo = jax.jit(lambda x: self._geometric(x))
-        self._geo_jac = jax.jit(jax.jacrev(lambda x: jnp.concatenate([self._geometric(x)[0][None], self._geometric(x)[1]])))
+        self._geo_jac = jax.jit(jax.jacrev(lambda x: jnp.concatenate([jnp.atleast_1d(a) for a in self._geometric(x)])))
         self.analyses = 0
 
     @property
@@ -91,12 +95,16 @@ class LCODesign:
 
     def nodes0(self, x):
         """The undeformed grid of design x (raises DesignFailure if the warped grid folds)."""
-        nodes = self._nodes(jnp.asarray(self.check(x)))
-        try:
-            check_grid(np.asarray(nodes), "design grid", max_neighbour_ratio=np.inf)
-        except ValueError as exc:
-            raise DesignFailure(str(exc)) from None
-        return nodes
+        x = self.check(x)
+        key = x.tobytes()
+        if self._last_grid[0] != key:
+            nodes = self._nodes(jnp.asarray(x))
+            try:
+                check_grid(np.asarray(nodes), "design grid", max_neighbour_ratio=np.inf)
+            except ValueError as exc:
+                raise DesignFailure(str(exc)) from None
+            self._last_grid = (key, nodes)
+        return self._last_grid[1]
 
     def _geometric(self, x):
         surf = self.grid.surface(x[:-1])
@@ -159,6 +167,5 @@ class LCODesign:
             if not a["converged"]:
                 raise DesignFailure(f"adjoint of {name} did not converge: relative residual {a['residual']:.1e} "
                                     f"after {a['iterations']} GMRES iterations", a["history"])
-            g_design, g_alpha = design_gradient(a["d_nodes0"], self.grid, x[:-1], x[-1])
-            grads[name] = np.concatenate([g_design, [g_alpha]])
+            grads[name] = np.asarray(self._nodes_vjp(jnp.asarray(x), a["d_nodes0"]))
         return grads, records

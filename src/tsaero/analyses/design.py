@@ -174,12 +174,11 @@ def adjoint(case="thomas-lco", mach: float | None = 0.825, mesh: str = "medium",
     if out is not None:
         with ResultsFolder(out) as rf:
             rf.json("summary.json", summary)
+            fd_rows = summary["fd_check"]["rows"] if steps is not None else {}
             rf.csv("gradients.csv", ["function", "variable", "adjoint", "fd", "relative_error", "best_step"],
-                   [(n, r["variable"], r["adjoint"], r["fd"], r["relative_error"], r["best_step"])
-                    for n, rs in (summary["fd_check"]["rows"].items() if steps else
-                                  {n: [dict(variable=v, adjoint=g, fd=None, relative_error=None, best_step=None)
-                                       for v, g in summary["gradients"][n].items()] for n in names}.items())
-                    for r in rs])
+                   [(n, var, g, *((r["fd"], r["relative_error"], r["best_step"]) if r else (None,) * 3))
+                    for n in names for k, (var, g) in enumerate(summary["gradients"][n].items())
+                    for r in [fd_rows[n][k] if n in fd_rows else None]])
             rf.csv("adjoint_history.csv", ["function", "iteration", "relative_residual"],
                    [(n, h["iteration"], h["residual"] / recs[n]["history"][0]["residual"]) for n in names
                     for h in recs[n]["history"]])
@@ -423,11 +422,12 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
             rf.csv("geometry.csv", ["x_baseline", "y_baseline", "x_optimized", "y_optimized"],
                    np.hstack([xw, xo]).tolist())
             xm, _ = wall_x(system.flow)
-            cps = [np.asarray(jax.jit(system.flow.wall_cp)(jnp.asarray(q.flow), system.motion(q), nodes))
-                   for q, nodes in ((q0, design.nodes0(x0)), (q_opt, design.nodes0(x_opt)))]
+            nodes_opt = design.nodes0(x_opt)
+            wall_cp = jax.jit(system.flow.wall_cp)
+            cps = [np.asarray(wall_cp(jnp.asarray(q.flow), system.motion(q), nodes))
+                   for q, nodes in ((q0, design.nodes0(x0)), (q_opt, nodes_opt))]
             plots.cp_comparison(rf.path("cp_instances.png"), xm, cps[0], cps[1], title)
-            write_vts(rf.path("optimized_grid.vts"), np.asarray(design.nodes0(x_opt)),
-                      dict(area=np.asarray(cell_areas(design.nodes0(x_opt)))))
+            write_vts(rf.path("optimized_grid.vts"), np.asarray(nodes_opt), dict(area=np.asarray(cell_areas(nodes_opt))))
             save_state(rf.path("optimized_state.npz"), q_opt)
             rf.json("design.json", dict(case=case.name, mach=mach, mesh=mesh, alpha_mean_deg=case.alpha_mean_deg,
                                         ffd_points=ffd, tie_edges=True, displacements=x_opt[:-1].tolist(),
