@@ -80,6 +80,7 @@ def main(argv=None):
                     help="a converged M = 0.70 state (.npz) one grid level coarser: prolong it instead of sequencing")
     ap.add_argument("--two-level", default="direct,schur",
                     help="preconditioners to run with the two-level warm start as well ('' for none)")
+    ap.add_argument("--flow-precision", default="double", help="of the flow block's LU factors: double | single")
     ap.add_argument("--out", default="benchmarks/out/flutter_point")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -90,7 +91,8 @@ def main(argv=None):
                        f"V_f {h['vf']:.5f} ω/ω_α {h['omega_ratio']:.5f} {h['time']:.1f} s")
     base = CoupledNewtonKrylov(rtol=1e-10, max_steps=args.max_steps, callback=cb)
     cache = out / f"state_M0.70_{args.mesh}_n{args.instances}_{args.amplitude_deg}.npz"
-    summary = dict(mesh=args.mesh, instances=args.instances, amplitude_deg=args.amplitude_deg, thesis=THESIS)
+    summary = dict(mesh=args.mesh, instances=args.instances, amplitude_deg=args.amplitude_deg, thesis=THESIS,
+                   flow_precision=args.flow_precision)
     sys70 = build_system(case.section, ProblemDefinition.from_case(case, 0.70, args.mesh), args.instances, amp)
     grid = sys70.flow.grid
     summary["grid"] = [grid.ni, grid.nj]
@@ -133,6 +135,7 @@ def main(argv=None):
     runs = {}
     for pc in [p.strip() for p in args.precond.split(",") if p.strip()]:
         solver = CoupledNewtonKrylov(rtol=1e-10, precond=pc, callback=cb, refresh_every=args.flow_refresh,
+                                     flow_precision=args.flow_precision,
                                      max_steps=args.max_steps_none if pc == "none" else args.max_steps)
         runs[pc] = []
         for rep in range(args.repeat if pc == "direct" else 1):
@@ -157,6 +160,7 @@ def main(argv=None):
     two = {}
     for pc in [p.strip() for p in args.two_level.split(",") if p.strip()]:
         solver = CoupledNewtonKrylov(rtol=1e-10, precond=pc, callback=cb, refresh_every=args.flow_refresh,
+                                     flow_precision=args.flow_precision,
                                      max_steps=args.max_steps)
         two[pc] = []
         for rep in range(2):  # the first compiles the coarse-grid problem at M = 0.83

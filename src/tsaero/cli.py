@@ -67,6 +67,9 @@ _COUPLED = (
     ("--max-steps", dict(type=int, default=40, help="Newton steps per point")),
     ("--flow-refresh", dict(type=int, default=10, help="rebuild the flow preconditioner block every k Newton steps "
                                                        "(and when GMRES needs > 30)")),
+    ("--flow-precision", dict(default="double", help="precision of the flow block's LU factors: double | single")),
+    ("--flow-corrections", dict(type=int, default=0, help="per-instance Jacobian corrections of the flow block "
+                                                         "(stationary steps, ≥ 0; for large amplitudes)")),
 )
 _WARM = ("--warm-start", dict(default="two-level", help="how a point starts from its neighbour (§3.2): 'single' = "
                               "flow-only + coupled solve on this grid; 'two-level' = the same on the next coarser "
@@ -76,7 +79,7 @@ _CASE = lambda d: ("--case", dict(default=d, help=f"{' | '.join(CASES)} | path t
 
 def _coupled_kw(a) -> dict:
     return dict(vf=a.vf, omega_ratio=a.omega_ratio, rtol=a.rtol, max_steps=a.max_steps, refresh_every=a.flow_refresh,
-                diagonal_correction=a.diag_corr)
+                diagonal_correction=a.diag_corr, flow_precision=a.flow_precision, flow_corrections=a.flow_corrections)
 
 
 def _steady(a, api):
@@ -107,7 +110,8 @@ def _flutter(a, api):
 
 def _boundary(a, api):
     return api.flutter_boundary(a.case, parse_range(a.mach, "mach"), a.mesh, a.amplitude_deg, a.instances, a.precond,
-                                warm_start=a.warm_start, out=a.out, progress=True, **_coupled_kw(a))
+                                warm_start=a.warm_start, out=a.out, progress=True, workers=a.workers,
+                                scheduler=a.scheduler, **_coupled_kw(a))
 
 
 def _lco(a, api):
@@ -199,6 +203,10 @@ def build_parser() -> argparse.ArgumentParser:
         ("--mach", dict(required=True, help="start:stop:step, ascending, e.g. 0.70:0.90:0.01")), _MESH,
         ("--amplitude-deg", dict(type=float, default=None, help="small prescribed pitch magnitude (deg)")),
         ("--instances", dict(type=int, default=3, help="odd number of time instances")), _WARM, *_COUPLED,
+        ("--workers", dict(type=int, default=None, help="run contiguous Mach segments on a local Dask cluster of N "
+                           "single-threaded workers (each segment starts cold)")),
+        ("--scheduler", dict(default=None, metavar="ADDRESS", help="run the Mach segments on an existing Dask "
+                             "cluster (the results folder must be on a file system its workers share)")),
         _OUT("flutter-boundary"))
     add("lco", _lco, "LCO curve |α₁|–V_f by continuation in amplitude", _CASE("thomas-lco"),
         ("--mach", dict(type=float, default=None, help="free-stream Mach number (default: the case's)")),

@@ -15,6 +15,7 @@ Functionals: "vf" (the LCO speed index), "cl_mean" and "cd_mean" (the mean of th
 from __future__ import annotations
 
 import time
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -22,18 +23,25 @@ import numpy as np
 
 from ..solvers.krylov import fgmres
 from .newton import CoupledProblem, StructurePreconditioner
+from .system import AeroelasticSystem, Flattener
 
 FUNCTIONALS = ("vf", "cl_mean", "cd_mean")
+
+
+def functional_value(name: str, system: AeroelasticSystem, x, x0):
+    """I(x_flat, nodes0) of the functional `name` of a system (pure jnp)."""
+    if name == "vf":
+        return x[0]
+    col = 0 if name == "cl_mean" else 1
+    fl = Flattener(system.n, system.flow.shape)
+    return jnp.mean(system.loads(fl.unflatten(x), x0)[:, col])
 
 
 def functional(problem: CoupledProblem, name: str):
     """I(x_flat, nodes0) for a functional name (pure jnp)."""
     if name not in FUNCTIONALS:
         raise ValueError(f"functions: must be among {', '.join(FUNCTIONALS)}, got {name!r}")
-    if name == "vf":
-        return lambda x, x0: x[0]
-    col = 0 if name == "cl_mean" else 1
-    return lambda x, x0: jnp.mean(problem.system.loads(problem.fl.unflatten(x), x0)[:, col])
+    return partial(functional_value, name, problem.system)
 
 
 def transposed_preconditioner(problem: CoupledProblem, x, flow_block=None):
@@ -50,12 +58,14 @@ def transposed_preconditioner(problem: CoupledProblem, x, flow_block=None):
     return apply
 
 
+# (∂I/∂q, ∂I/∂x₀) of each functional, jitted once as functions of the system (one compilation per grid level)
+_FUNCTIONAL_GRADIENTS = {name: jax.jit(jax.grad(partial(functional_value, name), argnums=(1, 2))) for name in FUNCTIONALS}
+
+
 def _functional_gradient(problem: CoupledProblem, name: str):
-    """(∂I/∂q, ∂I/∂x₀), jitted once per problem and functional."""
-    cache = problem.__dict__.setdefault("_functional_gradients", {})
-    if name not in cache:
-        cache[name] = jax.jit(jax.grad(functional(problem, name), argnums=(0, 1)))
-    return cache[name]
+    if name not in FUNCTIONALS:
+        raise ValueError(f"functions: must be among {', '.join(FUNCTIONALS)}, got {name!r}")
+    return partial(_FUNCTIONAL_GRADIENTS[name], problem.system)
 
 
 def coupled_adjoint(problem: CoupledProblem, x, functions=("vf",), rtol: float = 1e-8, restart: int = 30,

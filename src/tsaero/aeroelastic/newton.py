@@ -24,6 +24,7 @@ A/Δt at `flow_cfl` (None: the plain Jacobian), kept over several Newton steps (
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -32,6 +33,7 @@ import scipy.linalg as sla
 
 from .. import checks
 from ..flow.solve import flow_system, is_physical
+from ..solvers.jacobian import check_precision
 from ..solvers.newton import NewtonKrylov
 from ..solvers.solution import Solution
 from .system import AeroelasticState, AeroelasticSystem, Flattener
@@ -93,34 +95,24 @@ class CoupledProblem:
     the block preconditioner of eq. (3.8) (settings: `precond`, `correction` of eq. 3.14, `flow_cfl`)."""
 
     def __init__(self, system: AeroelasticSystem, precond: str = "direct", correction: float = 0.0,
-                 flow_cfl: float | None = None):
+                 flow_cfl: float | None = None, flow_precision: str = "double", flow_corrections: int = 0):
         checks.one_of(precond, PRECONDITIONERS, "precond")
         self.system, self.precond, self.correction, self.flow_cfl = system, precond, float(correction), flow_cfl
+        self.flow_precision = check_precision(flow_precision, "flow_precision")
+        self.flow_corrections = checks.integer(flow_corrections, "flow_corrections", 0)
         self.fl = Flattener(system.n, system.flow.shape)
         self.nodes0 = system.flow.nodes0
-        fl = self.fl
-
-        def F(x, x0):
-            return fl.flatten(system.residual(fl.unflatten(x), x0))
-
-        self._F = jax.jit(F)
-        self._jvp = jax.jit(lambda x, v, x0: jax.jvp(lambda y: F(y, x0), (x,), (v,))[1])
-        # the adjoint's products: (∂R/∂q)ᵀw and (∂R/∂x₀)ᵀw, jitted once per problem like the jvp. Storing the
-        # forward pass once per adjoint solve (jax.vjp outside jit, its transpose applied per product) was measured
-        # no faster per product and 90 s longer to compile (benchmarks/adjoint_cost.py, tiny grid)
-        self._vjp = jax.jit(lambda x, w, x0: jax.vjp(lambda y: F(y, x0), x)[1](w)[0])
-        self._vjp_nodes = jax.jit(lambda x, w, x0: jax.vjp(lambda n: F(x, n), x0)[1](w)[0])
         self.last_flow_block = None  # the flow block of the latest preconditioner (the adjoint may reuse it)
         self.seed_flow_block = None  # a flow block to use at the next rebuild (a nearby design's: `LCODesign`)
-        self._motion = jax.jit(lambda x: system.motion(fl.unflatten(x)))
-        self._loads = jax.jit(lambda x, x0: system.loads(fl.unflatten(x), x0))
-
-        def struct(xs, cl, cm):
-            n = system.n
-            rm, rp, sh, sa = system.structure_residual(xs[0], xs[1], xs[2 : 2 + n], xs[2 + n :], cl, cm)
-            return jnp.concatenate([rm[None], rp[None], sh, sa])
-
-        self._struct_jac = jax.jit(jax.jacfwd(struct))
+        # the jitted pieces are module-level functions of the system (a pytree: Mach, amplitude, nodes traced), so
+        # every problem of one grid level and instance count — each point of a sweep — shares their compilation
+        self._F = partial(_coupled_residual, system)
+        self._jvp = partial(_coupled_jvp, system)
+        self._vjp = partial(_coupled_vjp, system)
+        self._vjp_nodes = partial(_coupled_vjp_nodes, system)
+        self._motion = partial(_coupled_motion, system)
+        self._loads = partial(_coupled_loads, system)
+        self._struct_jac = partial(_structure_jacobian, system)
 
     def residual(self, x):
         return np.array(self._F(jnp.asarray(x), self.nodes0))
@@ -172,7 +164,30 @@ class CoupledProblem:
         fs.motion, fs.nodes0 = self._motion(jnp.asarray(x)), self.nodes0
         u = np.asarray(self.fl.split(x)[1])
         shift = np.zeros_like(u) if self.flow_cfl is None else fs.time_scale(u) / self.flow_cfl
-        return fs.preconditioner(u, shift)
+        return fs.preconditioner(u, shift, precision=self.flow_precision, corrections=self.flow_corrections)
+
+
+def _flat_residual(system: AeroelasticSystem, x, x0):
+    fl = Flattener(system.n, system.flow.shape)
+    return fl.flatten(system.residual(fl.unflatten(x), x0))
+
+
+def _structure_rows(system: AeroelasticSystem, xs, cl, cm):
+    n = system.n
+    rm, rp, sh, sa = system.structure_residual(xs[0], xs[1], xs[2 : 2 + n], xs[2 + n :], cl, cm)
+    return jnp.concatenate([rm[None], rp[None], sh, sa])
+
+
+_coupled_residual = jax.jit(_flat_residual)
+_coupled_jvp = jax.jit(lambda system, x, v, x0: jax.jvp(lambda y: _flat_residual(system, y, x0), (x,), (v,))[1])
+# the adjoint's products: (∂R/∂q)ᵀw and (∂R/∂x₀)ᵀw. Storing the forward pass once per adjoint solve (jax.vjp
+# outside jit, its transpose applied per product) was measured no faster per product and 90 s longer to compile
+# (benchmarks/adjoint_cost.py, tiny grid)
+_coupled_vjp = jax.jit(lambda system, x, w, x0: jax.vjp(lambda y: _flat_residual(system, y, x0), x)[1](w)[0])
+_coupled_vjp_nodes = jax.jit(lambda system, x, w, x0: jax.vjp(lambda n: _flat_residual(system, x, n), x0)[1](w)[0])
+_coupled_motion = jax.jit(lambda system, x: system.motion(Flattener(system.n, system.flow.shape).unflatten(x)))
+_coupled_loads = jax.jit(lambda system, x, x0: system.loads(Flattener(system.n, system.flow.shape).unflatten(x), x0))
+_structure_jacobian = jax.jit(lambda system, xs, cl, cm: jax.jacfwd(partial(_structure_rows, system))(xs, cl, cm))
 
 
 @dataclass(frozen=True)
@@ -195,21 +210,29 @@ class CoupledNewtonKrylov(NewtonKrylov):
     precond: str = "direct"
     diagonal_correction: float = 0.0
     flow_cfl: float | None = None
+    flow_precision: str = "double"  # of the flow block's LU factors: "single" halves the bytes its solves move
+    # > 0: the flow block's instance-mean Jacobian corrected by that many stationary steps with each instance's own
+    # Jacobian (large amplitudes, where the mean is a weak approximation; `corrected_circulant_solver`)
+    flow_corrections: int = 0
 
     def __post_init__(self):
         super().__post_init__()
         checks.one_of(self.precond, PRECONDITIONERS, "precond")
+        check_precision(self.flow_precision, "flow_precision")
+        checks.integer(self.flow_corrections, "flow_corrections", 0)
         checks.number(self.diagonal_correction, "diagonal_correction", 0.0, open_low=False)
         if self.flow_cfl is not None:
             checks.positive(self.flow_cfl, "flow_cfl")
 
     def problem(self, system: AeroelasticSystem) -> CoupledProblem:
-        return CoupledProblem(system, self.precond, self.diagonal_correction, self.flow_cfl)
+        return CoupledProblem(system, self.precond, self.diagonal_correction, self.flow_cfl, self.flow_precision,
+                              self.flow_corrections)
 
     def solve(self, problem: CoupledProblem | AeroelasticSystem, q0: AeroelasticState) -> Solution:
         if isinstance(problem, AeroelasticSystem):
             problem = self.problem(problem)
         problem.precond, problem.correction, problem.flow_cfl = self.precond, self.diagonal_correction, self.flow_cfl
+        problem.flow_precision, problem.flow_corrections = self.flow_precision, self.flow_corrections
         sol = super().solve(problem, np.asarray(problem.fl.flatten(q0), dtype=float))
         sol.value = problem.fl.unflatten(jnp.asarray(sol.value))
         return sol

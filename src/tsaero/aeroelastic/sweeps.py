@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import time
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -31,7 +31,7 @@ from ..timespectral import instance_times, trigonometric_interpolation
 from .motion import first_harmonic, magnitude_phase
 from .newton import CoupledNewtonKrylov, CoupledProblem
 from .start import theodorsen_estimate
-from .system import AeroelasticState, AeroelasticSystem, initial_state
+from .system import AeroelasticState, AeroelasticSystem, initial_state, system_loads
 
 
 def flow_only(system: AeroelasticSystem, q: AeroelasticState, rtol: float = 1e-6, progress=None):
@@ -101,7 +101,7 @@ def cold_start(system: AeroelasticSystem, vf=None, omega_ratio=None, plunge_rati
 
 def point_record(system: AeroelasticSystem, sol: Solution, extra=None) -> dict:
     s = sol.value
-    loads = np.asarray(jax.jit(system.loads)(s))
+    loads = np.asarray(system_loads(system, s))
     rec = dict(
         mach=system.mach, amplitude_deg=float(np.degrees(system.amplitude)), instances=system.n,
         vf=float(s.vf), omega_ratio=float(s.omega_ratio),
@@ -121,7 +121,12 @@ def point_record(system: AeroelasticSystem, sol: Solution, extra=None) -> dict:
 
 
 def save_state(path, q: AeroelasticState):
-    np.savez(path, **{k: np.asarray(v) for k, v in q._asdict().items()})
+    """Write q as an .npz file, atomically (a reader — a resuming run, another worker — never sees half of it)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        np.savez(f, **{k: np.asarray(v) for k, v in q._asdict().items()})
+    os.replace(tmp, path)
 
 
 def load_state(path) -> AeroelasticState:
@@ -160,13 +165,32 @@ class Checkpoint:
         rec = dict(rec, key=key)
         if q is not None and rec.get("converged"):
             save_state(self.folder / (self._name(key) + ".npz"), q)
-        (self.folder / (self._name(key) + ".json")).write_text(json.dumps(jsonable(rec), indent=1))
-        new = not self.csv.exists()
-        with open(self.csv, "a", newline="") as f:
+        _atomic_write(self.folder / (self._name(key) + ".json"), json.dumps(jsonable(rec), indent=1))
+        self.rewrite_table()
+
+    def rewrite_table(self):
+        """points.csv from every point's JSON, in key order: one row per point, written atomically, so workers of
+        a parallel sweep sharing the folder never interleave rows (the last writer sees every finished point)."""
+        rows = []
+        for p in sorted(self.folder.glob("point_*.json")):
+            try:
+                rec = json.loads(p.read_text())
+            except (OSError, ValueError):  # being replaced by another worker: its own rewrite will list it
+                continue
+            rows.append([jsonable(rec.get(k)) for k in CSV_FIELDS])
+        rows.sort(key=lambda r: str(r[0]))
+        tmp = self.csv.with_name(f".{self.csv.name}.{os.getpid()}.tmp")
+        with open(tmp, "w", newline="") as f:
             w = csv.writer(f)
-            if new:
-                w.writerow(CSV_FIELDS)
-            w.writerow([jsonable(rec.get(k)) for k in CSV_FIELDS])
+            w.writerow(CSV_FIELDS)
+            w.writerows(rows)
+        os.replace(tmp, self.csv)
+
+
+def _atomic_write(path: Path, text: str):
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress):

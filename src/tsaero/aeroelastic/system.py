@@ -19,11 +19,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..flow.problem import Motion, TimeSpectralFlow
 from ..problem import ProblemDefinition
+from ..pytree import register_problem_pytree
 from ..structure import TypicalSection, plunge_chords, structural_residual
 from ..timespectral import instance_times
 from .motion import prescribed_motion_residual
@@ -68,7 +70,7 @@ class AeroelasticSystem:
 
     @property
     def mach(self) -> float:
-        return self.definition.mach
+        return self.flow.cond.mach  # the traced leaf inside a jitted function of the system
 
     def motion(self, s: AeroelasticState) -> Motion:
         omega_flow = s.omega_ratio * self.section.omega_alpha_flow(self.mach, s.vf)
@@ -91,6 +93,20 @@ class AeroelasticSystem:
         loads = self.flow.loads(s.flow, m, nodes0)
         rm, rp, sh, sa = self.structure_residual(s.vf, s.omega_ratio, s.plunge_b, s.alpha, loads[:, 0], loads[:, 2])
         return AeroelasticState(rm, rp, sh, sa, A)
+
+
+def _definition_key(d: ProblemDefinition):
+    """The definition's static part: what the flow's leaves (Mach, angle, design nodes) do not already carry."""
+    return (d.airfoil, d.mesh, d.pivot_x, d.moment_ref, d.gcl, d.order, d.vortex_correction)
+
+
+# Mach, angle, grid nodes, prescribed magnitude and phase traced; section, n and the definition's options static:
+# one compilation of R(q) and its products per grid level and instance count serves a whole sweep.
+register_problem_pytree(AeroelasticSystem, ("flow", "amplitude", "phase"), static_keys={"definition": _definition_key})
+
+
+# The loads (n, 3) of a state, jitted once as a function of the system.
+system_loads = jax.jit(lambda system, s: system.loads(s))
 
 
 def build_system(section: TypicalSection, definition: ProblemDefinition, n: int, amplitude_rad: float,

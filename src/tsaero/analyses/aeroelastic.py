@@ -5,7 +5,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -20,7 +19,8 @@ from ..aeroelastic.sweeps import (
     two_level_warm_start,
 )
 from ..aeroelastic.sweeps import flutter_boundary as _boundary
-from ..aeroelastic.system import AeroelasticSystem, build_system
+from ..aeroelastic.system import AeroelasticSystem, build_system, system_loads
+from ..flow.problem import flow_wall_cp
 from ..io import ResultsFolder
 from ..problem import ProblemDefinition
 from ..timespectral import instance_times, trigonometric_interpolation
@@ -30,7 +30,8 @@ from .result import Result, compare, progress_printer, resolve_case
 
 
 def coupled_solver(precond: str = "direct", rtol: float = 1e-10, max_steps: int = 40, refresh_every: int = 10,
-                   diagonal_correction: float = 0.0, progress=None) -> CoupledNewtonKrylov:
+                   diagonal_correction: float = 0.0, progress=None, flow_precision: str = "double",
+                   flow_corrections: int = 0) -> CoupledNewtonKrylov:
     """The coupled solver from user settings (`CoupledNewtonKrylov` validates them; the checks here only name the
     fields by their command-line options where those differ)."""
     checks.number(diagonal_correction, "diag_corr", 0.0, open_low=False)
@@ -42,7 +43,8 @@ def coupled_solver(precond: str = "direct", rtol: float = 1e-10, max_steps: int 
             f"    Newton {h['step']:3d}  ‖R‖ {h['residual']:.3e}  GMRES {h['gmres']:3d}  θ {h['step_length']:.3f}  "
             f"V_f {h['vf']:.5f}  ω/ω_α {h['omega_ratio']:.5f}  {h['time']:.1f} s")
     return CoupledNewtonKrylov(rtol=rtol, precond=precond, diagonal_correction=diagonal_correction,
-                               max_steps=max_steps, refresh_every=refresh_every, callback=cb)
+                               max_steps=max_steps, refresh_every=refresh_every, callback=cb,
+                               flow_precision=flow_precision, flow_corrections=flow_corrections)
 
 
 def _system(case, mach, mesh, instances, amplitude_deg) -> AeroelasticSystem:
@@ -70,7 +72,7 @@ def write_motion(rf: ResultsFolder, system: AeroelasticSystem, q, title: str):
     """The motion found: α and h/b over one period, the C_l–α loop, C_p per instance, and the flow per instance."""
     n, om = system.n, float(q.omega_ratio)
     motion = system.motion(q)
-    loads = np.asarray(jax.jit(system.loads)(q))
+    loads = np.asarray(system_loads(system, q))
     tau_i = instance_times(n, om)
     tau = np.linspace(0.0, 2 * np.pi / om, 241)
     u = trigonometric_interpolation(np.stack([np.asarray(q.alpha), np.asarray(q.plunge_b)], 1), om, tau)
@@ -81,7 +83,7 @@ def write_motion(rf: ResultsFolder, system: AeroelasticSystem, q, title: str):
     plots.motion(rf.path("motion.png"), tau, np.degrees(u[:, 0]), u[:, 1], tau_i, alpha_i, np.asarray(q.plunge_b), title)
     plots.load_loops(rf.path("cl_alpha_loop.png"), np.degrees(u[:, 0]), loads_fine, alpha_i, loads, "interpolant", title)
     x, _ = wall_x(system.flow)
-    cp = np.asarray(jax.jit(system.flow.wall_cp)(jnp.asarray(q.flow), motion))
+    cp = np.asarray(flow_wall_cp(system.flow, jnp.asarray(q.flow), motion))
     plots.surface_cp(rf.path("cp_instances.png"), x, cp, title, labels=[f"instance {k}" for k in range(n)])
     write_flow_files(rf, system.flow, jnp.asarray(q.flow), motion)
 
@@ -89,7 +91,8 @@ def write_motion(rf: ResultsFolder, system: AeroelasticSystem, q, title: str):
 def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", amplitude_deg: float | None = None,
             instances: int = 3, precond="direct", vf: float | None = None, omega_ratio: float | None = None,
             warm_start_from: float | None = None, warm_start: str = "two-level", rtol: float = 1e-10,
-            max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0, out=None,
+            max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0,
+            flow_precision: str = "double", flow_corrections: int = 0, out=None,
             progress=None) -> Result:
     """One flutter/LCO point of a typical-section case by coupled Newton–Krylov (ch. 3, §6.1.4).
 
@@ -105,7 +108,8 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
     target = _system(case, mach, mesh, instances, amp)
     _start_checks(vf, omega_ratio)
     check_warm_start(warm_start)
-    solvers = {pc: coupled_solver(pc, rtol, max_steps, refresh_every, diagonal_correction, progress) for pc in preconds}
+    solvers = {pc: coupled_solver(pc, rtol, max_steps, refresh_every, diagonal_correction, progress, flow_precision,
+                                    flow_corrections) for pc in preconds}
     solver = solvers[preconds[0]]
     t0 = time.perf_counter()
     summary = dict(analysis="flutter", case=case.name, airfoil=case.airfoil, alpha_mean_deg=case.alpha_mean_deg,
@@ -161,26 +165,37 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
 def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", amplitude_deg: float | None = None,
                      instances: int = 3, precond: str = "direct", vf: float | None = None,
                      omega_ratio: float | None = None, warm_start: str = "two-level", rtol: float = 1e-10,
-                     max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0, out=None,
-                     progress=None) -> Result:
+                     max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0,
+                     flow_precision: str = "double", flow_corrections: int = 0, out=None,
+                     progress=None, workers: int | None = None, scheduler: str | None = None) -> Result:
     """V_f over ascending Mach numbers at a small amplitude (the transonic dip, §6.1.3); each point is written to
-    ``<out>.checkpoint/`` as it finishes and a rerun resumes from there."""
+    ``<out>.checkpoint/`` as it finishes and a rerun resumes from there. With ``workers`` (a local Dask cluster of
+    that many single-threaded processes) or ``scheduler`` (an existing cluster's address) the Mach list is split in
+    contiguous segments, one per worker, each cold-started (`tsaero.aeroelastic.parallel`); same checkpoints."""
     progress = progress_printer(progress)
     case = resolve_case(case, "section")
     machs = [checks.mach(float(m)) for m in machs]
     amp = case.boundary_amplitude_deg if amplitude_deg is None else amplitude_deg
     system = _system(case, machs[0], mesh, instances, amp)
     _start_checks(vf, omega_ratio)
-    solver = coupled_solver(precond, rtol, max_steps, refresh_every, diagonal_correction, progress)
+    solver = coupled_solver(precond, rtol, max_steps, refresh_every, diagonal_correction, progress, flow_precision,
+                            flow_corrections)
     t0 = time.perf_counter()
     ck = Path(str(out).rstrip("/") + ".checkpoint") if out is not None else None
-    recs = _boundary(system, machs, solver=solver, checkpoint_dir=ck, vf=vf, omega_ratio=omega_ratio,
-                     progress=progress, warm_start=warm_start)
+    if workers is not None or scheduler is not None:
+        from ..aeroelastic.parallel import parallel_flutter_boundary
+
+        check_warm_start(warm_start)
+        recs = parallel_flutter_boundary(system, machs, solver, ck, workers=workers, scheduler=scheduler, vf=vf,
+                                         omega_ratio=omega_ratio, warm_start=warm_start, progress=progress)
+    else:
+        recs = _boundary(system, machs, solver=solver, checkpoint_dir=ck, vf=vf, omega_ratio=omega_ratio,
+                         progress=progress, warm_start=warm_start)
     ok = [r for r in recs if r["converged"]]
     best = min(ok, key=lambda r: r["vf"]) if ok else None
     summary = dict(analysis="flutter-boundary", case=case.name, mesh=mesh, grid=[system.flow.grid.ni, system.flow.grid.nj],
                    amplitude_deg=amp, instances=instances, precond=precond, machs=machs, warm_start=warm_start,
-                   converged=len(ok) == len(recs), n_converged=len(ok),
+                   workers=workers, scheduler=scheduler, converged=len(ok) == len(recs), n_converged=len(ok),
                    min_vf=best["vf"] if best else None, min_vf_mach=best["mach"] if best else None,
                    points=[{k: v for k, v in r.items() if k not in ("history", "state")} for r in recs],
                    comparison=[dict(row, ours=r["vf"]) for r in ok for row in _thesis_vf(case, r["mach"])],
@@ -200,7 +215,8 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
 
 def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), harmonics=(1,), mesh: str = "coarse",
         precond: str = "direct", vf: float | None = None, omega_ratio: float | None = None, rtol: float = 1e-10,
-        max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0, out=None,
+        max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0,
+        flow_precision: str = "double", flow_corrections: int = 0, out=None,
         progress=None) -> Result:
     """LCO curves |α₁|–V_f by continuation in amplitude (§6.1.2), one per harmonic count H (n = 2H + 1); a higher
     H starts from the first converged point of the lower one. Checkpoints in ``<out>.checkpoint/H<h>/``."""
@@ -209,7 +225,8 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
     amps = [checks.positive(float(a), "amplitude_deg") for a in amplitudes_deg]
     Hs = sorted(checks.integer(h, "harmonics", 1) for h in harmonics)
     _start_checks(vf, omega_ratio)
-    solver = coupled_solver(precond, rtol, max_steps, refresh_every, diagonal_correction, progress)
+    solver = coupled_solver(precond, rtol, max_steps, refresh_every, diagonal_correction, progress, flow_precision,
+                            flow_corrections)
     t0 = time.perf_counter()
     curves, start, system = {}, None, None
     for H in Hs:

@@ -4,13 +4,12 @@ from __future__ import annotations
 import dataclasses
 import time
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .. import checks
 from ..flow.gas import primitive
-from ..flow.problem import Motion, TimeSpectralFlow, sinusoidal_pitch, steady_motion
+from ..flow.problem import Motion, TimeSpectralFlow, flow_loads, flow_wall_cp, sinusoidal_pitch, steady_motion
 from ..flow.solve import solve_flow, solve_flow_sequenced
 from ..io import ResultsFolder, write_vts
 from ..problem import ProblemDefinition
@@ -87,14 +86,14 @@ def steady(airfoil: str = "naca0012", mach: float = 0.8, alpha_deg: float = 0.0,
                                      solver=flow_solver(rtol, progress), start_level="tiny",
                                      refined_cfl_initial=REFINED_CFL, progress=progress)
     q = jnp.asarray(sol.value)
-    cl, cd, cm = (float(v) for v in np.asarray(jax.jit(flow.loads)(q, motion))[0])
+    cl, cd, cm = (float(v) for v in np.asarray(flow_loads(flow, q, motion))[0])
     summary = dict(analysis="steady", airfoil=airfoil, mach=mach, alpha_deg=alpha_deg, mesh=mesh,
                    grid=[flow.grid.ni, flow.grid.nj], farfield=farfield, cl=cl, cd=cd, cm=cm,
                    moment_reference=[0.25, 0.0], **_solve_summary(sol), comparison=[],
                    wall_time_s=time.perf_counter() - t0)
     if out is not None:
         x, y = wall_x(flow)
-        cp = np.asarray(jax.jit(flow.wall_cp)(q, motion))[0]
+        cp = np.asarray(flow_wall_cp(flow, q, motion))[0]
         with ResultsFolder(out) as rf:
             rf.json("summary.json", summary)
             rf.csv("surface_cp.csv", ["x", "y", "cp"], zip(x, y, cp))
@@ -145,7 +144,7 @@ def forced(case="ct6", mesh: str = "coarse", harmonics: int = 1, alpha_amplitude
     n, f, am = flow.n, case.forcing, case.alpha_mean_deg
     omega_flow = float(motion.omega_flow)
     q = jnp.asarray(sol.value)
-    loads = np.asarray(jax.jit(flow.loads)(q, motion))  # one compiled call: op by op it took 6.8 s (CT6 coarse)
+    loads = np.asarray(flow_loads(flow, q, motion))  # one compiled call: op by op it took 6.8 s (CT6 coarse)
     t_inst, t_fine = instance_times(n, omega_flow), np.linspace(0, 2 * np.pi / omega_flow, 361)
     loads_fine = trigonometric_interpolation(loads, omega_flow, t_fine)
     alpha_fine = am + f.alpha_amplitude_deg * np.sin(omega_flow * t_fine)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 from ..mesh import cell_areas
 from .euler import face_geometry, gcl_area_rate, spatial_residual, spectral_radius_sum
-from .problem import MovingGridFlow
+from .problem import MovingGridFlow, register_flow_problem
 
 BDF1 = (1.0, -1.0, 0.0)
 BDF2 = (1.5, -2.0, 0.5)
@@ -85,3 +85,6 @@ class TimeAccurateFlow(MovingGridFlow):
     def loads(self, q, alpha, plunge_c):
         """[Cl, Cd, Cm] at one position; Cm about the moment reference carried with the section."""
         return self.loads_at(q[None], alpha, plunge_c)[0]
+
+
+register_flow_problem(TimeAccurateFlow)

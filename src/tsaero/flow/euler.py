@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from ..mesh import cell_areas
+from ..pytree import is_concrete, register_problem_pytree
 from .gas import GAMMA, dot, freestream_primitive, primitive
 
 LIMITER_EPS = 1e-8
@@ -31,7 +32,8 @@ LIMITER_EPS = 1e-8
 
 @dataclass(frozen=True)
 class FlowConditions:
-    """Static flow settings (hashable, so they never trigger retracing)."""
+    """Flow conditions: the Mach number and free-stream angle are traced leaves (a sweep over them reuses one
+    compilation), the gas constant and scheme options static (`tsaero.pytree`)."""
 
     mach: float
     alpha_inf: float = 0.0  # free-stream angle (rad)
@@ -41,10 +43,13 @@ class FlowConditions:
     vortex_correction: bool = False  # far-field free stream corrected by the lifting airfoil's point vortex
 
     def __post_init__(self):
-        if not (0.0 < self.mach < 1.0):
+        if is_concrete(self.mach) and not (0.0 < self.mach < 1.0):
             raise ValueError(f"mach must be in (0, 1) for this subsonic far field, got {self.mach}")
         if self.order not in (1, 2):
             raise ValueError(f"order must be 1 or 2, got {self.order}")
+
+
+register_problem_pytree(FlowConditions, ("mach", "alpha_inf"))
 
 
 class FaceGeometry(NamedTuple):

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import jax.numpy as jnp
-import numpy as np
 
 GAMMA = 1.4
 
@@ -29,7 +28,7 @@ def conservative(rho, u, v, p, gamma=GAMMA):
 
 def freestream_primitive(mach: float, alpha_inf: float, gamma=GAMMA):
     """(ρ, u, v, p) of the free stream at Mach `mach` and flow angle `alpha_inf` (rad)."""
-    return 1.0, mach * np.cos(alpha_inf), mach * np.sin(alpha_inf), 1.0 / gamma
+    return 1.0, mach * jnp.cos(alpha_inf), mach * jnp.sin(alpha_inf), 1.0 / gamma
 
 
 def freestream_state(mach: float, alpha_inf: float, shape, gamma=GAMMA):

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..mesh import OGrid, deform_grid
+from ..pytree import register_problem_pytree
 from ..timespectral import apply_instances, instance_times, spectral_derivative_matrix
 from .euler import (
     FlowConditions,
@@ -162,3 +163,22 @@ class TimeSpectralFlow(MovingGridFlow):
 
     def freestream(self):
         return jnp.broadcast_to(freestream_state(self.cond.mach, self.cond.alpha_inf, self.shape[2:]), self.shape)
+
+
+def grid_key(grid: OGrid):
+    """What the compiled residuals read from a grid: its level and size (the nodes travel as the leaf nodes0)."""
+    return (grid.airfoil, grid.level, tuple(grid.nodes.shape))
+
+
+def register_flow_problem(cls):
+    """A moving-grid flow problem as a pytree: conditions and undeformed nodes traced, the rest static."""
+    return register_problem_pytree(cls, ("cond", "nodes0"), static_keys={"grid": grid_key})
+
+
+register_flow_problem(MovingGridFlow)
+register_flow_problem(TimeSpectralFlow)
+
+# Loads and wall C_p of a solved state, jitted once as functions of the problem (a pytree): one compilation per
+# grid level and instance count, where `jax.jit(flow.loads)` compiled anew for every problem object.
+flow_loads = jax.jit(lambda flow, q, motion: flow.loads(q, motion))
+flow_wall_cp = jax.jit(lambda flow, q, motion: flow.wall_cp(q, motion))

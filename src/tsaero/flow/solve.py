@@ -14,7 +14,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..mesh import MESH_LEVELS, check_level
-from ..solvers.jacobian import StructuredJacobian, block_diagonal_solver, circulant_kronecker_solver
+from ..solvers.jacobian import (
+    StructuredJacobian,
+    block_diagonal_solver,
+    check_precision,
+    circulant_kronecker_solver,
+    corrected_circulant_solver,
+)
 from ..solvers.newton import NewtonKrylov
 from .gas import dot
 from .problem import Motion, TimeSpectralFlow
@@ -31,55 +37,74 @@ class FlowSystem:
     """
 
     def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str = "nested_dissection",
-                 max_relative_change: float = 0.2, time_coupling: str = "spectral", seed_batch: int | None = None):
+                 max_relative_change: float = 0.2, time_coupling: str = "spectral", seed_batch: int | None = None,
+                 precision: str = "double"):
         if time_coupling not in ("spectral", "block_jacobi"):
             raise ValueError(f"time_coupling must be 'spectral' or 'block_jacobi', got {time_coupling!r}")
         self.time_coupling = time_coupling
+        self.precision = check_precision(precision)  # of the preconditioner's LU factors (`SparseLU`)
+        self.corrections = 0  # per-instance Jacobian corrections of the spectral preconditioner
         self.flow, self.motion, self.nodes0 = flow, motion, flow.nodes0
         self.shape = flow.shape
         self.ordering = ordering
-        self._geometry = jax.jit(flow.geometry)
-        self._residual = jax.jit(flow.residual)
-        # A plain jitted jvp: it costs ~2× a residual here, and compiles in half the time `jax.linearize` does.
-        self._jvp = jax.jit(lambda q, v, m, x0: jax.jvp(lambda x: flow.residual(x, m, x0), (q,), (v,))[1])
-        self._scale = jax.jit(flow.pseudo_time_scale)
-        self.is_physical = jax.jit(lambda q: is_physical(q, flow.cond.gamma))
-        self.step_fraction_limit = jax.jit(lambda q, dq: step_fraction_limit(q, dq, flow.cond.gamma, max_relative_change))
-        self.jacobian = StructuredJacobian(flow.local_residual, self.shape, seed_batch)
+        self.max_relative_change = float(max_relative_change)
+        self.jacobian = StructuredJacobian(_local_residual, self.shape, seed_batch)
 
     def _q(self, u):
         return jnp.asarray(u).reshape(self.shape)
 
     def residual(self, u):
-        return np.asarray(self._residual(self._q(u), self.motion, self.nodes0)).reshape(-1)
+        return np.asarray(_residual(self.flow, self._q(u), self.motion, self.nodes0)).reshape(-1)
 
     def linearize(self, u):
         q = self._q(u)
-        return lambda v: np.asarray(self._jvp(q, self._q(v), self.motion, self.nodes0)).reshape(-1)
+        return lambda v: np.asarray(_jvp(self.flow, q, self._q(v), self.motion, self.nodes0)).reshape(-1)
 
     def time_scale(self, u):
-        s = np.asarray(self._scale(self._q(u), self.motion, self.nodes0))  # (n, ni, nj)
+        s = np.asarray(_time_scale(self.flow, self._q(u), self.motion, self.nodes0))  # (n, ni, nj)
         return np.broadcast_to(s[:, None], self.shape).reshape(-1)
 
-    def preconditioner(self, u, shift, reuse=None):
+    def preconditioner(self, u, shift, reuse=None, precision: str | None = None, corrections: int | None = None):
+        """The first-order preconditioner at u (``shift``: the pseudo-time diagonal). ``precision`` of its LU
+        factors; ``corrections`` > 0: the spectral form's instance-mean Jacobian corrected by that many stationary
+        steps with each instance's own Jacobian (`corrected_circulant_solver`; for large amplitudes)."""
         if reuse is not None:
             return reuse
+        precision = self.precision if precision is None else check_precision(precision)
+        corrections = self.corrections if corrections is None else int(corrections)
         n, nvar, *cells = self.shape
         diag = None if shift is None else shift.reshape(n, -1)
-        mats = self.jacobian.matrices(self._q(u), self.motion, self.nodes0, diag=diag)
+        mats = self.jacobian.matrices(self._q(u), self.flow, self.motion, self.nodes0, diag=diag)
         perm, timings = self.jacobian.permutation(self.ordering), self.jacobian.timings
         if n > 1 and self.time_coupling == "spectral":
-            _, geom, D = self._geometry(self.motion, self.nodes0)
+            _, geom, D = _geometry(self.flow, self.motion, self.nodes0)
             measure = np.asarray(self.flow.cell_measure(geom)).mean(axis=0)  # areas (2-D) or volumes (3-D)
             area = np.broadcast_to(measure[None], (nvar, *cells)).reshape(-1)
-            return circulant_kronecker_solver(sum(mats) / n, area, np.asarray(D)[:, 0], perm, timings)
-        return block_diagonal_solver(mats, perm, timings)
+            if corrections > 0:
+                return corrected_circulant_solver(mats, area, np.asarray(D), perm, timings, precision, corrections)
+            return circulant_kronecker_solver(sum(mats) / n, area, np.asarray(D)[:, 0], perm, timings, precision)
+        return block_diagonal_solver(mats, perm, timings, precision)
 
     def step_limit(self, u, du):
-        return float(self.step_fraction_limit(self._q(u), self._q(du)))
+        return float(_step_fraction_limit(self.flow, self._q(u), self._q(du), self.max_relative_change))
 
     def admissible(self, u):
-        return bool(self.is_physical(self._q(u)))
+        return bool(_is_physical(self.flow, self._q(u)))
+
+
+# The jitted pieces take the flow problem as an argument (a pytree: Mach, angle and nodes traced), so every
+# FlowSystem of one grid level and instance count — each point of a sweep — shares one compilation.
+_geometry = jax.jit(lambda flow, motion, x0: flow.geometry(motion, x0))
+_residual = jax.jit(lambda flow, q, motion, x0: flow.residual(q, motion, x0))
+# A plain jitted jvp: it costs ~2× a residual here, and compiles in half the time `jax.linearize` does.
+_jvp = jax.jit(lambda flow, q, v, motion, x0: jax.jvp(lambda x: flow.residual(x, motion, x0), (q,), (v,))[1])
+_time_scale = jax.jit(lambda flow, q, motion, x0: flow.pseudo_time_scale(q, motion, x0))
+_is_physical = jax.jit(lambda flow, q: is_physical(q, flow.cond.gamma))
+_step_fraction_limit = jax.jit(lambda flow, q, dq, max_change: step_fraction_limit(q, dq, flow.cond.gamma, max_change))
+
+
+def _local_residual(q, flow, motion, x0):
+    return flow.local_residual(q, motion, x0)
 
 
 def is_physical(q, gamma):

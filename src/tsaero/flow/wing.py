@@ -19,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..mesh.wing import WingGrid
+from ..pytree import register_problem_pytree
 from ..timespectral import apply_instances, instance_times, spectral_derivative_matrix
 from .euler3d import (
     WingFlowConditions,
@@ -167,3 +168,9 @@ class TimeSpectralWingFlow:
 
     def freestream(self):
         return jnp.broadcast_to(freestream_state3d(self.cond, self.shape[2:]), self.shape)
+
+
+# A pytree so the shared FlowSystem can pass it to its jitted functions; the nodes are traced, the conditions
+# static here (the wing's Mach is not yet a traced input).
+register_problem_pytree(TimeSpectralWingFlow, ("nodes0",),
+                        static_keys={"grid": lambda g: (g.wing, g.level, tuple(g.nodes.shape))})

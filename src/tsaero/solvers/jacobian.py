@@ -10,6 +10,7 @@ for each instance, and the instance-local residual never couples them.
 """
 from __future__ import annotations
 
+import inspect
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -176,11 +177,7 @@ class StructuredJacobian:
             pad = np.zeros((self.seed_batch - self._seeds[-1].shape[0], n, nvar, *cells))
             self._seeds[-1] = jnp.concatenate([self._seeds[-1], jnp.asarray(pad)])
 
-        def compressed(q, seed_block, *args):
-            f = lambda x: local_residual(x, *args)  # noqa: E731
-            return jax.vmap(lambda s: jax.jvp(f, (q,), (s,))[1])(seed_block)
-
-        self._compressed = jax.jit(compressed)
+        self._compressed = _compressed_jvp(local_residual)
         self.timings = {}
 
     def matrices(self, q, *args, diag=None):
@@ -215,31 +212,80 @@ class StructuredJacobian:
 
 ORDERINGS = ("nested_dissection", "colamd")
 
+_COMPRESSED = {}
 
-def sparse_lu(A, perm=None):
+
+def _compressed_jvp(local_residual):
+    """The jitted seeded jvps of a residual function, one per function: every Jacobian of a module-level
+    ``local_residual(q, *args)`` (its problem passed among the args as a pytree) shares one compilation."""
+    def compressed(q, seed_block, *args):
+        f = lambda x: local_residual(x, *args)  # noqa: E731
+        return jax.vmap(lambda s: jax.jvp(f, (q,), (s,))[1])(seed_block)
+
+    if not (inspect.isfunction(local_residual) and local_residual.__closure__ is None):
+        # a bound method or a closure carries its own data: its own compilation
+        return jax.jit(compressed)
+    if local_residual not in _COMPRESSED:
+        _COMPRESSED[local_residual] = jax.jit(compressed)
+    return _COMPRESSED[local_residual]
+
+
+PRECISIONS = ("double", "single")
+
+
+def check_precision(precision: str, field: str = "precision") -> str:
+    if precision not in PRECISIONS:
+        raise ValueError(f"{field}: must be one of {', '.join(PRECISIONS)}, got {precision!r}")
+    return precision
+
+
+class SparseLU:
+    """A SuperLU factorization and the precision it was computed in; `solve` takes and returns float64/complex128.
+
+    ``precision="single"`` factors in float32/complex64: a preconditioner needs a few digits, not sixteen, and the
+    triangular solves that dominate its apply move half the bytes; the Newton residual and the Krylov vectors stay
+    in double precision (the right-hand side is cast on the way in, the solution on the way out)."""
+
+    def __init__(self, A, permc_spec, precision: str = "double", **options):
+        self.single = check_precision(precision) == "single"
+        if self.single:
+            A = A.astype(np.complex64 if np.iscomplexobj(A.data) else np.float32)
+        self.lu = spla.splu(A.tocsc(), permc_spec=permc_spec, **options)
+
+    @property
+    def fill_nnz(self) -> int:
+        return int(self.lu.L.nnz + self.lu.U.nnz)
+
+    def solve(self, v, trans="N"):
+        dtype = np.result_type(v.dtype, np.float64)
+        if self.single:
+            v = v.astype(np.complex64 if np.iscomplexobj(v) else np.float32)
+        return self.lu.solve(v, trans=trans).astype(dtype, copy=False)
+
+
+def sparse_lu(A, perm=None, precision: str = "double") -> SparseLU:
     """SuperLU of A: with COLAMD when perm is None, else of A[perm][:, perm] pivoting on the diagonal."""
     if perm is None:
-        return spla.splu(A.tocsc(), permc_spec="COLAMD")
-    return spla.splu(A[perm][:, perm].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
-                     options=dict(SymmetricMode=True))
+        return SparseLU(A, "COLAMD", precision)
+    return SparseLU(A[perm][:, perm], "NATURAL", precision, diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
 
 
-def _lu_solve(lu, perm, v, trans="N"):
+def _lu_solve(lu: SparseLU, perm, v, trans="N"):
     """A⁻¹v ("N"), A⁻ᵀv ("T") or A⁻ᴴv ("H") from the LU of A[perm][:, perm] (the permutation is symmetric)."""
     if perm is None:
         return lu.solve(v, trans=trans)
-    out = np.empty_like(v)
+    out = np.empty(v.shape, dtype=np.result_type(v.dtype, np.float64))
     out[perm] = lu.solve(np.ascontiguousarray(v[perm]), trans=trans)
     return out
 
 
-def block_diagonal_solver(mats, perm=None, timings=None):
-    """v ↦ blockdiag(A_0 … A_{n−1})⁻¹ v on flat vectors, one sparse LU per block."""
+def block_diagonal_solver(mats, perm=None, timings=None, precision: str = "double"):
+    """v ↦ blockdiag(A_0 … A_{n−1})⁻¹ v on flat vectors, one sparse LU per block (in `precision`: `SparseLU`)."""
     t0 = time.perf_counter()
-    lus = [sparse_lu(A, perm) for A in mats]
+    lus = [sparse_lu(A, perm, precision) for A in mats]
     if timings is not None:
         timings.update(factor_s=time.perf_counter() - t0,
-                       fill=sum(lu.L.nnz + lu.U.nnz for lu in lus) / sum(A.nnz for A in mats))
+                       fill=sum(lu.fill_nnz for lu in lus) / sum(A.nnz for A in mats))
     n, m = len(mats), mats[0].shape[0]
 
     def solve(v, trans="N"):
@@ -250,14 +296,14 @@ def block_diagonal_solver(mats, perm=None, timings=None):
     return solve
 
 
-def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=None):
+def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=None, precision: str = "double"):
     """v ↦ P⁻¹v for P = I_n ⊗ J + C ⊗ diag(mass), with C an n×n circulant matrix given by its first column.
 
     The discrete Fourier transform over the block index diagonalizes C (eigenvalues λ_k = FFT of its column), so
     P splits into one sparse system J + λ_k diag(mass) per frequency, solved for k = 0 … ⌊n/2⌋; the negative
     frequencies are the complex conjugates, as v is real. With trans="T" it solves Pᵀx = v: Cᵀ has the
     eigenvalues conj(λ_k) on the same Fourier vectors, and J + conj(λ_k) diag(mass) = (J + λ_k diag(mass))ᴴ for
-    real J, so the same factors serve, solved conjugate-transposed.
+    real J, so the same factors serve, solved conjugate-transposed. ``precision``: as `SparseLU`.
     """
     n, m = len(circulant_column), J.shape[0]
     t0 = time.perf_counter()
@@ -266,11 +312,11 @@ def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=Non
     lus, real = [], []
     for k in range(n_half):
         is_real = abs(lam[k].imag) <= 1e-12 * max(1.0, abs(lam).max())
-        lus.append(sparse_lu(J + sp.diags((lam[k].real if is_real else lam[k]) * mass), perm))
+        lus.append(sparse_lu(J + sp.diags((lam[k].real if is_real else lam[k]) * mass), perm, precision))
         real.append(is_real)
     if timings is not None:
         timings.update(factor_s=time.perf_counter() - t0,
-                       fill=sum(lu.L.nnz + lu.U.nnz for lu in lus) / (J.nnz * n_half))
+                       fill=sum(lu.fill_nnz for lu in lus) / (J.nnz * n_half))
 
     def solve(v, trans="N"):
         vh = np.fft.fft(np.asarray(v).reshape(n, m), axis=0)
@@ -282,5 +328,35 @@ def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=Non
             if 0 < k < n - k:
                 out[n - k] = np.conj(out[k])
         return np.fft.ifft(out, axis=0).real.reshape(-1)
+
+    return solve
+
+
+def corrected_circulant_solver(mats, mass, C, perm=None, timings=None, precision: str = "double", corrections: int = 1):
+    """v ↦ an approximate P⁻¹v for P = blockdiag(A_0 … A_{n−1}) + C ⊗ diag(mass), C circulant (n×n), by
+    `corrections` stationary (Richardson) steps on the mean-Jacobian preconditioner P̄ = I ⊗ Ā + C ⊗ diag(mass):
+
+        x ← P̄⁻¹v,   then `corrections` times   x ← x + P̄⁻¹(v − P x).
+
+    Each instance keeps its own Jacobian A_k in P, which P̄'s mean Ā loses once the instances differ (large
+    amplitudes: the shock moves); each correction costs one P̄ solve (the circulant LU solves) and n sparse
+    matvecs. With trans="T" it applies the same steps to Pᵀ (P̄ᵀ through the same factors)."""
+    n, m = len(mats), mats[0].shape[0]
+    C = np.asarray(C, dtype=float)
+    base = circulant_kronecker_solver(sum(mats) / n, mass, C[:, 0], perm, timings, precision)
+    mats_t = [A.T.tocsr() for A in mats]
+    mats = [A.tocsr() for A in mats]
+
+    def apply_P(x, trans):
+        X = x.reshape(n, m)
+        Cx = (C.T if trans == "T" else C) @ X
+        return np.concatenate([(mats_t[k] if trans == "T" else mats[k]) @ X[k] + Cx[k] * mass for k in range(n)])
+
+    def solve(v, trans="N"):
+        v = np.asarray(v).reshape(-1)
+        x = base(v, trans)
+        for _ in range(corrections):
+            x = x + base(v - apply_P(x, trans), trans)
+        return x
 
     return solve

@@ -1,0 +1,148 @@
+"""Sweeps on a Dask distributed cluster: the independent units of a sweep run on the cluster's workers.
+
+A flutter boundary is continuation in Mach, so its points are not independent; contiguous Mach *segments* are:
+each segment starts cold (the sequenced, Mach-continued first start of `tsaero.aeroelastic.sweeps`) and continues
+point to point inside itself. Each worker runs one segment at a time with one BLAS and one XLA thread, writes every
+point to the same checkpoint folder as the serial run (so a rerun, serial or parallel, resumes from it) and streams
+its progress to ``segment_<k>.log`` there. With a remote scheduler the checkpoint folder must be on a file system
+the workers share.
+
+`dask.distributed` is an optional dependency (``pip install tsaero[cluster]``), imported only here.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .system import AeroelasticState, AeroelasticSystem
+
+# One thread of each kind per worker process: the workers share the machine's cores.
+WORKER_ENV = {
+    "OPENBLAS_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
+}
+
+
+def split_segments(keys, n_segments: int):
+    """Contiguous, nearly equal segments of `keys` (at most `n_segments`, none empty)."""
+    keys = list(keys)
+    if not isinstance(n_segments, (int, np.integer)) or n_segments < 1:
+        raise ValueError(f"workers: must be a positive integer, got {n_segments!r}")
+    n = min(int(n_segments), len(keys))
+    bounds = np.linspace(0, len(keys), n + 1).round().astype(int)
+    return [keys[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+
+
+def _file_progress(path):
+    """A progress callback that appends each message, time-stamped, to a log file (readable while it runs)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+    def write(msg):
+        with open(path, "a") as f:
+            f.write(f"{time.strftime('%H:%M:%S')} {msg}\n")
+
+    return write
+
+
+def _boundary_segment(system: AeroelasticSystem, machs, solver, checkpoint_dir, vf, omega_ratio, flow_rtol,
+                      warm_start, log_path):
+    """One Mach segment of a flutter boundary, run on a worker; its records with host (NumPy) states."""
+    from .sweeps import flutter_boundary
+
+    progress = _file_progress(log_path)
+    solver = dataclasses.replace(solver, callback=lambda h: progress(
+        f"    Newton {h['step']:3d}  ‖R‖ {h['residual']:.3e}  GMRES {h['gmres']:3d}  V_f {h['vf']:.5f}  {h['time']:.1f} s"))
+    recs = flutter_boundary(system, machs, solver=solver, checkpoint_dir=checkpoint_dir, vf=vf,
+                            omega_ratio=omega_ratio, flow_rtol=flow_rtol, progress=progress, warm_start=warm_start)
+    for r in recs:
+        if r.get("state") is not None:
+            r["state"] = AeroelasticState(*(np.asarray(v) for v in r["state"]))
+    return recs
+
+
+def cluster_client(workers: int | None = None, scheduler: str | None = None):
+    """A `dask.distributed.Client`: on an existing scheduler at `scheduler`, or on a new local cluster of
+    `workers` single-threaded worker processes. Returns (client, close) with close() shutting down what we started."""
+    if (workers is None) == (scheduler is None):
+        raise ValueError("workers / scheduler: give exactly one (a worker count for a local cluster, or a scheduler address)")
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:  # pragma: no cover - depends on the installation
+        raise ImportError("workers / scheduler: sweeps on a cluster need dask.distributed "
+                          "(pip install 'tsaero[cluster]')") from None
+    if scheduler is not None:
+        client = Client(scheduler)
+        return client, client.close
+    if not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers: must be a positive integer, got {workers!r}")
+    cache = os.environ.get("TSAERO_JAX_CACHE")
+    env = dict(WORKER_ENV, **({"TSAERO_JAX_CACHE": cache} if cache else {}))
+    cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None,
+                           env=env, silence_logs=logging.ERROR)
+    client = Client(cluster)
+
+    def close():
+        client.close()
+        cluster.close()
+
+    return client, close
+
+
+def parallel_flutter_boundary(system: AeroelasticSystem, machs, solver, checkpoint_dir, workers: int | None = None,
+                              scheduler: str | None = None, vf=None, omega_ratio=None, flow_rtol: float = 1e-6,
+                              warm_start: str = "two-level", progress=None):
+    """`tsaero.aeroelastic.sweeps.flutter_boundary` split in contiguous Mach segments over a Dask cluster (one
+    segment per worker); the records of all segments in Mach order. `checkpoint_dir` is required: it is where the
+    workers write their points and logs, and what the progress display counts."""
+    if checkpoint_dir is None:
+        raise ValueError("out: a sweep on a cluster needs a results folder (its checkpoint folder holds the points)")
+    ck = Path(checkpoint_dir)
+    ck.mkdir(parents=True, exist_ok=True)
+    machs = [float(m) for m in machs]
+    client, close = cluster_client(workers, scheduler)
+    try:
+        n_workers = len(client.scheduler_info()["workers"]) if workers is None else int(workers)
+        segments = split_segments(machs, n_workers)
+        futures = [client.submit(_boundary_segment, system, seg, solver, ck, vf, omega_ratio, flow_rtol, warm_start,
+                                 ck / f"segment_{k}.log", pure=False)
+                   for k, seg in enumerate(segments)]
+        _watch(futures, ck, len(machs), progress)
+        results = client.gather(futures)
+    finally:
+        close()
+    from .sweeps import Checkpoint
+
+    Checkpoint(ck).rewrite_table()
+    return [r for seg in results for r in seg]
+
+
+def _watch(futures, checkpoint_dir: Path, n_points: int, progress):
+    """Points finished so far (their JSON files in the checkpoint folder) with an ETA, until every segment is done."""
+    from dask.distributed import wait
+
+    if progress is None:
+        wait(futures)
+        return
+    start = time.perf_counter()
+    before = len(list(checkpoint_dir.glob("point_*.json")))
+    shown = None
+    while True:
+        finished = sum(f.done() for f in futures)
+        points = len(list(checkpoint_dir.glob("point_*.json")))
+        if (points, finished) != shown:
+            new, elapsed = points - before, time.perf_counter() - start
+            eta = f", ETA {elapsed / new * max(n_points - points, 0):.0f} s" if 0 < new and points < n_points else ""
+            progress(f"cluster: {points}/{n_points} points written, {finished}/{len(futures)} segments done, "
+                     f"{elapsed:.0f} s{eta}")
+            shown = (points, finished)
+        if finished == len(futures):
+            return
+        time.sleep(1.0)

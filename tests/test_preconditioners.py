@@ -1,0 +1,69 @@
+"""The flow-block solvers of tsaero.solvers.jacobian on small random systems: exactness of the circulant–Kronecker
+solve, the per-instance corrections converging to the exact inverse, exact transposes, single precision."""
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from tsaero.solvers.jacobian import circulant_kronecker_solver, corrected_circulant_solver, sparse_lu
+from tsaero.timespectral import spectral_derivative_matrix
+
+N, M = 5, 40
+
+
+def _blocks(rng, spread):
+    base = sp.random(M, M, 0.15, random_state=rng) + sp.eye(M) * 4.0
+    return [(base + spread * sp.random(M, M, 0.1, random_state=rng)).tocsc() for _ in range(N)]
+
+
+def _full(mats, mass, C):
+    return (sp.block_diag(mats) + sp.kron(sp.csr_matrix(C), sp.diags(mass))).toarray()
+
+
+@pytest.fixture(scope="module")
+def problem():
+    rng = np.random.default_rng(0)
+    C = np.asarray(spectral_derivative_matrix(N, 0.7))
+    mass = rng.uniform(0.5, 1.5, M)
+    return rng, C, mass
+
+
+def test_circulant_kronecker_is_exact_for_equal_blocks(problem):
+    rng, C, mass = problem
+    mats = [_blocks(rng, 0.0)[0]] * N
+    v = rng.standard_normal(N * M)
+    x = circulant_kronecker_solver(mats[0], mass, C[:, 0])(v)
+    assert np.linalg.norm(_full(mats, mass, C) @ x - v) < 1e-12 * np.linalg.norm(v)
+
+
+def test_corrections_converge_to_the_per_instance_inverse(problem):
+    rng, C, mass = problem
+    mats = _blocks(rng, 0.5)  # instances that differ: the mean-Jacobian preconditioner is only approximate
+    P = _full(mats, mass, C)
+    v = rng.standard_normal(N * M)
+    errs = [np.linalg.norm(P @ corrected_circulant_solver(mats, mass, C, corrections=c)(v) - v) / np.linalg.norm(v)
+            for c in (0, 1, 2, 4, 8)]
+    assert errs[0] > 1e-3  # the mean alone misses the instance differences ...
+    assert all(b < 0.5 * a for a, b in zip(errs, errs[1:]))  # ... each correction cuts the error (contraction)
+    assert errs[-1] < 1e-3 * errs[0]
+
+
+@pytest.mark.parametrize("corrections", [0, 2])
+def test_transposed_apply_is_the_exact_transpose(problem, corrections):
+    rng, C, mass = problem
+    mats = _blocks(rng, 0.5)
+    solve = corrected_circulant_solver(mats, mass, C, corrections=corrections)
+    v, w = rng.standard_normal(N * M), rng.standard_normal(N * M)
+    lhs, rhs = w @ solve(v), solve(w, "T") @ v
+    assert abs(lhs - rhs) < 1e-12 * abs(lhs)
+
+
+def test_single_precision_factor_solves_to_float32_accuracy(problem):
+    rng, _, _ = problem
+    A = _blocks(rng, 0.0)[0] + 1j * sp.eye(M)
+    v = rng.standard_normal(M) + 1j * rng.standard_normal(M)
+    for precision, tol in (("double", 1e-13), ("single", 1e-5)):
+        x = sparse_lu(A, precision=precision).solve(v)
+        assert x.dtype == np.complex128
+        assert np.linalg.norm(A @ x - v) / np.linalg.norm(v) < tol
+    with pytest.raises(ValueError, match="precision"):
+        sparse_lu(A, precision="half")
