@@ -59,6 +59,9 @@ def test_user_start_and_lco_continuation_in_amplitude(tmp_path):
     # tiny mesh (measured): V_f 0.6823 at 0.5°, 0.6897 at 1.0°; coarse H = 3: 0.6959 at 2°: supercritical
     assert 0.6 < c[0]["vf"] < c[1]["vf"] < 0.75 and c[1]["amplitude_deg"] == 1.0
     assert (tmp_path / "lco" / "lco_alpha_vf.png").exists() and (tmp_path / "lco" / "motion.png").exists()
+    # the progress went to the checkpoint folder as it came: every Newton step of both points, and the ETA line
+    log = (tmp_path / "lco.checkpoint" / "progress.log").read_text()
+    assert log.count("Newton") >= sum(p["newton_steps"] for p in c) and "point 1/2, ETA" in log
 
 
 def test_steady_solve_converges_with_positive_lift(tmp_path):

@@ -196,7 +196,8 @@ def _atomic_write(path: Path, text: str):
 def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress):
     """Generic continuation: for each key build the system, start from the last converged state, solve, record."""
     records, last_q, last_sys = [], None, None
-    for key in keys:
+    solved_times = []
+    for idx, key in enumerate(keys):
         system = make_system(key)
         rec = checkpoint.record(key) if checkpoint else None
         if rec is not None and rec.get("converged"):
@@ -218,9 +219,12 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
                      f"start V_f = {float(q0.vf):.4f}, ω/ω_α = {float(q0.omega_ratio):.4f} ({info['method']})")
         sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, progress=progress)
         rec = point_record(system, sol, dict(start=info))
+        solved_times.append(rec["wall_time_s"])
         if progress:
+            left = len(keys) - idx - 1
+            eta = f", ETA {np.mean(solved_times) * left:.0f} s for {left} more" if left else ""
             progress(f"[{key}] {sol.message}; V_f = {rec['vf']:.4f}, ω/ω_α = {rec['omega_ratio']:.4f}, "
-                     f"{rec['wall_time_s']:.1f} s")
+                     f"{rec['wall_time_s']:.1f} s (point {idx + 1}/{len(keys)}{eta})")
         if checkpoint:
             checkpoint.write(key, rec, sol.value)
         records.append(dict(rec, key=key, state=sol.value if sol.converged else None))

@@ -172,7 +172,8 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
     ``<out>.checkpoint/`` as it finishes and a rerun resumes from there. With ``workers`` (a local Dask cluster of
     that many single-threaded processes) or ``scheduler`` (an existing cluster's address) the Mach list is split in
     contiguous segments, one per worker, each cold-started (`tsaero.aeroelastic.parallel`); same checkpoints."""
-    progress = progress_printer(progress)
+    ck = Path(str(out).rstrip("/") + ".checkpoint") if out is not None else None
+    progress = progress_printer(progress, None if ck is None else ck / "progress.log")
     case = resolve_case(case, "section")
     machs = [checks.mach(float(m)) for m in machs]
     amp = case.boundary_amplitude_deg if amplitude_deg is None else amplitude_deg
@@ -181,7 +182,6 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
     solver = coupled_solver(precond, rtol, max_steps, refresh_every, diagonal_correction, progress, flow_precision,
                             flow_corrections)
     t0 = time.perf_counter()
-    ck = Path(str(out).rstrip("/") + ".checkpoint") if out is not None else None
     if workers is not None or scheduler is not None:
         from ..aeroelastic.parallel import parallel_flutter_boundary
 
@@ -220,7 +220,7 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
         progress=None) -> Result:
     """LCO curves |α₁|–V_f by continuation in amplitude (§6.1.2), one per harmonic count H (n = 2H + 1); a higher
     H starts from the first converged point of the lower one. Checkpoints in ``<out>.checkpoint/H<h>/``."""
-    progress = progress_printer(progress)
+    progress = progress_printer(progress, None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / "progress.log")
     case = resolve_case(case, "section")
     amps = [checks.positive(float(a), "amplitude_deg") for a in amplitudes_deg]
     Hs = sorted(checks.integer(h, "harmonics", 1) for h in harmonics)

@@ -1,7 +1,9 @@
 """What every analysis returns: `Result` (converged, history, summary, the solution) and its comparison table."""
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from ..cases import Case, get_case
@@ -60,11 +62,26 @@ def resolve_case(case, need: str | None = None) -> Case:
     return get_case(case, need)
 
 
-def progress_printer(progress):
-    """A progress callback from True (print to stderr with rich), a callable, or None/False (silent)."""
+def progress_printer(progress, log_path=None):
+    """A progress callback from True (print to stderr with rich), a callable, or None/False (silent); with
+    `log_path`, every message is also appended, time-stamped, to that file as it comes (so an interrupted or
+    still-running sweep shows in its checkpoint folder how far it got, Newton step by Newton step)."""
     if progress is True:
         from rich.console import Console
 
         console = Console(stderr=True)
-        return lambda msg: console.print(msg, highlight=False, markup=False)
-    return progress or None
+        show = lambda msg: console.print(msg, highlight=False, markup=False)  # noqa: E731
+    else:
+        show = progress or None
+    if log_path is None:
+        return show
+    log_path = Path(log_path)
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+
+    def tee(msg):
+        with open(log_path, "a") as f:
+            f.write(f"{time.strftime('%H:%M:%S')} {msg}\n")
+        if show is not None:
+            show(msg)
+
+    return tee
