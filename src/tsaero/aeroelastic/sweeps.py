@@ -352,7 +352,7 @@ def mach_continuation_start(system: AeroelasticSystem, vf=None, omega_ratio=None
         return cold_start(system, vf, omega_ratio, progress=progress)
     solver = solver or CoupledNewtonKrylov()
     q, path = None, []
-    for m in np.arange(subsonic_mach, system.mach - 1e-9, dmach):
+    for m in np.round(np.arange(subsonic_mach, system.mach - 1e-9, dmach), 10):
         sm = system.at(mach=float(m))
         q0 = cold_start(sm, vf, omega_ratio, progress=progress)[0] if q is None else q
         sol, _ = solve_point(sm, q0, solver, progress=progress)

@@ -242,9 +242,11 @@ def check_precision(precision: str, field: str = "precision") -> str:
 class SparseLU:
     """A SuperLU factorization and the precision it was computed in; `solve` takes and returns float64/complex128.
 
-    ``precision="single"`` factors in float32/complex64: a preconditioner needs a few digits, not sixteen, and the
-    triangular solves that dominate its apply move half the bytes; the Newton residual and the Krylov vectors stay
-    in double precision (the right-hand side is cast on the way in, the solution on the way out)."""
+    ``precision="single"`` factors in float32/complex64: a preconditioner needs a few digits, not sixteen; the
+    Newton residual and the Krylov vectors stay in double precision (the right-hand side is cast on the way in, the
+    solution on the way out). Measured on the medium Isogai flutter point (benchmarks/flutter_point.py
+    --flow-precision): the same GMRES counts, but SuperLU's single-precision solves were no faster (14.9 s against
+    14.7 s for 282 solves) and its factorization slower, so "double" stays the default."""
 
     def __init__(self, A, permc_spec, precision: str = "double", **options):
         self.single = check_precision(precision) == "single"
