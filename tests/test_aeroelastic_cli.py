@@ -26,6 +26,10 @@ from tsaero.cli import main, parse_range
     (["flutter-boundary", "--mach", "0.70:0.72:0.02", "--warm-start", "three-level"], "--warm-start"),
     (["lco", "--amplitude-deg", "0.0:1.0:0.5"], "--amplitude-deg"),
     (["lco", "--amplitude-deg", "0.1:1.0:0.5", "--harmonics", "0,1"], "--harmonics"),
+    (["flutter-boundary", "--mach", "0.70:0.72:0.02", "--workers", "0"], "--workers"),
+    (["lco", "--amplitude-deg", "0.1:1.0:0.5", "--workers", "0"], "--workers"),
+    (["flutter", "--mach", "0.8", "--flow-precision", "half"], "--flow-precision"),
+    (["flutter", "--mach", "0.8", "--flow-corrections", "-1"], "--flow-corrections"),
 ])
 def test_bad_input_exits_2_naming_the_field(argv, field, capsys, tmp_path):
     rc = main(argv + ["--out", str(tmp_path / "out")])

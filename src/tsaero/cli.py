@@ -74,6 +74,11 @@ _COUPLED = (
 _WARM = ("--warm-start", dict(default="two-level", help="how a point starts from its neighbour (§3.2): 'single' = "
                               "flow-only + coupled solve on this grid; 'two-level' = the same on the next coarser "
                               "nested grid first, its change carried up"))
+_cluster = lambda units: (  # noqa: E731
+    ("--workers", dict(type=int, default=None, help=f"run the {units} on a local Dask cluster of N single-threaded "
+                       "workers (each unit starts cold)")),
+    ("--scheduler", dict(default=None, metavar="ADDRESS", help=f"run the {units} on an existing Dask cluster (the "
+                         "results folder must be on a file system its workers share)")))
 _CASE = lambda d: ("--case", dict(default=d, help=f"{' | '.join(CASES)} | path to a .toml case file"))  # noqa: E731
 
 
@@ -116,7 +121,8 @@ def _boundary(a, api):
 
 def _lco(a, api):
     return api.lco(a.case, a.mach, parse_range(a.amplitude_deg, "amplitude_deg"),
-                   _int_list(a.harmonics, "harmonics"), a.mesh, a.precond, out=a.out, progress=True, **_coupled_kw(a))
+                   _int_list(a.harmonics, "harmonics"), a.mesh, a.precond, out=a.out, progress=True, workers=a.workers,
+                   scheduler=a.scheduler, **_coupled_kw(a))
 
 
 def _adjoint(a, api):
@@ -203,16 +209,12 @@ def build_parser() -> argparse.ArgumentParser:
         ("--mach", dict(required=True, help="start:stop:step, ascending, e.g. 0.70:0.90:0.01")), _MESH,
         ("--amplitude-deg", dict(type=float, default=None, help="small prescribed pitch magnitude (deg)")),
         ("--instances", dict(type=int, default=3, help="odd number of time instances")), _WARM, *_COUPLED,
-        ("--workers", dict(type=int, default=None, help="run contiguous Mach segments on a local Dask cluster of N "
-                           "single-threaded workers (each segment starts cold)")),
-        ("--scheduler", dict(default=None, metavar="ADDRESS", help="run the Mach segments on an existing Dask "
-                             "cluster (the results folder must be on a file system its workers share)")),
-        _OUT("flutter-boundary"))
+        *_cluster("contiguous Mach segments"), _OUT("flutter-boundary"))
     add("lco", _lco, "LCO curve |α₁|–V_f by continuation in amplitude", _CASE("thomas-lco"),
         ("--mach", dict(type=float, default=None, help="free-stream Mach number (default: the case's)")),
         ("--amplitude-deg", dict(required=True, help="start:stop:step (deg, > 0), e.g. 0.1:2.0:0.1")),
         ("--harmonics", dict(default="1", help="comma list of harmonic counts H (n = 2H+1), e.g. 1,2,3")), _MESH,
-        *_COUPLED, _OUT("lco"))
+        *_COUPLED, *_cluster("harmonic counts' curves"), _OUT("lco"))
     add("adjoint", _adjoint, "coupled-adjoint gradients of V_f, mean C_l, mean C_d w.r.t. FFD shape variables and "
         "the angle of attack at an LCO point, with a finite-difference check (Tables 7.1–7.2)", _CASE("thomas-lco"),
         ("--mach", dict(type=float, default=0.825, help="free-stream Mach number, 0 < M < 1")),

@@ -96,6 +96,33 @@ def cluster_client(workers: int | None = None, scheduler: str | None = None):
     return client, close
 
 
+def run_on_cluster(tasks, checkpoint_dir, n_points: int, workers: int | None = None, scheduler: str | None = None,
+                   progress=None):
+    """Run `tasks` — (function, args) pairs, each an independent unit writing its points under `checkpoint_dir` —
+    on a Dask cluster (`cluster_client`); their results in task order. While they run, the points written so far
+    (every ``point_*.json`` below the folder) and an ETA go to `progress`."""
+    ck = Path(checkpoint_dir)
+    ck.mkdir(parents=True, exist_ok=True)
+    client, close = cluster_client(workers, scheduler)
+    try:
+        futures = [client.submit(fn, *fargs, pure=False) for fn, fargs in tasks]
+        _watch(futures, ck, n_points, progress)
+        return client.gather(futures)
+    finally:
+        close()
+
+
+def cluster_size(workers: int | None, scheduler: str | None) -> int:
+    """How many workers the units will be spread over (a scheduler's current worker count)."""
+    if scheduler is None:
+        return int(workers)
+    client, close = cluster_client(None, scheduler)
+    try:
+        return max(1, len(client.scheduler_info()["workers"]))
+    finally:
+        close()
+
+
 def parallel_flutter_boundary(system: AeroelasticSystem, machs, solver, checkpoint_dir, workers: int | None = None,
                               scheduler: str | None = None, vf=None, omega_ratio=None, flow_rtol: float = 1e-6,
                               warm_start: str = "two-level", progress=None):
@@ -105,23 +132,44 @@ def parallel_flutter_boundary(system: AeroelasticSystem, machs, solver, checkpoi
     if checkpoint_dir is None:
         raise ValueError("out: a sweep on a cluster needs a results folder (its checkpoint folder holds the points)")
     ck = Path(checkpoint_dir)
-    ck.mkdir(parents=True, exist_ok=True)
     machs = [float(m) for m in machs]
-    client, close = cluster_client(workers, scheduler)
-    try:
-        n_workers = len(client.scheduler_info()["workers"]) if workers is None else int(workers)
-        segments = split_segments(machs, n_workers)
-        futures = [client.submit(_boundary_segment, system, seg, solver, ck, vf, omega_ratio, flow_rtol, warm_start,
-                                 ck / f"segment_{k}.log", pure=False)
-                   for k, seg in enumerate(segments)]
-        _watch(futures, ck, len(machs), progress)
-        results = client.gather(futures)
-    finally:
-        close()
+    segments = split_segments(machs, cluster_size(workers, scheduler))
+    tasks = [(_boundary_segment, (system, seg, solver, ck, vf, omega_ratio, flow_rtol, warm_start, ck / f"segment_{k}.log"))
+             for k, seg in enumerate(segments)]
+    results = run_on_cluster(tasks, ck, len(machs), workers, scheduler, progress)
     from .sweeps import Checkpoint
 
     Checkpoint(ck).rewrite_table()
     return [r for seg in results for r in seg]
+
+
+def _lco_harmonic(system: AeroelasticSystem, amplitudes_deg, solver, checkpoint_dir, vf, omega_ratio, log_path):
+    """One harmonic count's LCO curve, run on a worker (a cold start: no lower-H solution to start from)."""
+    from .sweeps import lco_curve
+
+    progress = _file_progress(log_path)
+    solver = dataclasses.replace(solver, callback=lambda h: progress(
+        f"    Newton {h['step']:3d}  ‖R‖ {h['residual']:.3e}  GMRES {h['gmres']:3d}  V_f {h['vf']:.5f}  {h['time']:.1f} s"))
+    recs = lco_curve(system, amplitudes_deg, solver=solver, checkpoint_dir=checkpoint_dir, vf=vf,
+                     omega_ratio=omega_ratio, progress=progress)
+    for r in recs:
+        if r.get("state") is not None:
+            r["state"] = AeroelasticState(*(np.asarray(v) for v in r["state"]))
+    return recs
+
+
+def parallel_lco(systems: dict, amplitudes_deg, solver, checkpoint_root, workers: int | None = None,
+                 scheduler: str | None = None, vf=None, omega_ratio=None, progress=None):
+    """The LCO curves of several harmonic counts at once, one per task ({H: system} → {H: records}); each curve
+    cold-starts (the serial run starts H + 1 from H's first point instead) and checkpoints in ``<root>/H<h>/``."""
+    if checkpoint_root is None:
+        raise ValueError("out: a sweep on a cluster needs a results folder (its checkpoint folder holds the points)")
+    root = Path(checkpoint_root)
+    Hs = sorted(systems)
+    tasks = [(_lco_harmonic, (systems[H], list(amplitudes_deg), solver, root / f"H{H}", vf, omega_ratio,
+                              root / f"H{H}.log")) for H in Hs]
+    results = run_on_cluster(tasks, root, len(Hs) * len(amplitudes_deg), workers, scheduler, progress)
+    return dict(zip(Hs, results))
 
 
 def _watch(futures, checkpoint_dir: Path, n_points: int, progress):
@@ -132,11 +180,11 @@ def _watch(futures, checkpoint_dir: Path, n_points: int, progress):
         wait(futures)
         return
     start = time.perf_counter()
-    before = len(list(checkpoint_dir.glob("point_*.json")))
+    before = len(list(checkpoint_dir.rglob("point_*.json")))
     shown = None
     while True:
         finished = sum(f.done() for f in futures)
-        points = len(list(checkpoint_dir.glob("point_*.json")))
+        points = len(list(checkpoint_dir.rglob("point_*.json")))
         if (points, finished) != shown:
             new, elapsed = points - before, time.perf_counter() - start
             eta = f", ETA {elapsed / new * max(n_points - points, 0):.0f} s" if 0 < new and points < n_points else ""

@@ -217,9 +217,11 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
         precond: str = "direct", vf: float | None = None, omega_ratio: float | None = None, rtol: float = 1e-10,
         max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0,
         flow_precision: str = "double", flow_corrections: int = 0, out=None,
-        progress=None) -> Result:
+        progress=None, workers: int | None = None, scheduler: str | None = None) -> Result:
     """LCO curves |α₁|–V_f by continuation in amplitude (§6.1.2), one per harmonic count H (n = 2H + 1); a higher
-    H starts from the first converged point of the lower one. Checkpoints in ``<out>.checkpoint/H<h>/``."""
+    H starts from the first converged point of the lower one. Checkpoints in ``<out>.checkpoint/H<h>/``. With
+    ``workers`` / ``scheduler`` (a Dask cluster, `tsaero.aeroelastic.parallel`) the harmonic counts run at once,
+    each from its own cold start."""
     progress = progress_printer(progress, None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / "progress.log")
     case = resolve_case(case, "section")
     amps = [checks.positive(float(a), "amplitude_deg") for a in amplitudes_deg]
@@ -229,7 +231,15 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
                             flow_corrections)
     t0 = time.perf_counter()
     curves, start, system = {}, None, None
-    for H in Hs:
+    if workers is not None or scheduler is not None:
+        from ..aeroelastic.parallel import parallel_lco
+
+        systems = {H: _system(case, mach, mesh, 2 * H + 1, amps[0]) for H in Hs}
+        root = Path(str(out).rstrip("/") + ".checkpoint") if out is not None else None
+        curves = parallel_lco(systems, amps, solver, root, workers=workers, scheduler=scheduler, vf=vf,
+                              omega_ratio=omega_ratio, progress=progress)
+        system = systems[Hs[-1]]
+    for H in [] if curves else Hs:
         system = _system(case, mach, mesh, 2 * H + 1, amps[0])
         ck = Path(str(out).rstrip("/") + f".checkpoint/H{H}") if out is not None else None
         recs = lco_curve(system, amps, solver=solver, checkpoint_dir=ck, vf=vf, omega_ratio=omega_ratio,
@@ -239,8 +249,8 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
         if first_ok is not None:
             start = first_ok["state"]
     summary = dict(analysis="lco", case=case.name, mesh=mesh, grid=[system.flow.grid.ni, system.flow.grid.nj],
-                   mach=system.mach, amplitudes_deg=amps, harmonics=Hs, precond=precond,
-                   converged=all(r["converged"] for rs in curves.values() for r in rs),
+                   mach=system.mach, amplitudes_deg=amps, harmonics=Hs, precond=precond, workers=workers,
+                   scheduler=scheduler, converged=all(r["converged"] for rs in curves.values() for r in rs),
                    curves={str(H): [{k: v for k, v in r.items() if k not in ("history", "state")} for r in rs]
                            for H, rs in curves.items()},
                    comparison=[], reference=case.reference, wall_time_s=time.perf_counter() - t0)

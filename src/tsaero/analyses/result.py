@@ -76,9 +76,9 @@ def progress_printer(progress, log_path=None):
     if log_path is None:
         return show
     log_path = Path(log_path)
-    log_path.parent.mkdir(parents=True, exist_ok=True)
 
     def tee(msg):
+        log_path.parent.mkdir(parents=True, exist_ok=True)  # on the first message: bad input leaves no folder
         with open(log_path, "a") as f:
             f.write(f"{time.strftime('%H:%M:%S')} {msg}\n")
         if show is not None:
