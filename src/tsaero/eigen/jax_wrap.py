@@ -149,15 +149,19 @@ _CACHE_SIZE = 4
 
 
 def _host_matrix(kind, rows, n, values, aux):
+    """(A, factors): the host matrix, and (G, d) for a FactoredMatrix (None otherwise)."""
     values = np.asarray(values, dtype=float)
     if kind == "dense":
-        return values
+        return values, None
     if kind == "sparse":
         idx = np.asarray(aux[0])
-        return sp.csr_matrix((values, (idx[0], idx[1])), shape=(n, n))
+        return sp.csr_matrix((values, (idx[0], idx[1])), shape=(n, n)), None
     idx, g = np.asarray(aux[0]), np.asarray(aux[1], dtype=float)
     G = sp.csr_matrix((g, (idx[0], idx[1])), shape=(rows, n))
-    return sp.csr_matrix(G.T @ sp.diags(values) @ G)
+    A = sp.csr_matrix(G.T @ sp.diags(values) @ G)
+    # Symmetrized: SciPy's product rounds (i, j) and (j, i) differently, and the deflated direct and adjoint
+    # solves are exact transposes only for symmetric K (measured at n = 2000: 1.6e-7 adjoint/direct disagreement without it).
+    return sp.csr_matrix(0.5 * (A + A.T)), (G, values)
 
 
 def _host_cache(cfg: _Config, Mv, Kv, Mi, Ki) -> FactorCache:
@@ -168,9 +172,9 @@ def _host_cache(cfg: _Config, Mv, Kv, Mi, Ki) -> FactorCache:
     if cache is not None:
         _CACHES.move_to_end(key)
         return cache
-    M = _host_matrix(cfg.m_kind, cfg.m_rows, cfg.n, Mv, Mi)
-    K = _host_matrix(cfg.k_kind, cfg.k_rows, cfg.n, Kv, Ki)
-    cache = FactorCache(M, K)
+    M, _ = _host_matrix(cfg.m_kind, cfg.m_rows, cfg.n, Mv, Mi)
+    K, K_factors = _host_matrix(cfg.k_kind, cfg.k_rows, cfg.n, Kv, Ki)
+    cache = FactorCache(M, K, K_factors=K_factors)
     _CACHES[key] = cache
     while len(_CACHES) > _CACHE_SIZE:
         _CACHES.popitem(last=False)

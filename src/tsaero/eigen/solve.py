@@ -14,6 +14,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import _checks as chk
+from .compensated import FactoredResidual, PaddedCSR, refined_solve, residual
 
 
 class _DenseSPD:
@@ -134,7 +135,13 @@ class FactorCache:
 
     * ``K_solve(B)``: K^{-1} B from one Cholesky (dense) or sparse LDL^T-style LU of K; it
       serves the shift-invert Lanczos of :func:`generalized_eigh` and eq. (5.31) of the
-      improved modal method for all r eigenpairs.
+      improved modal method for all r eigenpairs.  It is refined iteratively with compensated
+      residuals (:mod:`tsaero.eigen.compensated`): the factorization alone is wrong by ~eps/(k L)^4 on
+      smooth right-hand sides (1.5e-7 at n = 2000, 9e-5 at n = 10^4 on the beam), which the
+      eigenpairs and every derivative formula inherit; ``refine=False`` gives the plain factorization.
+      With ``K_factors=(G, d)`` (K = G^T diag(d) G, G sparse m x n) the residuals are formed from the
+      factors, so the solves and eigenpairs are those of the factored K (well conditioned in d), not of
+      its float64 assembly.
     * ``bordered(lam_i, phi_i)``: LU of the bordered matrix of eq. (5.16)/(B.10) for one
       eigenpair, kept for later calls (forward direct method and reverse adjoint reuse it).
 
@@ -142,7 +149,7 @@ class FactorCache:
     :func:`tsaero.eigen.eigh_vjp` and :func:`tsaero.eigen.eigh_jvp`.
     """
 
-    def __init__(self, M, K, *, validate: bool = True):
+    def __init__(self, M, K, *, validate: bool = True, refine: bool = True, K_factors=None):
         if validate:
             self.n = chk.check_pair(M, K)
         else:
@@ -155,10 +162,17 @@ class FactorCache:
             self.M = np.asarray(M, dtype=float)
             self.K = np.asarray(K, dtype=float)
         self._src = (M, K)
+        self.refine = bool(refine)
         self._K = None
+        self._K_residual = None
+        if K_factors is not None:  # K = G^T diag(d) G: residuals from the factors (compensated.FactoredResidual)
+            self._K_residual = FactoredResidual(*K_factors)
+            if self._K_residual.shape != (self.n, self.n):
+                raise ValueError(f"K_factors must describe an n x n matrix (n = {self.n}), got G with "
+                                 f"{self._K_residual.shape[0]} columns")
         self._M_checked = False
         self._bordered: dict[float, _Bordered] = {}
-        self.stats = {"K_factorizations": 0, "bordered_factorizations": 0, "K_solves": 0}
+        self.stats = {"K_factorizations": 0, "bordered_factorizations": 0, "K_solves": 0, "K_refinements": 0}
 
     def matches(self, M, K) -> bool:
         return M is self._src[0] and K is self._src[1]
@@ -173,8 +187,31 @@ class FactorCache:
         return self._K
 
     def K_solve(self, B):
+        """K^{-1} B, B (n,) or (n, k); refined to float64 accuracy for sparse K (class docstring).  Refined
+        everywhere: the LU's error on K^{-1} b scales with the low-mode part of the solution and reaches every
+        mode, so even solves projected onto the complement of the computed modes need it (measured: plain
+        solves in :func:`tsaero.eigen.deflated.complement_solve` cost three decades of adjoint/direct agreement
+        at n = 2000)."""
         self.stats["K_solves"] += 1 if np.ndim(B) == 1 else np.shape(B)[1]
-        return self.K_factor.solve(B)
+        if not self.refine:
+            return self.K_factor.solve(B)
+        X, steps = refined_solve(self.K_factor.solve, self.K_residual, B)
+        self.stats["K_refinements"] += steps
+        return X
+
+    @property
+    def K_residual(self):
+        """The compensated residual operator of K (:mod:`tsaero.eigen.compensated`): from the factors G, d when
+        given (``K_factors``), else from the stored entries of K."""
+        if self._K_residual is None:
+            self._K_residual = PaddedCSR(self.K)
+        return self._K_residual
+
+    def K_mul_compensated(self, V):
+        """K V correctly rounded to ~eps in every entry (:func:`tsaero.eigen.compensated.residual`), even where
+        its terms cancel (K v of a smooth mode)."""
+        V = np.asarray(V, dtype=float)
+        return -residual(self.K_residual, V, np.zeros((self.n,) + V.shape[1:]))
 
     def check_M_spd(self) -> None:
         if not self._M_checked:
@@ -220,6 +257,11 @@ def align_signs(Phi: np.ndarray, Phi_ref: np.ndarray) -> np.ndarray:
     return Phi * s
 
 
+#: block inverse iterations after the Lanczos solve, and the eigenpairs beyond r carried through them
+REFINE_ITERATIONS = 2
+GUARD_VECTORS = 1
+
+
 def _refine(cache: FactorCache, V: np.ndarray) -> np.ndarray:
     """One block inverse iteration X = K^{-1} M V plus Rayleigh-Ritz on span(X).
 
@@ -230,8 +272,12 @@ def _refine(cache: FactorCache, V: np.ndarray) -> np.ndarray:
     """
     MV = cache.M @ V
     X = cache.K_solve(MV)
+    # Unit columns first: the columns of K^{-1} M V scale like lambda_i (1 .. 1e-5 over ten beam modes), and the
+    # Ritz vectors mixed from unscaled columns carry ~eps lambda_1 / lambda_r errors (1e-12 on mode 10).
+    s = 1.0 / np.sqrt(np.sum(X * (cache.M @ X), axis=0))
+    X = X * s
     A = X.T @ (cache.M @ X)
-    B = X.T @ MV
+    B = (X.T @ MV) * s[None, :]  # X^T K X = X^T M V diag(s), K X = M V diag(s)
     A = 0.5 * (A + A.T)
     B = 0.5 * (B + B.T)
     mu, C = sla.eigh(A, B, check_finite=False)
@@ -261,6 +307,7 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
     n = cache.n
     r = chk.check_r(r, n)
     k = min(r + 1, n)  # one extra pair to check that lambda_r is separated from lambda_{r+1}
+    kg = min(r + GUARD_VECTORS, n - 2)
     _ = cache.K_factor  # proves K SPD (ValueError otherwise)
     cache.check_M_spd()
     if cache.sparse and k < n - 1 and n > 2:
@@ -268,11 +315,14 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
         # A fixed start vector: ARPACK's own random start advances with every call in the process, which made
         # the converged eigenvectors (and tight comparisons downstream) depend on what ran before.
         v0 = np.random.default_rng(0).standard_normal(n)
-        w, V = spla.eigsh(cache.K, k=k, M=cache.M, sigma=0.0, which="LM", OPinv=OPinv, v0=v0)
-        # ARPACK stops with eigenvectors good to ~1e-10 that jitter by ~1e-8 between nearby (M, K) (measured on
-        # the 2000-DOF beam), which central differences of a mode-shape function divide by the step; two block
-        # inverse iterations with the factorization of K already held bring them to ~1e-13.
-        V = _refine(cache, _refine(cache, V))
+        w, V = spla.eigsh(cache.K, k=max(k, kg), M=cache.M, sigma=0.0, which="LM", OPinv=OPinv, v0=v0)
+        # ARPACK runs on the plain LU of K, whose error on smooth vectors left lambda_1 of the 2000-DOF beam
+        # wrong by ~1e-7 and of the 10^4-DOF beam by ~1e-4, and its eigenvectors jitter between nearby (M, K).
+        # Two block inverse iterations with refined K solves (FactorCache.K_solve) bring the eigenvalues to
+        # ~1e-15 and the eigen-residuals to ~1e-12 (n = 2000) / ~4e-10 (n = 10^4, mode 10; the out-of-block
+        # error falls by lambda_{r+2}/lambda_r per iteration).
+        for _ in range(REFINE_ITERATIONS):
+            V = _refine(cache, V)
     else:
         Md = cache.M.toarray() if cache.sparse else cache.M
         Kd = cache.K.toarray() if cache.sparse else cache.K
@@ -285,7 +335,11 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
     if not np.all(w > 0):
         raise ValueError("K must be positive definite: got omega^2 <= 0, allowed range (0, inf)")
     MV = cache.M @ V
-    if k < n:
+    if cache.refine:
+        # Rayleigh quotient with K V formed by compensated products: v^T K v sums entries ~1e12 down to ~1e3 on
+        # the 2000-DOF beam in plain float64; this costs one sparse product instead of a K solve.
+        lam_all = np.sum(V * MV, axis=0) / np.sum(V * cache.K_mul_compensated(V), axis=0)
+    elif k < n:
         # Rayleigh quotient of K^{-1} M in the M inner product: v^T K v sums entries ~1e12 down to ~1e3 on the
         # 2000-DOF beam (relative noise ~1e-9 that central differences divide by the step); this form cancels
         # nothing and is still second order in the eigenvector error.
@@ -296,7 +350,7 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
     lam_all, V = lam_all[order], V[:, order]
     if not np.all(lam_all > 0):
         raise ValueError("M must be positive definite: got lambda <= 0, allowed range (0, inf)")
-    chk.check_distinct(lam_all, rtol=gap_rtol)
+    chk.check_distinct(lam_all[:k], rtol=gap_rtol)
     lam = lam_all[:r]
     Phi = V[:, :r]
     MPhi = cache.M @ Phi
