@@ -18,6 +18,7 @@ import math
 import numpy as np
 import scipy.sparse as sp
 
+
 def two_sum(a, b):
     """(s, e) with s = fl(a + b) and a + b = s + e exactly (Knuth)."""
     s = a + b
@@ -64,26 +65,43 @@ class PaddedCSR:
     def dot2(self, X, B):
         """(s, c) with B - A X = s + c to twice-float64 accuracy (Dot2 per row: exact products, TwoSum on
         their leading parts, the error terms summed in float64).  X (cols, k), B (rows, k)."""
-        rows, m = self.data.shape
+        X = np.ascontiguousarray(X, dtype=float)
         k = X.shape[1]
-        S = np.empty((rows, k))
-        C = np.empty((rows, k))
-        step = max(1, _BLOCK // max(1, m * k))
+        rows, m = self.data.shape
+        S = np.array(B, dtype=float, copy=True).reshape(rows, k)
+        C = np.zeros_like(S)
+        step = max(1, _BLOCK // max(1, k))
+        mask = np.int64(~((1 << 27) - 1))
         for a in range(0, rows, step):
             b = min(rows, a + step)
-            ah, al = self.hi[a:b, :, None], self.lo[a:b, :, None]
-            xg = X[self.cols[a:b]]
-            xh, xl = _split_bits(xg)
-            p = self.data[a:b, :, None] * xg
-            err = (((ah * xh - p) + ah * xl) + al * xh) + al * xl  # a x - p (Dekker's order; products exact)
-            s = B[a:b].copy()
-            c = -np.sum(err, axis=1)
-            for j in range(m):  # TwoSum(s, -p_j)
-                t = s - p[:, j]
-                bb = t - s
-                c += (s - (t - bb)) - (p[:, j] + bb)
-                s = t
-            S[a:b], C[a:b] = s, c
+            s, c = S[a:b], C[a:b]
+            xh = np.empty((b - a, k))
+            xl, p, e, t, u = (np.empty_like(xh) for _ in range(5))
+            for j in range(m):
+                xg = X[self.cols[a:b, j]]
+                np.bitwise_and(xg.view(np.int64), mask, out=xh.view(np.int64))
+                np.subtract(xg, xh, out=xl)
+                aj, ah, al = self.data[a:b, j, None], self.hi[a:b, j, None], self.lo[a:b, j, None]
+                np.multiply(aj, xg, out=p)
+                # e = a x - p exactly (Dekker's order; the four partial products are exact)
+                np.multiply(ah, xh, out=e)
+                e -= p
+                np.multiply(ah, xl, out=u)
+                e += u
+                np.multiply(al, xh, out=u)
+                e += u
+                np.multiply(al, xl, out=u)
+                e += u
+                c -= e
+                # TwoSum(s, -p): t = s - p, c += (s - (t - bb)) - (p + bb), bb = t - s
+                np.subtract(s, p, out=t)
+                np.subtract(t, s, out=u)  # bb
+                p += u  # p + bb
+                np.subtract(t, u, out=u)  # t - bb
+                np.subtract(s, u, out=u)  # s - (t - bb)
+                u -= p
+                c += u
+                s[...] = t
         return S, C
 
     def residual(self, X, B):
@@ -117,8 +135,8 @@ class FactoredResidual:
         return s2 + (c2 - self.Gt @ e)
 
 
-#: entries (rows x slots x columns) processed at once by :meth:`PaddedCSR.dot2`
-_BLOCK = 1 << 15
+#: entries (rows x columns) processed at once by :meth:`PaddedCSR.dot2`
+_BLOCK = 1 << 16
 
 
 def residual(A, X, B):
@@ -148,26 +166,28 @@ def exact_dot(x, y, axis: int = 0):
 REFINE_STEPS = 4
 
 
-def refined_solve(solve, A, B, steps: int = REFINE_STEPS):
+def refined_solve(solve, A, B, steps: int = REFINE_STEPS, X0=None):
     """X = A^{-1} B by ``solve`` plus iterative refinement with compensated residuals (:func:`residual`).
 
-    Stops when the correction is below 4 eps of X in every column, or when it stops shrinking (refinement
-    diverges only if ``solve`` is wrong by more than ~100 % on the residual, cond ~ 1/eps).  Returns
-    (X, n_corrections)."""
+    X0 : optional starting guess (e.g. Phi Lambda for K^{-1} M Phi in an eigensolve): the first correction then
+    starts from its residual instead of from ``solve(B)``.  Stops when the correction is below 4 eps of X in
+    every column, when the last two corrections predict that the next one would be (linear convergence), or when
+    the corrections stop shrinking (refinement diverges only if ``solve`` is wrong by more than ~100 % on the
+    residual).  Returns (X, number of compensated residuals formed)."""
     B = np.asarray(B, dtype=float)
-    X = solve(B)
+    X = solve(B) if X0 is None else np.array(X0, dtype=float, copy=True)
+    eps4 = 4 * np.finfo(float).eps
     prev = np.inf
     done = 0
     for _ in range(int(steps)):
         D = solve(residual(A, X, B))
+        done += 1
         xs = np.max(np.abs(X), axis=0)
-        ds = np.max(np.abs(D), axis=0)
-        size = float(np.max(ds / np.where(xs > 0, xs, 1.0)))
+        size = float(np.max(np.max(np.abs(D), axis=0) / np.where(xs > 0, xs, 1.0)))
         if not np.isfinite(size) or size >= prev:
             break
         X = X + D
-        done += 1
-        prev = size
-        if size <= 4 * np.finfo(float).eps:
+        if size <= eps4 or (np.isfinite(prev) and size * (size / prev) <= eps4):
             break
+        prev = size
     return X, done

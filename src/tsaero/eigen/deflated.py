@@ -53,8 +53,8 @@ def complement_solve(cache: FactorCache, lam: np.ndarray, Phi: np.ndarray, G: np
     def project(X):  # Q X = X - Phi Phi^T M X
         return X - Phi @ (Phi.T @ (M @ X))
 
-    def apply(X):  # (lambda_i I - Q K^{-1} M) X, column i with lambda_i
-        return X * lam[None, :] - project(cache.K_solve(M @ X))
+    def apply(X):  # (lambda_i I - Q K^{-1} M) X, column i with lambda_i; X in the complement, so a plain solve
+        return X * lam[None, :] - project(cache.K_solve(M @ X, refine=False))
 
     H = -project(cache.K_solve(G))
     hnorm = _colnorm_M(M, H)

@@ -186,16 +186,19 @@ class FactorCache:
             self.stats["K_factorizations"] += 1
         return self._K
 
-    def K_solve(self, B):
-        """K^{-1} B, B (n,) or (n, k); refined to float64 accuracy for sparse K (class docstring).  Refined
-        everywhere: the LU's error on K^{-1} b scales with the low-mode part of the solution and reaches every
-        mode, so even solves projected onto the complement of the computed modes need it (measured: plain
-        solves in :func:`tsaero.eigen.deflated.complement_solve` cost three decades of adjoint/direct agreement
-        at n = 2000)."""
+    def K_solve(self, B, refine: bool | None = None, guess=None):
+        """K^{-1} B, B (n,) or (n, k); refined to float64 accuracy (class docstring) unless ``refine=False``;
+        ``guess`` an optional start of the refinement (one compensated residual instead of ~4 when it is close).
+
+        The plain factorization's error on K^{-1} b scales with the low-mode part of the solution and reaches
+        every mode, so a right-hand side with low-mode content needs the refined solve even when the low modes
+        are projected out afterwards (measured: unrefined right-hand sides in
+        :func:`tsaero.eigen.deflated.complement_solve` cost three decades of adjoint/direct agreement at
+        n = 2000); M x for x in the M-orthogonal complement of the computed modes does not."""
         self.stats["K_solves"] += 1 if np.ndim(B) == 1 else np.shape(B)[1]
-        if not self.refine:
+        if not (self.refine if refine is None else (refine and self.refine)):
             return self.K_factor.solve(B)
-        X, steps = refined_solve(self.K_factor.solve, self.K_residual, B)
+        X, steps = refined_solve(self.K_factor.solve, self.K_residual, B, X0=guess)
         self.stats["K_refinements"] += steps
         return X
 
@@ -262,8 +265,10 @@ REFINE_ITERATIONS = 2
 GUARD_VECTORS = 1
 
 
-def _refine(cache: FactorCache, V: np.ndarray) -> np.ndarray:
-    """One block inverse iteration X = K^{-1} M V plus Rayleigh-Ritz on span(X).
+def _refine(cache: FactorCache, V: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One block inverse iteration X = K^{-1} M V plus Rayleigh-Ritz on span(X): (Ritz vectors, Ritz values
+    lambda, descending).  ``lam`` (estimates of lambda for the columns of V) starts the refined solve at
+    V diag(lam).
 
     Dense eigh(K, M) leaves ~eps*omega_n^2/gap errors (~1e-10 on the beam's first mode),
     which finite-difference checks would see as noise; one step with the factorization of
@@ -271,7 +276,7 @@ def _refine(cache: FactorCache, V: np.ndarray) -> np.ndarray:
     The Ritz Gram matrix X^T K X is formed as X^T (M V) (K X = M V) to avoid cancellation.
     """
     MV = cache.M @ V
-    X = cache.K_solve(MV)
+    X = cache.K_solve(MV, guess=V * np.asarray(lam)[None, :])
     # Unit columns first: the columns of K^{-1} M V scale like lambda_i (1 .. 1e-5 over ten beam modes), and the
     # Ritz vectors mixed from unscaled columns carry ~eps lambda_1 / lambda_r errors (1e-12 on mode 10).
     s = 1.0 / np.sqrt(np.sum(X * (cache.M @ X), axis=0))
@@ -281,7 +286,12 @@ def _refine(cache: FactorCache, V: np.ndarray) -> np.ndarray:
     A = 0.5 * (A + A.T)
     B = 0.5 * (B + B.T)
     mu, C = sla.eigh(A, B, check_finite=False)
-    return X @ C[:, ::-1]
+    return X @ C[:, ::-1], mu[::-1]
+
+
+def _check_omega2(w):
+    if not np.all(w > 0):
+        raise ValueError("K must be positive definite: got omega^2 <= 0, allowed range (0, inf)")
 
 
 def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
@@ -316,13 +326,15 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
         # the converged eigenvectors (and tight comparisons downstream) depend on what ran before.
         v0 = np.random.default_rng(0).standard_normal(n)
         w, V = spla.eigsh(cache.K, k=max(k, kg), M=cache.M, sigma=0.0, which="LM", OPinv=OPinv, v0=v0)
+        _check_omega2(w)
         # ARPACK runs on the plain LU of K, whose error on smooth vectors left lambda_1 of the 2000-DOF beam
         # wrong by ~1e-7 and of the 10^4-DOF beam by ~1e-4, and its eigenvectors jitter between nearby (M, K).
         # Two block inverse iterations with refined K solves (FactorCache.K_solve) bring the eigenvalues to
         # ~1e-15 and the eigen-residuals to ~1e-12 (n = 2000) / ~4e-10 (n = 10^4, mode 10; the out-of-block
         # error falls by lambda_{r+2}/lambda_r per iteration).
+        lam_est = 1.0 / w
         for _ in range(REFINE_ITERATIONS):
-            V = _refine(cache, V)
+            V, lam_est = _refine(cache, V, lam_est)
     else:
         Md = cache.M.toarray() if cache.sparse else cache.M
         Kd = cache.K.toarray() if cache.sparse else cache.K
@@ -330,10 +342,9 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
         # the Rayleigh quotient below: 1/omega^2 straight from eigh(K, M) would carry an
         # absolute error ~eps*omega_n^2, i.e. ~1e-8 relative on omega_1^2 for the beam.
         w, V = sla.eigh(Kd, Md, subset_by_index=[0, k - 1], check_finite=False)
+        _check_omega2(w)
         if k < n:
-            V = _refine(cache, V)
-    if not np.all(w > 0):
-        raise ValueError("K must be positive definite: got omega^2 <= 0, allowed range (0, inf)")
+            V = _refine(cache, V, 1.0 / w)[0]
     MV = cache.M @ V
     if cache.refine:
         # Rayleigh quotient with K V formed by compensated products: v^T K v sums entries ~1e12 down to ~1e3 on
