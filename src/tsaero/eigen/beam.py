@@ -161,6 +161,16 @@ class CantileverBeam:
         keep = cols >= 0
         return rows[keep], cols[keep], data[keep]
 
+    def stiffness_factors(self, x=None):
+        """(G, d) with K = G^T diag(d) G (:meth:`strain_operator` as CSR, d = E I / L^3 per element, twice), for
+        ``FactorCache(M, K, K_factors=(G, d))``: the host solves of the factored K that a FactoredMatrix from
+        ``matrices_jax(x, factored=True)`` gets."""
+        x = self._check_x(x)
+        g_rows, g_cols, g_data = self.strain_operator()
+        G = sp.csr_matrix((g_data, (g_rows, g_cols)), shape=(2 * self.n_elements, self.n_dof))
+        h = x[self.element_var()]
+        return G, np.repeat(self.E * self.width * h**3 / 12.0 / self.element_length**3, 2)
+
     def matrices_jax(self, x, sparse: bool = False, factored: bool = False):
         """(M, K) as JAX values differentiable in x (for :func:`jax_generalized_eigh`): dense arrays, or with
         ``sparse=True`` two :class:`~tsaero.eigen.jax_wrap.SparseMatrix` on the element pattern (O(n) memory);

@@ -295,7 +295,8 @@ def _check_omega2(w):
 
 
 def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
-                     gap_rtol: float = chk.GAP_RTOL):
+                     gap_rtol: float = chk.GAP_RTOL, refine_iterations: int | None = None,
+                     guard_vectors: int | None = None):
     """The r eigenpairs of M phi = K phi lambda (eq. (5.1)) with the largest lambda = 1/omega^2.
 
     Parameters
@@ -306,6 +307,10 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
     cache : optional :class:`FactorCache` built from the same (M, K); its factorization
         of K is (re)used by the sparse Lanczos and later by the derivative formulae.
     gap_rtol : eigenvalues closer than gap_rtol * max|lambda| are "repeated" -> ValueError.
+    refine_iterations, guard_vectors : sparse path: block inverse iterations after the Lanczos solve (integer
+        >= 1, default :data:`REFINE_ITERATIONS`) and eigenpairs beyond r carried through them (integer >= 1,
+        default :data:`GUARD_VECTORS`); the eigenvector error outside the block falls by
+        lambda_{r+guard+1} / lambda_i per iteration (finite-difference references use more of both).
 
     Returns
     -------
@@ -317,7 +322,12 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
     n = cache.n
     r = chk.check_r(r, n)
     k = min(r + 1, n)  # one extra pair to check that lambda_r is separated from lambda_{r+1}
-    kg = min(r + GUARD_VECTORS, n - 2)
+    iters = REFINE_ITERATIONS if refine_iterations is None else refine_iterations
+    guards = GUARD_VECTORS if guard_vectors is None else guard_vectors
+    for name, v in (("refine_iterations", iters), ("guard_vectors", guards)):
+        if not (isinstance(v, (int, np.integer)) and v >= 1):
+            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+    kg = min(r + guards, n - 2)
     _ = cache.K_factor  # proves K SPD (ValueError otherwise)
     cache.check_M_spd()
     if cache.sparse and k < n - 1 and n > 2:
@@ -333,7 +343,7 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
         # ~1e-15 and the eigen-residuals to ~1e-12 (n = 2000) / ~4e-10 (n = 10^4, mode 10; the out-of-block
         # error falls by lambda_{r+2}/lambda_r per iteration).
         lam_est = 1.0 / w
-        for _ in range(REFINE_ITERATIONS):
+        for _ in range(iters):
             V, lam_est = _refine(cache, V, lam_est)
     else:
         Md = cache.M.toarray() if cache.sparse else cache.M

@@ -344,7 +344,11 @@ def eigh_extended_matrices(ML, KL, r: int, Phi_ref, iterations: int = 3):
 
 
 #: finite-difference variants of :func:`fd_directional`
-FD_KINDS = ("x_float64", "x_extended", "matrix_extended")
+FD_KINDS = ("x_float64", "x_extended", "matrix_extended", "x_factored")
+
+#: host eigensolve settings of the "x_factored" finite differences: converged well below the FD noise
+FD_REFINE_ITERATIONS = 8
+FD_GUARD_VECTORS = 6
 
 
 def fd_directional(beam: CantileverBeam, r: int, lam_bar, Phi_bar, Phi_ref, xdot, steps, kind="matrix_extended"):
@@ -354,7 +358,13 @@ def fd_directional(beam: CantileverBeam, r: int, lam_bar, Phi_bar, Phi_ref, xdot
            "x_extended" -- the same in extended precision (:func:`matrices_extended`);
            "matrix_extended" -- (M, K) + h (M_dot, K_dot) with M_dot, K_dot = dM/dx xdot, dK/dx xdot, starting
            from the float64 matrices, solved in extended precision: the derivative of exactly the matrices the
-           adjoint sees, free of the assembly round-off of the other two.
+           adjoint sees, free of the assembly round-off of the other two;
+           "x_factored" -- heights x0 + h xdot, float64 M and K = G^T diag(d(x)) G kept factored
+           (:meth:`CantileverBeam.stiffness_factors`, solves refined against the factors), the problem that
+           ``matrices_jax(x, factored=True)`` hands to :func:`jax_generalized_eigh`; its eigenpairs are well
+           conditioned in (M, d), so float64 suffices once the eigensolve is converged
+           (FD_REFINE_ITERATIONS block inverse iterations with FD_GUARD_VECTORS guard vectors).
+    Combine with :func:`richardson` to cancel the O(h^2) term.
     """
     if kind not in FD_KINDS:
         raise ValueError(f"kind must be one of {FD_KINDS}, got {kind!r}")
@@ -371,6 +381,18 @@ def fd_directional(beam: CantileverBeam, r: int, lam_bar, Phi_bar, Phi_ref, xdot
             lam, Phi = eigh_extended_matrices(*matrices_extended(beam, x0 + ld(h) * np.asarray(xdot, dtype=ld)),
                                               r, Phi_ref)
             return lb @ lam + np.sum(Pb * Phi)
+    elif kind == "x_factored":
+        lb, Pb = np.asarray(lam_bar, dtype=float), np.asarray(Phi_bar, dtype=float)
+
+        def J(h):
+            x = x0 + h * np.asarray(xdot, dtype=float)
+            M, K = beam.matrices(x, sparse=True)
+            cache = FactorCache(M, K, K_factors=beam.stiffness_factors(x))
+            lam, Phi = generalized_eigh(M, K, r, cache=cache, refine_iterations=FD_REFINE_ITERATIONS,
+                                        guard_vectors=FD_GUARD_VECTORS)
+            return lb @ lam + np.sum(Pb * align_signs(Phi, Phi_ref))
+
+        return {h: float((J(h) - J(-h)) / (2 * h)) for h in steps}
     else:
         M, K = (A.astype(ld) for A in beam.matrices(x0, sparse=True))
         dM, dK = beam.sensitivities(x0)
@@ -380,6 +402,17 @@ def fd_directional(beam: CantileverBeam, r: int, lam_bar, Phi_bar, Phi_ref, xdot
             lam, Phi = eigh_extended_matrices(M + ld(h) * Md, K + ld(h) * Kd, r, Phi_ref)
             return lb @ lam + np.sum(Pb * Phi)
     return {h: float((J(h) - J(-h)) / (2 * ld(h))) for h in steps}
+
+
+def richardson(central: dict) -> dict:
+    """{h: (4 C(h/2) - C(h)) / 3} for the steps h of ``central`` ({h: central difference}) whose half h/2 is
+    there too: the O(h^2) truncation term cancels, leaving O(h^4) (Richardson extrapolation)."""
+    out = {}
+    for h, c in central.items():
+        half = [k for k in central if abs(k - 0.5 * h) <= 1e-12 * h]
+        if half:
+            out[h] = (4.0 * central[half[0]] - c) / 3.0
+    return out
 
 
 # ----------------------------------------------------------------------------- runner
