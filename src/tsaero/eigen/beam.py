@@ -147,18 +147,24 @@ class CantileverBeam:
         return keep, rows[keep], cols[keep]
 
     def strain_operator(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(g_rows, g_cols, g_data) with k_hat(L) = C^T C per element (C: 2 x 4, the range of k_hat,
-        blind to the two rigid motions), so K = G^T diag(d) G, G stacking the C of every element on its DOFs
-        (two rows per element, clamped DOFs dropped) and d = E I / L^3 of the element repeated twice."""
+        """(g_rows, g_cols, g_data) with k_hat(L) = C^T C per element, so K = G^T diag(d) G, G stacking the C of
+        every element on its DOFs (two rows per element, clamped DOFs dropped) and d = E I / L^3 of the element
+        repeated twice.
+
+        C in closed form: the curvature of the cubic Hermite element is linear along it, so its strain energy
+        E I int kappa^2 = E I (L kappa_mean^2 + L (kappa_b - kappa_a)^2 / 12) gives the rows
+        [0, -L, 0, L] (L kappa_mean) and sqrt(3) [2, L, -2, L] (the curvature gradient).  Both annihilate the
+        two rigid motions exactly; an eigendecomposition of k_hat(L) instead mixes its rigid null space into
+        the bending row by ~eps k_hat_11 / L^2, which moved lambda_1 of the 2000-DOF beam by 5e-7."""
         L = self.element_length
-        w, V = np.linalg.eigh(_k_hat(L))
-        C = np.sqrt(w[2:])[:, None] * V[:, 2:].T  # the two zero eigenvalues belong to the rigid motions
+        r3 = np.sqrt(3.0)
+        C = np.array([[0.0, -L, 0.0, L], [2.0 * r3, r3 * L, -2.0 * r3, r3 * L]])
         dofs = self.element_dofs()
         ne = self.n_elements
         rows = np.repeat(2 * np.arange(ne)[:, None] + np.arange(2)[None, :], 4, axis=1).reshape(ne, 2, 4)
         cols = np.broadcast_to(dofs[:, None, :], (ne, 2, 4))
         data = np.broadcast_to(C[None], (ne, 2, 4))
-        keep = cols >= 0
+        keep = (cols >= 0) & (data != 0.0)
         return rows[keep], cols[keep], data[keep]
 
     def stiffness_factors(self, x=None):
