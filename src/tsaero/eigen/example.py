@@ -19,7 +19,7 @@ import numpy as np
 
 from .beam import CantileverBeam
 from .jax_wrap import jax_generalized_eigh
-from .solve import generalized_eigh
+from .solve import FactorCache, generalized_eigh
 
 
 def objective_from_modes(lam, Phi, omega_target, shape_target, weight):
@@ -34,12 +34,18 @@ def objective_from_modes(lam, Phi, omega_target, shape_target, weight):
 @dataclass(frozen=True)
 class FrequencyShapeDesign:
     """J(x) for ``beam`` with r modes; targets from the beam with heights x0 * (1 + taper * (s - 1/2)),
-    s in [0, 1] along the span, and frequencies scaled by ``omega_scale``."""
+    s in [0, 1] along the span, and frequencies scaled by ``omega_scale``.
+
+    ``sparse`` assembles M, K on the element pattern; ``factored`` (with sparse) hands K over as
+    G^T diag(E I / L^3) G (:class:`~tsaero.eigen.jax_wrap.FactoredMatrix`), whose eigenpairs and derivative
+    contractions are well conditioned in the element rigidities: with nodal COO values the 2000-DOF beam's
+    gradient is good to ~1e-7, factored to ~1e-10 (benchmarks/eigen/README.md)."""
 
     beam: CantileverBeam
     r: int = 10
     method: str = "adjoint"
     sparse: bool = True
+    factored: bool = True
     weight: float = 1.0
     taper: float = 0.4
     omega_scale: float = 1.05
@@ -58,11 +64,13 @@ class FrequencyShapeDesign:
         """(omega* (r,), t (n, r)) from the tapered beam (host eigensolve)."""
         s = (np.arange(self.beam.n_x) + 0.5) / self.beam.n_x
         xt = self.beam.x0() * (1.0 + self.taper * (s - 0.5))
-        lam, Phi = generalized_eigh(*self.beam.matrices(xt, sparse=True), self.r)
+        M, K = self.beam.matrices(xt, sparse=True)
+        cache = FactorCache(M, K, K_factors=self.beam.stiffness_factors(xt))
+        lam, Phi = generalized_eigh(M, K, self.r, cache=cache)
         return self.omega_scale / np.sqrt(lam), Phi
 
     def __call__(self, x, targets=None):
         omega_t, shape_t = self.targets() if targets is None else targets
-        M, K = self.beam.matrices_jax(x, sparse=self.sparse)
+        M, K = self.beam.matrices_jax(x, sparse=self.sparse, factored=self.sparse and self.factored)
         lam, Phi = jax_generalized_eigh(M, K, self.r, self.method)
         return objective_from_modes(lam, Phi, omega_t, shape_t, self.weight)
