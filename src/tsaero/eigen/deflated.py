@@ -19,6 +19,9 @@ Conjugate gradients on that system started from its first Neumann term -Q K^{-1}
 correction of the improved modal method, eqs. (5.29), (5.31) -- converge in a few tens of K solves, all with the one
 factorization of K that the shift-invert eigensolve already holds (§5.4.2).  The complement operator is symmetric, so
 the same solve serves the direct method (B.10) and the adjoint (5.16).
+
+The K solve of the right-hand side is refined (:meth:`FactorCache.K_solve`: its low-mode content makes the plain
+LU's error reach every mode); those inside the iteration act on complement vectors and stay plain.
 """
 from __future__ import annotations
 
