@@ -251,7 +251,8 @@ def _callback(fn, cfg, out, *args):
     """``fn(cfg, *args)`` on the host.  The operands travel as float64 chunks of at most 8192 entries (indices
     < 2^53 are exact): JAX re-places callback operands on the CPU device inside the callback, and for large
     buffers that copy waited on the thread running the callback (jax 0.10 on one core hung on the 10^5-DOF
-    beam, nondeterministically, with one or several ~1e6-entry operands)."""
+    beam, nondeterministically, with one or several ~1e6-entry operands; reproduced with the chunking off: the
+    callback thread blocked in np.asarray of an operand, benchmarks/eigen/README.md)."""
     leaves, treedef = jax.tree_util.tree_flatten(args)
     specs = tuple((tuple(a.shape), np.dtype(a.dtype)) for a in leaves)
     flat = jnp.concatenate([jnp.ravel(a).astype(jnp.float64) for a in leaves])
