@@ -31,7 +31,10 @@ import scipy.sparse.linalg as spla
 import tsaero  # noqa: F401
 from tsaero.eigen import CantileverBeam, FactorCache, eigh_jvp, eigh_vjp, generalized_eigh
 from tsaero.eigen.deflated import complement_solve
-from tsaero.eigen.study import FD_KINDS, fd_directional
+from tsaero.eigen.study import fd_directional
+
+#: the finite differences of the assembled problem (the "x_factored" kind is primitive_accuracy.py's)
+FD_KINDS = ("x_float64", "x_extended", "matrix_extended")
 
 STEPS = (1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6, 1e-6)
 

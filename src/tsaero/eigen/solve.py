@@ -130,6 +130,11 @@ class _Bordered:
         return y[:-1], 0.5 * y[-1]
 
 
+#: largest dense K whose solves are refined: the compensated residual of a dense K loops over its n columns
+#: in NumPy (0.75 s per 11-column block at n = 1000, against 0.1 s for the Cholesky); pass long beams sparse
+DENSE_REFINE_MAX = 500
+
+
 class FactorCache:
     """Factorizations of one (M, K) pair, built lazily and reused (§5.4.2, Recommendation 2).
 
@@ -138,7 +143,8 @@ class FactorCache:
       improved modal method for all r eigenpairs.  It is refined iteratively with compensated
       residuals (:mod:`tsaero.eigen.compensated`): the factorization alone is wrong by ~eps/(k L)^4 on
       smooth right-hand sides (1.5e-7 at n = 2000, 9e-5 at n = 10^4 on the beam), which the
-      eigenpairs and every derivative formula inherit; ``refine=False`` gives the plain factorization.
+      eigenpairs and every derivative formula inherit; ``refine=False`` gives the plain factorization
+      (also what dense K with more than DENSE_REFINE_MAX rows gets).
       With ``K_factors=(G, d)`` (K = G^T diag(d) G, G sparse m x n) the residuals are formed from the
       factors, so the solves and eigenpairs are those of the factored K (well conditioned in d), not of
       its float64 assembly.
@@ -162,7 +168,7 @@ class FactorCache:
             self.M = np.asarray(M, dtype=float)
             self.K = np.asarray(K, dtype=float)
         self._src = (M, K)
-        self.refine = bool(refine)
+        self.refine = bool(refine) and (self.sparse or self.n <= DENSE_REFINE_MAX)
         self._K = None
         self._K_residual = None
         if K_factors is not None:  # K = G^T diag(d) G: residuals from the factors (compensated.FactoredResidual)
