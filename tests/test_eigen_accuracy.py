@@ -100,7 +100,7 @@ def _seeds(beam, lam, seed, r=10):
 
 def test_adjoint_vs_direct_through_the_primitive_2000_dof_factored():
     """Acceptance of issue 14: jvp (B.10) vs vjp (5.16) of jax_generalized_eigh on the 2000-DOF beam with the
-    factored stiffness <= 1e-9 (2e-12 .. 2e-10 measured for seeds 0-5; 6e-8 .. 2e-6 before the fixes)."""
+    factored stiffness <= 1e-9 (5e-12 .. 1.8e-10 measured for seeds 0-5; 3e-9 .. 8e-8 before the fixes)."""
     beam = CantileverBeam(n_elements=1000)
     x0 = jnp.asarray(beam.x0())
     jvp, vjp = _primitive(beam, True)
@@ -116,7 +116,7 @@ def test_adjoint_vs_direct_through_the_primitive_2000_dof_factored():
 @pytest.mark.slow
 def test_fd_random_direction_2000_dof_factored():
     """Acceptance of issue 14: vjp of the factored primitive vs central FD of the same problem (x_factored,
-    Richardson-extrapolated, best step) <= 1e-6 for seeds 0-2 (2e-9 measured)."""
+    Richardson-extrapolated, best step) <= 1e-6 for seeds 0-2 (5e-11 .. 5e-9 measured in primitive_accuracy.py)."""
     from tsaero.eigen.study import fd_directional, richardson
 
     beam = CantileverBeam(n_elements=1000)
