@@ -283,8 +283,8 @@ def _refine(cache: FactorCache, V: np.ndarray, lam: np.ndarray) -> tuple[np.ndar
     """
     MV = cache.M @ V
     X = cache.K_solve(MV, guess=V * np.asarray(lam)[None, :])
-    # Unit columns first: the columns of K^{-1} M V scale like lambda_i (1 .. 1e-5 over ten beam modes), and the
-    # Ritz vectors mixed from unscaled columns carry ~eps lambda_1 / lambda_r errors (1e-12 on mode 10).
+    # Unit columns first: the columns of K^{-1} M V scale like lambda_i (1 .. 1.6e-5 over ten beam modes), which
+    # would otherwise spread the scales of the Ritz Gram matrices (no accuracy change measured on the beam).
     s = 1.0 / np.sqrt(np.sum(X * (cache.M @ X), axis=0))
     X = X * s
     A = X.T @ (cache.M @ X)
