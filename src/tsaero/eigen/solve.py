@@ -14,6 +14,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import _checks as chk
+from .compensated import FactoredResidual, PaddedCSR, refined_solve, residual
 
 
 class _DenseSPD:
@@ -129,12 +130,24 @@ class _Bordered:
         return y[:-1], 0.5 * y[-1]
 
 
+#: largest dense K whose solves are refined: the compensated residual of a dense K loops over its n columns
+#: in NumPy (0.75 s per 11-column block at n = 1000, against 0.1 s for the Cholesky); pass long beams sparse
+DENSE_REFINE_MAX = 500
+
+
 class FactorCache:
     """Factorizations of one (M, K) pair, built lazily and reused (§5.4.2, Recommendation 2).
 
     * ``K_solve(B)``: K^{-1} B from one Cholesky (dense) or sparse LDL^T-style LU of K; it
       serves the shift-invert Lanczos of :func:`generalized_eigh` and eq. (5.31) of the
-      improved modal method for all r eigenpairs.
+      improved modal method for all r eigenpairs.  It is refined iteratively with compensated
+      residuals (:mod:`tsaero.eigen.compensated`): the factorization alone is wrong by ~eps/(k L)^4 on
+      smooth right-hand sides (1.5e-7 at n = 2000, 9e-5 at n = 10^4 on the beam), which the
+      eigenpairs and every derivative formula inherit; ``refine=False`` gives the plain factorization
+      (also what dense K with more than DENSE_REFINE_MAX rows gets).
+      With ``K_factors=(G, d)`` (K = G^T diag(d) G, G sparse m x n) the residuals are formed from the
+      factors, so the solves and eigenpairs are those of the factored K (well conditioned in d), not of
+      its float64 assembly.
     * ``bordered(lam_i, phi_i)``: LU of the bordered matrix of eq. (5.16)/(B.10) for one
       eigenpair, kept for later calls (forward direct method and reverse adjoint reuse it).
 
@@ -142,7 +155,7 @@ class FactorCache:
     :func:`tsaero.eigen.eigh_vjp` and :func:`tsaero.eigen.eigh_jvp`.
     """
 
-    def __init__(self, M, K, *, validate: bool = True):
+    def __init__(self, M, K, *, validate: bool = True, refine: bool = True, K_factors=None):
         if validate:
             self.n = chk.check_pair(M, K)
         else:
@@ -155,10 +168,17 @@ class FactorCache:
             self.M = np.asarray(M, dtype=float)
             self.K = np.asarray(K, dtype=float)
         self._src = (M, K)
+        self.refine = bool(refine) and (self.sparse or self.n <= DENSE_REFINE_MAX)
         self._K = None
+        self._K_residual = None
+        if K_factors is not None:  # K = G^T diag(d) G: residuals from the factors (compensated.FactoredResidual)
+            self._K_residual = FactoredResidual(*K_factors)
+            if self._K_residual.shape != (self.n, self.n):
+                raise ValueError(f"K_factors must describe an n x n matrix (n = {self.n}), got G with "
+                                 f"{self._K_residual.shape[0]} columns")
         self._M_checked = False
         self._bordered: dict[float, _Bordered] = {}
-        self.stats = {"K_factorizations": 0, "bordered_factorizations": 0, "K_solves": 0}
+        self.stats = {"K_factorizations": 0, "bordered_factorizations": 0, "K_solves": 0, "K_refinements": 0}
 
     def matches(self, M, K) -> bool:
         return M is self._src[0] and K is self._src[1]
@@ -172,9 +192,35 @@ class FactorCache:
             self.stats["K_factorizations"] += 1
         return self._K
 
-    def K_solve(self, B):
+    def K_solve(self, B, refine: bool | None = None, guess=None):
+        """K^{-1} B, B (n,) or (n, k); refined to float64 accuracy (class docstring) unless ``refine=False``;
+        ``guess`` an optional start of the refinement (one compensated residual instead of ~4 when it is close).
+
+        The plain factorization's error on K^{-1} b scales with the low-mode part of the solution and reaches
+        every mode, so a right-hand side with low-mode content needs the refined solve even when the low modes
+        are projected out afterwards (measured: unrefined right-hand sides in
+        :func:`tsaero.eigen.deflated.complement_solve` cost three decades of adjoint/direct agreement at
+        n = 2000); M x for x in the M-orthogonal complement of the computed modes does not."""
         self.stats["K_solves"] += 1 if np.ndim(B) == 1 else np.shape(B)[1]
-        return self.K_factor.solve(B)
+        if not (self.refine if refine is None else (refine and self.refine)):
+            return self.K_factor.solve(B)
+        X, steps = refined_solve(self.K_factor.solve, self.K_residual, B, X0=guess)
+        self.stats["K_refinements"] += steps
+        return X
+
+    @property
+    def K_residual(self):
+        """The compensated residual operator of K (:mod:`tsaero.eigen.compensated`): from the factors G, d when
+        given (``K_factors``), else from the stored entries of K."""
+        if self._K_residual is None:
+            self._K_residual = PaddedCSR(self.K)
+        return self._K_residual
+
+    def K_mul_compensated(self, V):
+        """K V correctly rounded to ~eps in every entry (:func:`tsaero.eigen.compensated.residual`), even where
+        its terms cancel (K v of a smooth mode)."""
+        V = np.asarray(V, dtype=float)
+        return -residual(self.K_residual, V, np.zeros((self.n,) + V.shape[1:]))
 
     def check_M_spd(self) -> None:
         if not self._M_checked:
@@ -220,8 +266,15 @@ def align_signs(Phi: np.ndarray, Phi_ref: np.ndarray) -> np.ndarray:
     return Phi * s
 
 
-def _refine(cache: FactorCache, V: np.ndarray) -> np.ndarray:
-    """One block inverse iteration X = K^{-1} M V plus Rayleigh-Ritz on span(X).
+#: block inverse iterations after the Lanczos solve, and the eigenpairs beyond r carried through them
+REFINE_ITERATIONS = 2
+GUARD_VECTORS = 1
+
+
+def _refine(cache: FactorCache, V: np.ndarray, lam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One block inverse iteration X = K^{-1} M V plus Rayleigh-Ritz on span(X): (Ritz vectors, Ritz values
+    lambda, descending).  ``lam`` (estimates of lambda for the columns of V) starts the refined solve at
+    V diag(lam).
 
     Dense eigh(K, M) leaves ~eps*omega_n^2/gap errors (~1e-10 on the beam's first mode),
     which finite-difference checks would see as noise; one step with the factorization of
@@ -229,17 +282,27 @@ def _refine(cache: FactorCache, V: np.ndarray) -> np.ndarray:
     The Ritz Gram matrix X^T K X is formed as X^T (M V) (K X = M V) to avoid cancellation.
     """
     MV = cache.M @ V
-    X = cache.K_solve(MV)
+    X = cache.K_solve(MV, guess=V * np.asarray(lam)[None, :])
+    # Unit columns first: the columns of K^{-1} M V scale like lambda_i (1 .. 1.6e-5 over ten beam modes), which
+    # would otherwise spread the scales of the Ritz Gram matrices (no accuracy change measured on the beam).
+    s = 1.0 / np.sqrt(np.sum(X * (cache.M @ X), axis=0))
+    X = X * s
     A = X.T @ (cache.M @ X)
-    B = X.T @ MV
+    B = (X.T @ MV) * s[None, :]  # X^T K X = X^T M V diag(s), K X = M V diag(s)
     A = 0.5 * (A + A.T)
     B = 0.5 * (B + B.T)
     mu, C = sla.eigh(A, B, check_finite=False)
-    return X @ C[:, ::-1]
+    return X @ C[:, ::-1], mu[::-1]
+
+
+def _check_omega2(w):
+    if not np.all(w > 0):
+        raise ValueError("K must be positive definite: got omega^2 <= 0, allowed range (0, inf)")
 
 
 def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
-                     gap_rtol: float = chk.GAP_RTOL):
+                     gap_rtol: float = chk.GAP_RTOL, refine_iterations: int | None = None,
+                     guard_vectors: int | None = None):
     """The r eigenpairs of M phi = K phi lambda (eq. (5.1)) with the largest lambda = 1/omega^2.
 
     Parameters
@@ -250,6 +313,10 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
     cache : optional :class:`FactorCache` built from the same (M, K); its factorization
         of K is (re)used by the sparse Lanczos and later by the derivative formulae.
     gap_rtol : eigenvalues closer than gap_rtol * max|lambda| are "repeated" -> ValueError.
+    refine_iterations, guard_vectors : sparse path: block inverse iterations after the Lanczos solve (integer
+        >= 1, default :data:`REFINE_ITERATIONS`) and eigenpairs beyond r carried through them (integer >= 1,
+        default :data:`GUARD_VECTORS`); the eigenvector error outside the block falls by
+        lambda_{r+guard+1} / lambda_i per iteration (finite-difference references use more of both).
 
     Returns
     -------
@@ -261,6 +328,12 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
     n = cache.n
     r = chk.check_r(r, n)
     k = min(r + 1, n)  # one extra pair to check that lambda_r is separated from lambda_{r+1}
+    iters = REFINE_ITERATIONS if refine_iterations is None else refine_iterations
+    guards = GUARD_VECTORS if guard_vectors is None else guard_vectors
+    for name, v in (("refine_iterations", iters), ("guard_vectors", guards)):
+        if not (isinstance(v, (int, np.integer)) and v >= 1):
+            raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+    kg = min(r + guards, n - 2)
     _ = cache.K_factor  # proves K SPD (ValueError otherwise)
     cache.check_M_spd()
     if cache.sparse and k < n - 1 and n > 2:
@@ -268,11 +341,16 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
         # A fixed start vector: ARPACK's own random start advances with every call in the process, which made
         # the converged eigenvectors (and tight comparisons downstream) depend on what ran before.
         v0 = np.random.default_rng(0).standard_normal(n)
-        w, V = spla.eigsh(cache.K, k=k, M=cache.M, sigma=0.0, which="LM", OPinv=OPinv, v0=v0)
-        # ARPACK stops with eigenvectors good to ~1e-10 that jitter by ~1e-8 between nearby (M, K) (measured on
-        # the 2000-DOF beam), which central differences of a mode-shape function divide by the step; two block
-        # inverse iterations with the factorization of K already held bring them to ~1e-13.
-        V = _refine(cache, _refine(cache, V))
+        w, V = spla.eigsh(cache.K, k=max(k, kg), M=cache.M, sigma=0.0, which="LM", OPinv=OPinv, v0=v0)
+        _check_omega2(w)
+        # ARPACK runs on the plain LU of K, whose error on smooth vectors left lambda_1 of the 2000-DOF beam
+        # wrong by ~1e-7 and of the 10^4-DOF beam by ~1e-4, and its eigenvectors jitter between nearby (M, K).
+        # Two block inverse iterations with refined K solves (FactorCache.K_solve) bring the eigenvalues to
+        # ~1e-15 and the eigen-residuals to ~1e-12 (n = 2000) / ~4e-10 (n = 10^4, mode 10; the out-of-block
+        # error falls by lambda_{r+2}/lambda_r per iteration).
+        lam_est = 1.0 / w
+        for _ in range(iters):
+            V, lam_est = _refine(cache, V, lam_est)
     else:
         Md = cache.M.toarray() if cache.sparse else cache.M
         Kd = cache.K.toarray() if cache.sparse else cache.K
@@ -280,12 +358,15 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
         # the Rayleigh quotient below: 1/omega^2 straight from eigh(K, M) would carry an
         # absolute error ~eps*omega_n^2, i.e. ~1e-8 relative on omega_1^2 for the beam.
         w, V = sla.eigh(Kd, Md, subset_by_index=[0, k - 1], check_finite=False)
+        _check_omega2(w)
         if k < n:
-            V = _refine(cache, V)
-    if not np.all(w > 0):
-        raise ValueError("K must be positive definite: got omega^2 <= 0, allowed range (0, inf)")
+            V = _refine(cache, V, 1.0 / w)[0]
     MV = cache.M @ V
-    if k < n:
+    if cache.refine:
+        # Rayleigh quotient with K V formed by compensated products: v^T K v sums entries ~1e12 down to ~1e3 on
+        # the 2000-DOF beam in plain float64; this costs one sparse product instead of a K solve.
+        lam_all = np.sum(V * MV, axis=0) / np.sum(V * cache.K_mul_compensated(V), axis=0)
+    elif k < n:
         # Rayleigh quotient of K^{-1} M in the M inner product: v^T K v sums entries ~1e12 down to ~1e3 on the
         # 2000-DOF beam (relative noise ~1e-9 that central differences divide by the step); this form cancels
         # nothing and is still second order in the eigenvector error.
@@ -296,7 +377,7 @@ def generalized_eigh(M, K, r: int, *, cache: FactorCache | None = None,
     lam_all, V = lam_all[order], V[:, order]
     if not np.all(lam_all > 0):
         raise ValueError("M must be positive definite: got lambda <= 0, allowed range (0, inf)")
-    chk.check_distinct(lam_all, rtol=gap_rtol)
+    chk.check_distinct(lam_all[:k], rtol=gap_rtol)
     lam = lam_all[:r]
     Phi = V[:, :r]
     MPhi = cache.M @ Phi
