@@ -48,6 +48,7 @@ def main(argv=None):
     ap.add_argument("--large-deg", default="2.75,3.0")
     ap.add_argument("--corrections", default="0,2")
     ap.add_argument("--precision", default="double")
+    ap.add_argument("--restart", default="30", help="comma list of GMRES restart lengths to compare")
     ap.add_argument("--out", default="benchmarks/out/lco_large_amplitude")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -71,23 +72,25 @@ def main(argv=None):
     summary = dict(mesh=args.mesh, harmonics=args.harmonics, instances=n, gmres_cap=cap, base_deg=base,
                    base_time_s=t_base, base_vf=[r["vf"] for r in recs], runs={})
     rows = []
-    for c in [int(x) for x in args.corrections.split(",")]:
-        for prec in args.precision.split(","):
-            name = f"corrections={c}, {prec}"
-            solver = CoupledNewtonKrylov(rtol=1e-10, callback=cb, flow_corrections=c, flow_precision=prec)
-            sysl = system.at(amplitude=np.radians(base[-1]))
-            log(f"{name}: continuing from {base[-1]}° over {large}")
-            t0 = time.perf_counter()
-            rl = lco_curve(sysl, large, solver=solver, start_state=start, progress=log)
-            runs = []
-            for r in rl:
-                g = [h["gmres"] for h in r["history"][1:]]
-                runs.append(dict(amplitude_deg=r["amplitude_deg"], converged=r["converged"], vf=r["vf"],
-                                 newton_steps=r["newton_steps"], gmres=g, at_cap=int(sum(x >= cap for x in g)),
-                                 wall_time_s=r["wall_time_s"], newton_time_s=r["newton_time_s"], message=r["message"]))
-                for k, x in enumerate(g, 1):
-                    rows.append([name, r["amplitude_deg"], k, x, x >= cap])
-            summary["runs"][name] = dict(points=runs, wall_time_s=time.perf_counter() - t0)
+    variants = [(int(c), prec, int(m)) for c in args.corrections.split(",") for prec in args.precision.split(",")
+                for m in args.restart.split(",")]
+    for c, prec, m in variants:
+        name = f"corrections={c}, {prec}, GMRES({m})"
+        solver = CoupledNewtonKrylov(rtol=1e-10, callback=cb, flow_corrections=c, flow_precision=prec,
+                                     krylov=(m, cap))
+        sysl = system.at(amplitude=np.radians(base[-1]))
+        log(f"{name}: continuing from {base[-1]}° over {large}")
+        t0 = time.perf_counter()
+        rl = lco_curve(sysl, large, solver=solver, start_state=start, progress=log)
+        runs = []
+        for r in rl:
+            g = [h["gmres"] for h in r["history"][1:]]
+            runs.append(dict(amplitude_deg=r["amplitude_deg"], converged=r["converged"], vf=r["vf"],
+                             newton_steps=r["newton_steps"], gmres=g, at_cap=int(sum(x >= cap for x in g)),
+                             wall_time_s=r["wall_time_s"], newton_time_s=r["newton_time_s"], message=r["message"]))
+            for k, x in enumerate(g, 1):
+                rows.append([name, r["amplitude_deg"], k, x, x >= cap])
+        summary["runs"][name] = dict(points=runs, wall_time_s=time.perf_counter() - t0)
     (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=1))
     with open(out / "steps.csv", "w", newline="") as f:
         w = csv.writer(f)

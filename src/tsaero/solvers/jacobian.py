@@ -342,7 +342,12 @@ def corrected_circulant_solver(mats, mass, C, perm=None, timings=None, precision
 
     Each instance keeps its own Jacobian A_k in P, which P̄'s mean Ā loses once the instances differ (large
     amplitudes: the shock moves); each correction costs one P̄ solve (the circulant LU solves) and n sparse
-    matvecs. With trans="T" it applies the same steps to Pᵀ (P̄ᵀ through the same factors)."""
+    matvecs. With trans="T" it applies the same steps to Pᵀ (P̄ᵀ through the same factors).
+
+    Measured (benchmarks/precond_precision.py, lco_large_amplitude.py): at a small amplitude (Isogai M = 0.83,
+    medium, 0.5°) one correction cuts a linear solve's GMRES from 21 to 17 at twice the apply cost — a net loss; at
+    a large one (Thomas, coarse, H = 3, 2.75°) two corrections made GMRES hit its cap on the first Newton step
+    (36 iterations without): the stationary iteration does not contract there. Off by default."""
     n, m = len(mats), mats[0].shape[0]
     C = np.asarray(C, dtype=float)
     base = circulant_kronecker_solver(sum(mats) / n, mass, C[:, 0], perm, timings, precision)
