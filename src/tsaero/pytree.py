@@ -16,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 
 import jax
+import numpy as np
 
 
 class StaticRef:
@@ -54,7 +55,11 @@ def register_problem_pytree(cls, data_fields, static_keys=None):
     def flatten(obj):
         aux = tuple(StaticRef(getattr(obj, f), static_keys[f](getattr(obj, f))) if f in static_keys
                     else getattr(obj, f) for f in static_fields)
-        return tuple(getattr(obj, f) for f in data_fields), aux
+        # a Python float would be a weakly typed scalar, a NumPy one a strong one: two compilations for one
+        # problem; every float leaf goes in as float64
+        leaves = tuple(np.float64(v) if isinstance(v, (float, int)) and not isinstance(v, bool) else v
+                       for v in (getattr(obj, f) for f in data_fields))
+        return leaves, aux
 
     def unflatten(aux, children):
         obj = object.__new__(cls)
