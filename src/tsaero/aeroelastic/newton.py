@@ -1,6 +1,6 @@
 """Coupled Newton–Krylov for R(q) = 0 (thesis §3.2–3.3, eqs. 3.3–3.14).
 
-Each Newton step solves J Δq = −R(q) (eq. 3.3) by restarted FGMRES (restart 30) with the exact Jacobian-vector
+Each Newton step solves J Δq = −R(q) (eq. 3.3) by restarted FGMRES (restart 100) with the exact Jacobian-vector
 product J v = jax.jvp of the same coupled residual, to the Eisenstat–Walker forcing tolerance; the step length θ
 comes from a backtracking line search with quadratic/cubic interpolation on ½‖R‖² (Armijo condition) — the
 core's driver, `tsaero.solvers.newton.NewtonKrylov`, in its line-search mode.
@@ -203,7 +203,10 @@ class CoupledNewtonKrylov(NewtonKrylov):
     # `refresh_every` steps and rebuilt early when a linear solve needed more than `refresh_krylov_iterations`
     # iterations. The Jacobian-vector products stay exact, so a lagged block costs GMRES iterations, not accuracy.
     refresh_every: int = 10
-    krylov: tuple = (30, 300)
+    # FGMRES(100), at most 300 iterations. With restart 30 a large-amplitude LCO (Thomas, coarse, H = 3, 2.75°) hit
+    # the cap on 5 of its first 11 Newton steps and stalled at ‖R‖ ≈ 1e-11; with 100 no step of the 2.75° and 3.0°
+    # points reached it (at most 189; benchmarks/lco_large_amplitude.py). Solves under 30 iterations are unchanged.
+    krylov: tuple = (100, 300)
     forcing_max: float = 0.5
     forcing_min: float = 1e-8
     forcing_ceiling: float | None = None
