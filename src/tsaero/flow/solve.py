@@ -14,7 +14,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..mesh import MESH_LEVELS, check_level
-from ..solvers.jacobian import StructuredJacobian, block_diagonal_solver, circulant_kronecker_solver
+from ..solvers.jacobian import (
+    StructuredJacobian,
+    block_diagonal_solver,
+    circulant_kronecker_solver,
+    ilu_factorization,
+    lu_factorization,
+    schwarz_factorization,
+)
 from ..solvers.newton import NewtonKrylov
 from .gas import dot
 from .problem import Motion, TimeSpectralFlow
@@ -28,12 +35,20 @@ class FlowSystem:
     J̄ and Ā the instance means, solved over the DFT of the instances: for small motions close to the full
     Jacobian); "block_jacobi" drops D, which stalls GMRES once the pseudo time step is large (measured in
     benchmarks/flow_core.py).
+    ``local_solver`` is what stands for (the frequency systems of) the first-order Jacobian: "lu", its global
+    sparse LU in ``ordering`` (exact; the fill grows fastest with the grid); "schwarz", restricted additive
+    Schwarz over slabs of spanwise cell layers, one LU per slab (``local_options``: width, overlap, sweeps, axis;
+    `tsaero.solvers.jacobian.schwarz_factorization`); "ilu", a threshold incomplete LU (drop_tol, fill_factor).
     """
 
     def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str = "nested_dissection",
-                 max_relative_change: float = 0.2, time_coupling: str = "spectral", seed_batch: int | None = None):
+                 max_relative_change: float = 0.2, time_coupling: str = "spectral", seed_batch: int | None = None,
+                 local_solver: str = "lu", local_options: dict | None = None):
         if time_coupling not in ("spectral", "block_jacobi"):
             raise ValueError(f"time_coupling must be 'spectral' or 'block_jacobi', got {time_coupling!r}")
+        if local_solver not in LOCAL_SOLVERS:
+            raise ValueError(f"local_solver must be one of {', '.join(LOCAL_SOLVERS)}, got {local_solver!r}")
+        self.local_solver, self.local_options = local_solver, dict(local_options or {})
         self.time_coupling = time_coupling
         self.flow, self.motion, self.nodes0 = flow, motion, flow.nodes0
         self.shape = flow.shape
@@ -68,18 +83,31 @@ class FlowSystem:
         diag = None if shift is None else shift.reshape(n, -1)
         mats = self.jacobian.matrices(self._q(u), self.motion, self.nodes0, diag=diag)
         perm, timings = self.jacobian.permutation(self.ordering), self.jacobian.timings
+        factor = self.factorization(perm)
         if n > 1 and self.time_coupling == "spectral":
             _, geom, D = self._geometry(self.motion, self.nodes0)
             measure = np.asarray(self.flow.cell_measure(geom)).mean(axis=0)  # areas (2-D) or volumes (3-D)
             area = np.broadcast_to(measure[None], (nvar, *cells)).reshape(-1)
-            return circulant_kronecker_solver(sum(mats) / n, area, np.asarray(D)[:, 0], perm, timings)
-        return block_diagonal_solver(mats, perm, timings)
+            return circulant_kronecker_solver(sum(mats) / n, area, np.asarray(D)[:, 0], perm, timings, factor)
+        return block_diagonal_solver(mats, perm, timings, factor)
+
+    def factorization(self, perm):
+        """The factorization (`tsaero.solvers.jacobian`) of ``local_solver`` for this problem's cells."""
+        _, nvar, *cells = self.shape
+        if self.local_solver == "schwarz":
+            return schwarz_factorization(tuple(cells), nvar, **self.local_options)
+        if self.local_solver == "ilu":
+            return ilu_factorization(perm, **self.local_options)
+        return lu_factorization(perm)
 
     def step_limit(self, u, du):
         return float(self.step_fraction_limit(self._q(u), self._q(du)))
 
     def admissible(self, u):
         return bool(self.is_physical(self._q(u)))
+
+
+LOCAL_SOLVERS = ("lu", "schwarz", "ilu")
 
 
 def is_physical(q, gamma):

@@ -233,44 +233,48 @@ def _lu_solve(lu, perm, v, trans="N"):
     return out
 
 
-def block_diagonal_solver(mats, perm=None, timings=None):
-    """v ↦ blockdiag(A_0 … A_{n−1})⁻¹ v on flat vectors, one sparse LU per block."""
+def block_diagonal_solver(mats, perm=None, timings=None, factor=None):
+    """v ↦ blockdiag(A_0 … A_{n−1})⁻¹ v on flat vectors, one sparse LU per block (or one ``factor`` of each block:
+    `lu_factorization`, `schwarz_factorization`, `ilu_factorization`)."""
+    factor = factor or lu_factorization(perm)
     t0 = time.perf_counter()
-    lus = [sparse_lu(A, perm) for A in mats]
+    facs = [factor(A) for A in mats]
     if timings is not None:
         timings.update(factor_s=time.perf_counter() - t0,
-                       fill=sum(lu.L.nnz + lu.U.nnz for lu in lus) / sum(A.nnz for A in mats))
+                       fill=sum(f[1] for f in facs) / sum(A.nnz for A in mats))
     n, m = len(mats), mats[0].shape[0]
 
     def solve(v, trans="N"):
         """P⁻¹v, or P⁻ᵀv with trans="T" (the adjoint's preconditioner)."""
         v = np.asarray(v).reshape(n, m)
-        return np.concatenate([_lu_solve(lus[k], perm, v[k], trans) for k in range(n)])
+        return np.concatenate([facs[k][0](v[k], trans) for k in range(n)])
 
     return solve
 
 
-def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=None):
+def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=None, factor=None):
     """v ↦ P⁻¹v for P = I_n ⊗ J + C ⊗ diag(mass), with C an n×n circulant matrix given by its first column.
 
     The discrete Fourier transform over the block index diagonalizes C (eigenvalues λ_k = FFT of its column), so
     P splits into one sparse system J + λ_k diag(mass) per frequency, solved for k = 0 … ⌊n/2⌋; the negative
     frequencies are the complex conjugates, as v is real. With trans="T" it solves Pᵀx = v: Cᵀ has the
     eigenvalues conj(λ_k) on the same Fourier vectors, and J + conj(λ_k) diag(mass) = (J + λ_k diag(mass))ᴴ for
-    real J, so the same factors serve, solved conjugate-transposed.
+    real J, so the same factors serve, solved conjugate-transposed. ``factor`` replaces the sparse LU of each
+    frequency's system (see `block_diagonal_solver`).
     """
     n, m = len(circulant_column), J.shape[0]
     t0 = time.perf_counter()
     lam = np.fft.fft(np.asarray(circulant_column))
     n_half = n // 2 + 1
-    lus, real = [], []
+    factor = factor or lu_factorization(perm)
+    facs, real = [], []
     for k in range(n_half):
         is_real = abs(lam[k].imag) <= 1e-12 * max(1.0, abs(lam).max())
-        lus.append(sparse_lu(J + sp.diags((lam[k].real if is_real else lam[k]) * mass), perm))
+        facs.append(factor(J + sp.diags((lam[k].real if is_real else lam[k]) * mass)))
         real.append(is_real)
     if timings is not None:
         timings.update(factor_s=time.perf_counter() - t0,
-                       fill=sum(lu.L.nnz + lu.U.nnz for lu in lus) / (J.nnz * n_half))
+                       fill=sum(f[1] for f in facs) / (J.nnz * n_half))
 
     def solve(v, trans="N"):
         vh = np.fft.fft(np.asarray(v).reshape(n, m), axis=0)
@@ -278,9 +282,124 @@ def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=Non
         for k in range(n_half):
             # k = 0 (and the Nyquist term of even n): a real matrix and, for real v, real data
             t = trans if real[k] or trans == "N" else "H"
-            out[k] = _lu_solve(lus[k], perm, np.ascontiguousarray(vh[k].real) if real[k] else vh[k], t)
+            out[k] = facs[k][0](np.ascontiguousarray(vh[k].real) if real[k] else vh[k], t)
             if 0 < k < n - k:
                 out[n - k] = np.conj(out[k])
         return np.fft.ifft(out, axis=0).real.reshape(-1)
 
     return solve
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Local factorizations that scale: one of them stands in for the global sparse LU of an instance's Jacobian.
+# A factorization maps a sparse matrix A to (solve, nnz): solve(v, trans) ≈ A⁻¹v (trans "N"), A⁻ᵀv ("T") or
+# A⁻ᴴv ("H"), and nnz the number of stored factor entries (for the fill). `block_diagonal_solver` and
+# `circulant_kronecker_solver` take one as ``factor``; without it they factorize A by `sparse_lu`.
+
+
+def lu_factorization(perm=None):
+    """The global sparse LU (`sparse_lu`) as a factorization: exact, and its fill grows fastest with the grid."""
+
+    def factor(A):
+        lu = sparse_lu(A, perm)
+        return (lambda v, trans="N": _lu_solve(lu, perm, v, trans)), lu.L.nnz + lu.U.nnz
+
+    return factor
+
+
+def _cell_major(cells_flat, nvar, n_cells):
+    """Unknown indices (variable-major layout v·n_cells + cell) of the given cells, the variables of a cell together."""
+    return (np.arange(nvar)[None, :] * n_cells + np.asarray(cells_flat)[:, None]).reshape(-1)
+
+
+def slab_partition(cells: tuple, axis: int, width: int, overlap: int):
+    """Slabs of ``width`` cell layers along ``axis`` of a structured block of shape ``cells`` (flat index in C
+    order), each extended by ``overlap`` layers on both sides where the block has them.
+
+    Returns a list of (extended cells in nested-dissection order, owned mask over them). Layers along ``axis``
+    are never periodic here (axis 0, the periodic one, cannot be cut into slabs).
+    """
+    if not 1 <= axis < len(cells):
+        raise ValueError(f"slab axis: must be 1 … {len(cells) - 1} (axis 0 is periodic), got {axis}")
+    n_ax = cells[axis]
+    if not 1 <= width <= n_ax:
+        raise ValueError(f"slab width: must be 1 … {n_ax} cell layers, got {width}")
+    if not 0 <= overlap < n_ax:
+        raise ValueError(f"slab overlap: must be 0 … {n_ax - 1} cell layers, got {overlap}")
+    out = []
+    for a0 in range(0, n_ax, width):
+        a1 = min(a0 + width, n_ax)
+        e0, e1 = max(a0 - overlap, 0), min(a1 + overlap, n_ax)
+        sub = list(cells)
+        sub[axis] = e1 - e0
+        local = nested_dissection_order(*sub) if len(sub) == 2 else nested_dissection_order3d(*sub)
+        idx = list(np.unravel_index(local, sub))
+        owned = (idx[axis] >= a0 - e0) & (idx[axis] < a1 - e0)
+        idx[axis] = idx[axis] + e0
+        out.append((np.ravel_multi_index(idx, cells), owned))
+    return out
+
+
+def schwarz_factorization(cells: tuple, nvar: int, axis: int = -1, width: int = 4, overlap: int = 1,
+                          sweeps: int = 1):
+    """Restricted additive Schwarz over slabs of cell layers: one sparse LU (nested dissection inside the slab)
+    per overlapping slab, each owning the update of its own layers (Cai & Sarkis' RAS).
+
+    ``sweeps`` > 1 repeats x ← x + M⁻¹(v − A x) with the assembled matrix A (a stationary iteration on the slab
+    couplings the slabs drop). The transpose solves use Mᵀ = Σ R_extᵀ A_sᵀ⁻¹ R̃_owned and the same sweeps with Aᵀ,
+    so a transposed solve is the exact transpose of the forward one. The fill stays that of a slab (a 2-D-like
+    factorization of width + 2·overlap layers) whatever the extent along ``axis``.
+    """
+    cells = tuple(int(c) for c in cells)
+    axis = axis % len(cells)
+    if not isinstance(sweeps, (int, np.integer)) or sweeps < 1:
+        raise ValueError(f"schwarz sweeps: must be a positive integer, got {sweeps!r}")
+    n_cells = int(np.prod(cells))
+    parts = [(_cell_major(c, nvar, n_cells), np.repeat(owned, nvar)) for c, owned in
+             slab_partition(cells, axis, width, overlap)]
+
+    def factor(A):
+        A = A.tocsr()
+        lus = []
+        for idx, _ in parts:
+            lus.append(spla.splu(A[idx][:, idx].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                                 options=dict(SymmetricMode=True)))
+        nnz = sum(lu.L.nnz + lu.U.nnz for lu in lus)
+        At = {"T": A.T.tocsr(), "H": A.conj().T.tocsr()}
+
+        def once(v, trans):
+            x = np.zeros(v.shape, dtype=np.result_type(v, A.dtype))
+            for (idx, owned), lu in zip(parts, lus):
+                if trans == "N":
+                    x[idx[owned]] = lu.solve(np.ascontiguousarray(v[idx]))[owned]
+                else:
+                    x[idx] += lu.solve(np.ascontiguousarray(np.where(owned, v[idx], 0)), trans=trans)
+            return x
+
+        def solve(v, trans="N"):
+            M = A if trans == "N" else At[trans]
+            x = once(v, trans)
+            for _ in range(sweeps - 1):
+                x = x + once(v - M @ x, trans)
+            return x
+
+        return solve, nnz
+
+    return factor
+
+
+def ilu_factorization(perm=None, drop_tol: float = 1e-4, fill_factor: float = 10.0):
+    """SuperLU's threshold incomplete LU (ILUTP) of A[perm][:, perm], diagonal pivoting: the fill is capped at
+    ``fill_factor`` × nnz(A) and entries below ``drop_tol`` (relative to their column) are dropped."""
+    if not drop_tol >= 0:
+        raise ValueError(f"ilu drop_tol: must be ≥ 0, got {drop_tol}")
+    if not fill_factor >= 1:
+        raise ValueError(f"ilu fill_factor: must be ≥ 1, got {fill_factor}")
+
+    def factor(A):
+        B = A.tocsc() if perm is None else A[perm][:, perm].tocsc()
+        ilu = spla.spilu(B, drop_tol=drop_tol, fill_factor=fill_factor, permc_spec="NATURAL",
+                         diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
+        return (lambda v, trans="N": _lu_solve(ilu, perm, v, trans)), ilu.L.nnz + ilu.U.nnz
+
+    return factor
