@@ -29,8 +29,8 @@ if _CACHE != "0":
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 __version__ = "0.1.0"
-_API = ("steady", "forced", "forced_time_accurate", "simulate", "flutter", "flutter_boundary", "lco", "adjoint", "optimize",
-        "Result")
+_API = ("steady", "steady_wing", "forced", "forced_time_accurate", "simulate", "flutter", "flutter_boundary", "lco",
+        "adjoint", "optimize", "Result")
 __all__ = list(_API)
 
 

@@ -16,10 +16,12 @@ from rich.console import Console
 from .cases import CASES
 from .io.results import jsonable
 from .mesh import MESH_LEVELS
+from .mesh.wing import WING_MESH_LEVELS
 from .solvers.solution import SolverError
 
 console = Console(stderr=True)
 MESHES = " | ".join(MESH_LEVELS)
+WING_MESHES = " | ".join(WING_MESH_LEVELS)
 
 
 def parse_range(text: str, field: str):
@@ -80,7 +82,13 @@ def _coupled_kw(a) -> dict:
 
 
 def _steady(a, api):
-    return api.steady(a.airfoil, a.mach, a.alpha, a.mesh, farfield=a.farfield, rtol=a.rtol, out=a.out, progress=True)
+    if a.wing is not None:
+        out = a.out if a.out != "results/steady" else f"results/steady_{a.wing}"
+        a.out = out
+        return api.steady_wing(a.wing, a.mach, a.alpha, a.mesh or "coarse", rtol=a.rtol, precond=a.precond,
+                               start_level=a.start_level, max_steps=a.max_steps, out=out, progress=True)
+    return api.steady(a.airfoil, a.mach, a.alpha, a.mesh or "medium", farfield=a.farfield, rtol=a.rtol, out=a.out,
+                      progress=True)
 
 
 def _forced(a, api):
@@ -127,7 +135,8 @@ def _optimize(a, api):
                         out=a.out, progress=True)
 
 
-SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction"), "forced": ("max_cl", "max_cm", "orders_of_reduction"),
+SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction"),
+         "steady-wing": ("CL", "CD", "CM", "orders_of_reduction"), "forced": ("max_cl", "max_cm", "orders_of_reduction"),
          "forced-time-accurate": ("max_cl", "max_cm", "last_period_max_cl_change", "newton_per_step",
                                   "wall_time_per_period_s"),
          "simulate": ("state", "periodic", "alpha1_deg", "frequency_ratio", "growth_rate", "damping"),
@@ -151,13 +160,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tsaero", description="Time-spectral flutter and LCO analysis (tsaero).")
     sub = parser.add_subparsers(dest="command", required=True)
     add = lambda name, run, help, *specs: _add(sub.add_parser(name, help=help), *specs).set_defaults(run=run)  # noqa: E731
-    add("steady", _steady, "steady Euler solution of an airfoil",
+    add("steady", _steady, "steady Euler solution of an airfoil, or of a wing with --wing",
         ("--airfoil", dict(default="naca0012", help="naca0012 | naca64a010")),
+        ("--wing", dict(default=None, help="onera-m6 | agard445.6: solve the wing instead of an airfoil")),
         ("--mach", dict(type=float, required=True, help="free-stream Mach number, 0 < M < 1")),
         ("--alpha", dict(type=float, default=0.0, help="angle of attack (deg)")),
-        ("--mesh", dict(default="medium", help=MESHES)),
+        ("--mesh", dict(default=None, help=f"{MESHES} (default medium; a wing: {WING_MESHES}, default coarse)")),
         ("--farfield", dict(default="vortex", choices=["vortex", "characteristic"],
                             help="far-field state: free stream with the point-vortex correction (default) or plain")),
+        ("--precond", dict(default="schwarz", help="wing: stand-in for the first-order Jacobian's inverse: schwarz "
+                                                   "(spanwise slabs, default) | lu (global sparse LU) | ilu")),
+        ("--start-level", dict(default=None, help=f"wing: converge on this coarser level first ({WING_MESHES})")),
+        ("--max-steps", dict(type=int, default=80, help="wing: Newton steps at most per level")),
         ("--rtol", dict(type=float, default=1e-10, help="residual reduction to converge to")), _OUT("steady"))
     add("forced", _forced, "forced pitching (CT6): time spectral, or time accurate with --time-accurate",
         _CASE("ct6"), _MESH, ("--harmonics", dict(type=int, default=1, help="h ≥ 1: n = 2h+1 time instances")),

@@ -17,11 +17,14 @@ from . import checks
 from .cases import Case
 from .flow.bdf import TimeAccurateFlow
 from .flow.euler import FlowConditions
+from .flow.euler3d import WingFlowConditions
 from .flow.problem import TimeSpectralFlow
+from .flow.wing import TimeSpectralWingFlow
 from .geometry import get_airfoil
 from .geometry.ffd import FFDBox
 from .mesh import OGrid, check_grid, check_level, make_ogrid
 from .mesh.warp import DesignGrid
+from .mesh.wing import WingGrid, check_wing_level, get_wing, make_wing_grid
 
 
 @dataclass(frozen=True)
@@ -107,3 +110,41 @@ class ProblemDefinition:
     def time_accurate(self) -> TimeAccurateFlow:
         """The physical-time step problem of the BDF2 reference on the same grid, conditions and motion."""
         return TimeAccurateFlow(**self._shared())
+
+
+@dataclass(frozen=True)
+class WingProblemDefinition:
+    """The flow problem of a wing analysis (the 3-D counterpart of `ProblemDefinition`): wing (AGARD 445.6,
+    ONERA M6), free-stream Mach number and angle of attack, mesh level of the O-H grid, moment reference (root
+    chords) and the discretization options; validated on construction (the error names the field)."""
+
+    wing: str
+    mach: float
+    mesh: str = "coarse"
+    alpha_deg: float = 0.0
+    moment_ref: tuple = (0.25, 0.0, 0.0)
+    gcl: bool = False
+    order: int = 2
+
+    def __post_init__(self):
+        get_wing(self.wing)
+        check_wing_level(self.mesh)
+        checks.number(self.mach, "mach", 0.0, 5.0)
+        checks.number(self.alpha_deg, "alpha_deg", -20.0, 20.0, open_low=False, open_high=False)
+        if len(self.moment_ref) != 3:
+            raise ValueError(f"moment_ref: must be a point (x, y, z) in root chords, got {self.moment_ref!r}")
+
+    def at(self, **changes) -> WingProblemDefinition:
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def grid(self) -> WingGrid:
+        return make_wing_grid(get_wing(self.wing).name, self.mesh)
+
+    @property
+    def conditions(self) -> WingFlowConditions:
+        return WingFlowConditions(self.mach, float(np.radians(self.alpha_deg)), order=self.order)
+
+    def time_spectral(self, n: int = 1) -> TimeSpectralWingFlow:
+        """The time-spectral wing problem with n instances (n = 1: steady)."""
+        return TimeSpectralWingFlow(self.grid, self.conditions, n=n, gcl=self.gcl, moment_ref=tuple(self.moment_ref))

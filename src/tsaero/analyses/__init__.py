@@ -9,6 +9,7 @@ from .design import adjoint, optimize
 from .flow import forced, steady
 from .result import Result
 from .timeaccurate import forced_time_accurate, simulate
+from .wing import steady_wing
 
-__all__ = ["steady", "forced", "forced_time_accurate", "simulate", "flutter", "flutter_boundary", "lco", "adjoint", "optimize",
-           "Result"]
+__all__ = ["steady", "steady_wing", "forced", "forced_time_accurate", "simulate", "flutter", "flutter_boundary", "lco",
+           "adjoint", "optimize", "Result"]

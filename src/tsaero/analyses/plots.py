@@ -219,3 +219,36 @@ def cp_comparison(path, x, cp_baseline, cp_optimized, title):
     np.atleast_1d(axes)[0].legend(fontsize=7)
     _axes_grid(axes)
     _save(fig, path, title)
+
+
+def wing_cp_stations(path, rows, experiment: dict, stations, title):
+    """C_p over x/c at the span stations η of a wing (rows (η, x/c, z/c, surface, C_p)), over the experiment's
+    taps where given ({η: (x/c, C_p) array})."""
+    plt = _plt()
+    n = len(stations)
+    ncol = 4 if n > 4 else n
+    nrow = -(-n // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.8 * nrow), squeeze=False)
+    rows = np.array([(r[0], r[1], r[4], r[3] == "upper") for r in rows], dtype=float)
+    for a, eta in enumerate(stations):
+        ax = axes.ravel()[a]
+        sel = np.isclose(rows[:, 0], eta)
+        for up, style in ((1.0, "-"), (0.0, "--")):
+            m = sel & (rows[:, 3] == up)
+            order = np.argsort(rows[m, 1])
+            ax.plot(rows[m, 1][order], rows[m, 2][order], style, color="C0", lw=1.0,
+                    label=("upper" if up else "lower") if a == 0 else None)
+        key = round(float(eta), 2)
+        if key in experiment:
+            ax.plot(experiment[key][:, 0], experiment[key][:, 1], "o", ms=2.5, mfc="none", color="k",
+                    label="experiment" if a == 0 else None)
+        ax.set_title(f"η = {eta:.2f}", fontsize=8)
+        ax.invert_yaxis()
+        ax.set_xlabel("x/c", fontsize=7)
+        ax.set_ylabel("Cp", fontsize=7)
+        ax.tick_params(labelsize=6)
+    for ax in axes.ravel()[n:]:
+        ax.axis("off")
+    axes.ravel()[0].legend(fontsize=6)
+    _axes_grid(axes)
+    _save(fig, path, title, 8)

@@ -74,13 +74,20 @@ class ResultsFolder:
 
 def write_vts(path, nodes, cell_data: dict):
     """A VTK XML structured grid (.vts, ParaView opens it): nodes (ni, nj+1, 2) of an i-periodic O-grid and cell
-    arrays (ni, nj). The periodic seam is closed by repeating the first node column."""
+    arrays (ni, nj), or nodes (ni, nj+1, nk+1, 3) of an i-periodic O-H wing grid and cell arrays (ni, nj, nk);
+    a cell array may carry a trailing component axis. The periodic seam is closed by repeating the first node
+    column."""
     nodes = np.asarray(nodes)
-    closed = np.concatenate([nodes, nodes[:1]], axis=0)  # (ni+1, nj+1, 2)
-    npi, npj = closed.shape[:2]
-    pts = np.zeros((npj, npi, 3))
-    pts[..., :2] = np.transpose(closed, (1, 0, 2))  # VTK order: i fastest
-    ext = f"0 {npi - 1} 0 {npj - 1} 0 0"
+    dim = nodes.ndim - 1
+    if dim not in (2, 3) or nodes.shape[-1] != dim:
+        raise ValueError(f"nodes: expected (ni, nj+1, 2) or (ni, nj+1, nk+1, 3), got shape {nodes.shape}")
+    closed = np.concatenate([nodes, nodes[:1]], axis=0)  # (ni+1, nj+1[, nk+1], dim)
+    if dim == 2:
+        closed = closed[:, :, None]  # one k layer
+    npi, npj, npk = closed.shape[:3]
+    pts = np.zeros((npk, npj, npi, 3))
+    pts[..., :dim] = np.transpose(closed, (2, 1, 0, 3))  # VTK order: i fastest, then j, then k
+    ext = f"0 {npi - 1} 0 {npj - 1} 0 {npk - 1}"
 
     def b64(a):
         raw = np.ascontiguousarray(a, dtype="<f8").tobytes()
@@ -96,8 +103,9 @@ def write_vts(path, nodes, cell_data: dict):
     ]
     for name, arr in cell_data.items():
         a = np.asarray(arr)
-        comps = 1 if a.ndim == 2 else a.shape[-1]
-        a = np.transpose(a, (1, 0) + tuple(range(2, a.ndim)))  # (nj, ni, ...), i fastest
+        comps = 1 if a.ndim == dim else a.shape[-1]
+        lead = tuple(range(dim))[::-1]  # (nk,) nj, ni: i fastest
+        a = np.transpose(a, lead + tuple(range(dim, a.ndim)))
         lines.append(f'<DataArray type="Float64" Name="{name}" NumberOfComponents="{comps}" format="binary">')
         lines.append(b64(a.reshape(-1)))
         lines.append("</DataArray>")

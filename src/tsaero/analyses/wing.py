@@ -1,0 +1,194 @@
+"""`steady_wing`: the steady Euler solution of a wing (ONERA M6, AGARD 445.6) from its problem definition, with
+its loads, sectional lift, C_p at the experiment's span stations and a ParaView file.
+
+The solve is the one Newton–Krylov driver in pseudo time on the O-H grid (`tsaero.flow.wing`), preconditioned by
+the coloured first-order Jacobian; the default stand-in for its inverse is restricted additive Schwarz over
+spanwise slabs (`tsaero.solvers.jacobian.schwarz_factorization`), whose fill stays that of a slab as the grid
+grows, where the global sparse LU's does not (benchmarks/README.md). Optionally sequenced: converged on a coarser
+nested level first, the state injected into the children cells.
+"""
+from __future__ import annotations
+
+import csv
+import time
+from importlib import resources
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import checks
+from ..flow.gas import primitive
+from ..flow.solve import LOCAL_SOLVERS, FlowSystem, solve_flow
+from ..flow.wing import TimeSpectralWingFlow, WingMotion, steady_wing_motion
+from ..io import ResultsFolder, write_vts
+from ..mesh.wing import WING_MESH_LEVELS, get_wing
+from ..problem import WingProblemDefinition
+from . import plots
+from .result import Result, compare, progress_printer
+
+# Published inviscid (Euler) coefficients of ONERA M6 at M = 0.8395, α = 3.06° (shared/reference/onera_m6/
+# published_euler.txt, entry 1: SU2's inviscid tutorial, read from its convergence plot, ±0.0003).
+PUBLISHED = {"onera-m6": dict(mach=0.8395, alpha_deg=3.06, CL=0.2865, CD=0.0117,
+                              source="SU2 inviscid ONERA M6 tutorial (read from its plot, ±0.0003)")}
+# Schmitt & Charpin test 2308 stations η = y/b (the sixth is 0.96: shared/reference/onera_m6/ORIGIN.md).
+M6_STATIONS = (0.20, 0.44, 0.65, 0.80, 0.90, 0.96, 0.99)
+DEFAULT_PRECONDITIONER = ("schwarz", dict(width=2, overlap=1))
+
+
+def prolong_cells3d(q):
+    """Inject a coarse wing-grid state (…, ni, nj, nk) onto the next finer nested grid: each cell fills its 2×2×2
+    children."""
+    q = jnp.asarray(q)
+    for ax in (-3, -2, -1):
+        q = jnp.repeat(q, 2, axis=ax)
+    return q
+
+
+def wall_face_centres(nodes):
+    """Centres (ni, nk, 3) of the j = 0 faces of a wing grid's nodes (ni, nj+1, nk+1, 3), i periodic."""
+    w = np.asarray(nodes)[:, 0]
+    wn = np.roll(w, -1, axis=0)
+    return 0.25 * (w[:, :-1] + w[:, 1:] + wn[:, :-1] + wn[:, 1:])
+
+
+def station_cp(flow: TimeSpectralWingFlow, cp, stations):
+    """C_p of the wall faces (ni, nk) interpolated linearly in y to the span stations η = y/b.
+
+    Returns rows (η, x/c, z/c, surface, C_p), x/c and z/c in the local chord from the local leading edge; the
+    surface is the sign of z of the (symmetric, untwisted) section.
+    """
+    pf = flow.grid.wing.planform
+    centres = wall_face_centres(flow.grid.nodes)  # (ni, nk, 3)
+    y_layer = centres[:, :, 1].mean(axis=0)
+    rows = []
+    for eta in stations:
+        checks.number(eta, "station", 0.0, 1.0, open_high=False)
+        y = eta * pf.semi_span
+        k = int(np.clip(np.searchsorted(y_layer, y) - 1, 0, len(y_layer) - 2))
+        t = float(np.clip((y - y_layer[k]) / (y_layer[k + 1] - y_layer[k]), 0.0, 1.0))
+        c, xle = float(pf.chord(y)), float(pf.leading_edge(y))
+        x = (1 - t) * centres[:, k, 0] + t * centres[:, k + 1, 0]
+        z = (1 - t) * centres[:, k, 2] + t * centres[:, k + 1, 2]
+        p = (1 - t) * cp[:, k] + t * cp[:, k + 1]
+        for xi, zi, pi in zip((x - xle) / c, z / c, p):
+            rows.append((float(eta), float(xi), float(zi), "upper" if zi >= 0 else "lower", float(pi)))
+    return rows
+
+
+def experimental_cp():
+    """Schmitt & Charpin test 2308 taps {η: array of (x/c, C_p)} (tsaero/data/onera_m6_cp_test2308.csv, a copy of
+    shared/reference/onera_m6/schmitt_charpin_cp.csv: its ORIGIN.md gives the source; station 6 is η = 0.96)."""
+    text = resources.files("tsaero.data").joinpath("onera_m6_cp_test2308.csv").read_text()
+    out = {}
+    for r in csv.DictReader(line for line in text.splitlines() if not line.startswith("#")):
+        out.setdefault(round(float(r["station_eta"]), 2), []).append((float(r["x_over_c"]), float(r["cp"])))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+def wing_fields(flow: TimeSpectralWingFlow, q, motion: WingMotion, k: int = 0):
+    """(nodes, cell fields) of instance k for the VTK file."""
+    nodes = np.asarray(flow.nodes(motion))[k]
+    g = flow.cond.gamma
+    rho, u, v, w, p = (np.asarray(a) for a in primitive(np.asarray(q[k]), g))
+    return nodes, dict(density=rho, velocity=np.stack([u, v, w], -1), pressure=p,
+                       mach=np.sqrt(u * u + v * v + w * w) / np.sqrt(g * p / rho),
+                       cp=(p - 1 / g) / (0.5 * flow.cond.mach**2))
+
+
+def _level_chain(start_level: str | None, level: str):
+    L = WING_MESH_LEVELS
+    start = level if start_level is None else start_level
+    if start not in L:
+        raise ValueError(f"start_level: unknown wing level {start!r}; allowed: {', '.join(L)}")
+    if L.index(start) > L.index(level):
+        raise ValueError(f"start_level: {start!r} is finer than the mesh {level!r}")
+    return L[L.index(start): L.index(level) + 1]
+
+
+def steady_wing(wing: str = "onera-m6", mach: float = 0.8395, alpha_deg: float = 3.06, mesh: str = "coarse",
+                rtol: float = 1e-10, max_steps: int = 80, precond: str = "schwarz", precond_options: dict | None = None,
+                start_level: str | None = None, coarse_rtol: float = 1e-6, seed_batch: int = 27, out=None,
+                progress=None) -> Result:
+    """Steady Euler solution of a wing (n = 1) on the O-H grid `mesh`; writes the results folder `out` if given.
+
+    ``precond``: the stand-in for the first-order Jacobian's inverse, "schwarz" (default; ``precond_options``
+    width, overlap, sweeps), "lu" (the global sparse LU) or "ilu". ``start_level``: converge on that coarser
+    nested level first (to ``coarse_rtol``), then on each finer one from the injected state.
+    """
+    progress = progress_printer(progress)
+    checks.number(rtol, "rtol", 0.0, 1.0)
+    checks.one_of(precond, LOCAL_SOLVERS, "precond")
+    definition = WingProblemDefinition(get_wing(wing).name, mach, mesh, alpha_deg)
+    options = dict(DEFAULT_PRECONDITIONER[1]) if precond == "schwarz" and precond_options is None else \
+        dict(precond_options or {})
+    chain = _level_chain(start_level, mesh)
+    t0 = time.perf_counter()
+    q, stages = None, []
+    from ..solvers.newton import NewtonKrylov
+
+    for lvl in chain:
+        flow = definition.at(mesh=lvl).time_spectral(1)
+        motion = steady_wing_motion(flow.grid)
+        system = FlowSystem(flow, motion, seed_batch=seed_batch, local_solver=precond, local_options=options)
+        cb = None
+        if progress is not None:
+            progress(f"level {lvl} ({flow.grid.ni}×{flow.grid.nj}×{flow.grid.nk} cells)")
+            cb = lambda h: progress(f"  step {h['step']:3d}  residual {h['residual']:.3e}  CFL {h['cfl']:.1e}  "  # noqa: E731
+                                    f"GMRES {h['gmres']}  t {h['time']:.0f} s")
+        solver = NewtonKrylov(rtol=rtol if lvl == mesh else coarse_rtol, max_steps=max_steps, callback=cb)
+        sol = solve_flow(flow, motion, q0=None if q is None else prolong_cells3d(q), solver=solver, system=system)
+        h = sol.history
+        stages.append(dict(level=lvl, converged=sol.converged, steps=len(h) - 1, message=sol.message,
+                           orders=float(np.log10(h[0]["residual"] / h[-1]["residual"])),
+                           wall_time_s=sol.stats["wall_time"], factorizations=sol.stats["factorizations"],
+                           gmres_total=sol.stats["gmres_total"]))
+        if not sol.converged:
+            break
+        q = sol.value
+    q = jnp.asarray(sol.value)
+    post = jax.jit(lambda q: (flow.loads(q, motion)[0], flow.sectional_cl(q, motion)[0], flow.wall_cp(q, motion)[0]))
+    loads, cl_sec, cp = (np.asarray(a) for a in post(q))
+    cl, cd, cm = (float(v) for v in loads)
+    h = sol.history
+    pf = flow.grid.wing.planform
+    ref = PUBLISHED.get(definition.wing)
+    comparison = []
+    if ref and np.isclose(mach, ref["mach"]) and np.isclose(alpha_deg, ref["alpha_deg"]):
+        comparison = [compare(f"C_L ({mesh})", cl, ref["CL"], ref["source"]),
+                      compare(f"C_D ({mesh})", cd, ref["CD"], ref["source"])]
+    summary = dict(analysis="steady-wing", wing=definition.wing, mach=mach, alpha_deg=alpha_deg, mesh=mesh,
+                   grid_cells=[flow.grid.ni, flow.grid.nj, flow.grid.nk], cells=flow.grid.cells,
+                   CL=cl, CD=cd, CM=cm, cl=cl, cd=cd, cm=cm,
+                   reference=dict(area_root_chords2=pf.area, mean_aerodynamic_chord=pf.mean_aerodynamic_chord,
+                                  moment_reference=list(definition.moment_ref), semi_span=pf.semi_span),
+                   preconditioner=dict(name=precond, **options), converged=sol.converged, message=sol.message,
+                   orders_of_reduction=float(np.log10(h[0]["residual"] / h[-1]["residual"])),
+                   residual_history=[e["residual"] for e in h], stages=stages, comparison=comparison,
+                   published=ref, wall_time_s=time.perf_counter() - t0)
+    if out is not None:
+        ys = flow.span_stations()
+        chords = pf.chord(ys)
+        stations = M6_STATIONS
+        rows = station_cp(flow, cp, stations)
+        with ResultsFolder(out) as rf:
+            rf.json("summary.json", summary)
+            dy = np.diff(flow.grid.span_nodes)
+            rf.csv("sectional_loads.csv", ["k", "y", "eta", "dy", "chord", "cl", "on_wing"],
+                   [(k, ys[k], ys[k] / pf.semi_span, dy[k], chords[k], cl_sec[k], bool(ys[k] <= pf.semi_span))
+                    for k in range(len(ys))])
+            rf.csv("cp_stations.csv", ["station_eta", "x_over_c", "z_over_c", "surface", "cp"], rows)
+            rf.csv("residual_history.csv", ["step", "residual", "cfl", "gmres_iterations"],
+                   [(e["step"], e["residual"], e["cfl"], e["gmres"]) for e in h])
+            rf.csv("wall_cp.csv", ["i", "k", "x", "y", "z", "cp"], _wall_rows(flow, cp))
+            write_vts(rf.path("flow.vts"), *wing_fields(flow, q, motion))
+            exp = experimental_cp() if definition.wing == "onera-m6" else {}
+            plots.wing_cp_stations(rf.path("cp_stations.png"), rows, exp, stations,
+                                   f"{definition.wing} M={mach} α={alpha_deg}° {mesh} "
+                                   f"({flow.grid.ni}×{flow.grid.nj}×{flow.grid.nk}): C_L={cl:.4f} C_D={cd:.5f}")
+    return Result(summary, h, q)
+
+
+def _wall_rows(flow, cp):
+    c = wall_face_centres(flow.grid.nodes)
+    return [(i, k, *c[i, k], cp[i, k]) for i in range(c.shape[0]) for k in range(c.shape[1])]

@@ -1,0 +1,138 @@
+"""The wing's scalable preconditioner pieces, its problem definition, the 3-D .vts writer, and `tsaero steady
+--wing` end to end on the tiny grid."""
+import base64
+import json
+import re
+import struct
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from tsaero.io import write_vts
+from tsaero.problem import WingProblemDefinition
+from tsaero.solvers.jacobian import schwarz_factorization, slab_partition, structured_colouring
+
+
+def star_matrix(cells, nvar, seed=0, diag=8.0):
+    pat = structured_colouring(nvar, *cells)
+    rng = np.random.default_rng(seed)
+    m = nvar * int(np.prod(cells))
+    return sp.csc_matrix((rng.standard_normal(pat.rows.size), (pat.rows, pat.cols)), shape=(m, m)) + sp.diags(
+        np.full(m, diag))
+
+
+def test_slab_partition_owns_every_cell_once():
+    cells = (6, 4, 7)
+    parts = slab_partition(cells, 2, 3, 1)
+    owned = np.concatenate([c[o] for c, o in parts])
+    assert np.array_equal(np.sort(owned), np.arange(np.prod(cells)))
+    assert [len(c) // 24 for c, _ in parts] == [4, 5, 2]  # layers 0–3, 2–6 … clipped at the ends
+    with pytest.raises(ValueError, match="slab axis"):
+        slab_partition(cells, 0, 2, 1)
+    with pytest.raises(ValueError, match="slab width"):
+        slab_partition(cells, 2, 0, 1)
+
+
+def test_schwarz_is_exact_with_one_slab_and_its_transpose_is_exact():
+    cells, nvar = (6, 4, 7), 3
+    A = star_matrix(cells, nvar)
+    rng = np.random.default_rng(1)
+    v, u = rng.standard_normal(A.shape[0]), rng.standard_normal(A.shape[0])
+    solve, _ = schwarz_factorization(cells, nvar, axis=2, width=7, overlap=0)(A)
+    np.testing.assert_allclose(A @ solve(v), v, atol=1e-12)
+    for width, overlap, sweeps in ((2, 1, 1), (3, 2, 3)):
+        solve, _ = schwarz_factorization(cells, nvar, axis=2, width=width, overlap=overlap, sweeps=sweeps)(A)
+        assert abs(u @ solve(v) - solve(u, "T") @ v) < 1e-12 * abs(u @ solve(v))
+    # more sweeps: a better inverse of the coupled matrix
+    err = [np.linalg.norm(A @ schwarz_factorization(cells, nvar, axis=2, width=2, overlap=1, sweeps=s)(A)[0](v) - v)
+           for s in (1, 3)]
+    assert err[1] < 0.1 * err[0]
+    with pytest.raises(ValueError, match="schwarz sweeps"):
+        schwarz_factorization(cells, nvar, sweeps=0)
+
+
+def test_wing_problem_definition_names_the_field():
+    d = WingProblemDefinition("ONERA-M6", 0.8395, "tiny", 3.06)
+    flow = d.time_spectral(1)
+    assert flow.shape == (1, 5, 24, 16, 6) and flow.grid.wing.name == "onera-m6"
+    assert np.isclose(flow.cond.alpha_inf, np.radians(3.06))
+    for kw, field in ((dict(wing="b747"), "wing"), (dict(mesh="huge"), "mesh"), (dict(mach=-0.1), "mach"),
+                      (dict(alpha_deg=45.0), "alpha_deg"), (dict(moment_ref=(0.0, 0.0)), "moment_ref")):
+        args = dict(wing="onera-m6", mach=0.8, mesh="tiny", alpha_deg=0.0) | kw
+        with pytest.raises(ValueError, match=field):
+            WingProblemDefinition(**args)
+
+
+def read_vts(path):
+    """(extent, points (npts, 3), {name: cell array}) of a file written by `write_vts`."""
+    text = open(path).read()
+    ext = [int(x) for x in re.search(r'WholeExtent="([^"]+)"', text).group(1).split()]
+
+    def decode(b):
+        raw = base64.b64decode(b)
+        (n,) = struct.unpack("<Q", raw[:8])
+        return np.frombuffer(raw[8:8 + n], dtype="<f8")
+
+    pts = decode(re.search(r"<Points><DataArray[^>]*>\s*(\S+)\s*</DataArray>", text).group(1)).reshape(-1, 3)
+    cells = {m.group(1): (int(m.group(2)), decode(m.group(3))) for m in
+             re.finditer(r'<DataArray type="Float64" Name="(\w+)" NumberOfComponents="(\d+)" format="binary">'
+                         r'\s*(\S+)\s*</DataArray>', text)}
+    return ext, pts, cells
+
+
+def test_write_vts_3d_closes_the_seam_and_orders_i_fastest(tmp_path):
+    ni, nj, nk = 4, 2, 3
+    i, j, k = np.meshgrid(np.arange(ni), np.arange(nj + 1), np.arange(nk + 1), indexing="ij")
+    nodes = np.stack([i, j, k], -1).astype(float)
+    field = np.arange(ni * nj * nk, dtype=float).reshape(ni, nj, nk)
+    write_vts(tmp_path / "g.vts", nodes, dict(f=field, vec=np.stack([field, -field, 0 * field], -1)))
+    ext, pts, cells = read_vts(tmp_path / "g.vts")
+    assert ext == [0, ni, 0, nj, 0, nk]
+    pts = pts.reshape(nk + 1, nj + 1, ni + 1, 3)
+    np.testing.assert_array_equal(pts[..., :ni, :], np.transpose(nodes, (2, 1, 0, 3)))
+    np.testing.assert_array_equal(pts[..., ni, :], pts[..., 0, :])  # the seam closed
+    np.testing.assert_array_equal(cells["f"][1].reshape(nk, nj, ni), np.transpose(field, (2, 1, 0)))
+    assert cells["vec"][0] == 3
+    with pytest.raises(ValueError, match="nodes"):
+        write_vts(tmp_path / "bad.vts", np.zeros((4, 3, 3)), {})
+
+
+@pytest.mark.slow
+def test_cli_steady_wing_tiny_end_to_end(tmp_path):
+    """`tsaero steady --wing onera-m6 --mesh tiny` converges ten orders, and what it writes agrees with itself:
+    the summary's C_L is the loads of the state rebuilt from flow.vts and the integral of the sectional lift; the
+    C_p file has the seven span stations of the experiment (about 1 min, mostly compiling)."""
+    from tsaero import cli
+    from tsaero.flow.wing import steady_wing_motion
+
+    out = tmp_path / "m6"
+    rc = cli.main(["steady", "--wing", "onera-m6", "--mach", "0.8395", "--alpha", "3.06", "--mesh", "tiny",
+                   "--out", str(out)])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["converged"] and s["orders_of_reduction"] >= 10
+    assert s["published"]["CL"] == 0.2865 and s["comparison"][0]["thesis"] == 0.2865
+    # the state from the .vts (primitive fields) → conservative → loads
+    flow = WingProblemDefinition("onera-m6", 0.8395, "tiny", 3.06).time_spectral(1)
+    g = flow.grid
+    ext, pts, cells = read_vts(out / "flow.vts")
+    assert ext == [0, g.ni, 0, g.nj, 0, g.nk]
+    shape = (g.nk, g.nj, g.ni)
+    rho = cells["density"][1].reshape(shape)
+    vel = cells["velocity"][1].reshape(*shape, 3)
+    p = cells["pressure"][1].reshape(shape)
+    E = p / (flow.cond.gamma - 1) + 0.5 * rho * (vel**2).sum(-1)
+    q = np.stack([rho, *(rho * vel[..., m] for m in range(3)), E]).transpose(0, 3, 2, 1)[None]
+    loads = np.asarray(flow.loads(jnp.asarray(q), steady_wing_motion(g)))[0]
+    np.testing.assert_allclose(loads, [s["CL"], s["CD"], s["CM"]], rtol=1e-10)
+    assert 0.2 < s["CL"] < 0.35
+    sec = np.genfromtxt(out / "sectional_loads.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    pf = g.wing.planform
+    assert np.isclose((sec["cl"] * sec["chord"] * sec["dy"]).sum() / pf.area, s["CL"], rtol=1e-10)
+    cp = np.genfromtxt(out / "cp_stations.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    assert sorted(set(np.round(cp["station_eta"], 2))) == [0.2, 0.44, 0.65, 0.8, 0.9, 0.96, 0.99]
+    assert len(cp) == 7 * g.ni and set(cp["surface"]) == {"upper", "lower"}
+    assert cp["x_over_c"].min() > -0.05 and cp["x_over_c"].max() < 1.05  # local chord fractions
+    assert (out / "cp_stations.png").stat().st_size > 10_000 and (out / "wall_cp.csv").exists()
