@@ -136,3 +136,30 @@ def test_cli_steady_wing_tiny_end_to_end(tmp_path):
     assert len(cp) == 7 * g.ni and set(cp["surface"]) == {"upper", "lower"}
     assert cp["x_over_c"].min() > -0.05 and cp["x_over_c"].max() < 1.05  # local chord fractions
     assert (out / "cp_stations.png").stat().st_size > 10_000 and (out / "wall_cp.csv").exists()
+
+
+def test_lattice_colouring_is_exact_with_eight_colours():
+    """The 8-colour (i + 2j + 3k) mod 8 colouring assembles the same Jacobian as a jvp, with 8·nvar seeds."""
+    import jax
+
+    from tsaero.solvers.jacobian import StructuredJacobian
+
+    shape = (2, 3, 8, 4, 5)
+
+    def f(q):
+        lap = jnp.roll(q, 1, 2) + jnp.roll(q, -1, 2) - 2 * q
+        pad_j = jnp.pad(q, ((0, 0), (0, 0), (0, 0), (1, 1), (0, 0)))
+        pad_k = jnp.pad(q, ((0, 0), (0, 0), (0, 0), (0, 0), (1, 1)))
+        lap = lap + pad_j[:, :, :, 2:] - pad_j[:, :, :, :-2] + 3.0 * pad_k[..., :-2] * pad_k[..., 2:]
+        return jnp.sin(q[:, ::-1]) * q + lap * q[:, :1] ** 2
+
+    q = jnp.asarray(np.random.default_rng(0).uniform(0.5, 1.5, shape))
+    v = np.random.default_rng(1).standard_normal(shape)
+    jac = StructuredJacobian(f, shape, seed_batch=7, colouring="lattice")
+    assert jac.pattern.n_seeds == 8 * 3
+    mats = jac.matrices(q)
+    jv = np.asarray(jax.jvp(f, (q,), (jnp.asarray(v),))[1])
+    Jv = np.stack([mats[k] @ v[k].reshape(-1) for k in range(shape[0])]).reshape(shape)
+    np.testing.assert_allclose(Jv, jv, rtol=1e-13, atol=1e-13)
+    with pytest.raises(ValueError, match="colouring"):
+        StructuredJacobian(f, (1, 3, 6, 4, 5), colouring="lattice")

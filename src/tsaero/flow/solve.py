@@ -39,11 +39,13 @@ class FlowSystem:
     sparse LU in ``ordering`` (exact; the fill grows fastest with the grid); "schwarz", restricted additive
     Schwarz over slabs of spanwise cell layers, one LU per slab (``local_options``: width, overlap, sweeps, axis;
     `tsaero.solvers.jacobian.schwarz_factorization`); "ilu", a threshold incomplete LU (drop_tol, fill_factor).
+    ``colouring`` of the Jacobian's seeds (`tsaero.solvers.jacobian.structured_colouring`); None: "lattice" on a
+    3-D grid whose cells around divide by 8, else "product".
     """
 
     def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str = "nested_dissection",
                  max_relative_change: float = 0.2, time_coupling: str = "spectral", seed_batch: int | None = None,
-                 local_solver: str = "lu", local_options: dict | None = None):
+                 local_solver: str = "lu", local_options: dict | None = None, colouring: str | None = None):
         if time_coupling not in ("spectral", "block_jacobi"):
             raise ValueError(f"time_coupling must be 'spectral' or 'block_jacobi', got {time_coupling!r}")
         if local_solver not in LOCAL_SOLVERS:
@@ -60,7 +62,9 @@ class FlowSystem:
         self._scale = jax.jit(flow.pseudo_time_scale)
         self.is_physical = jax.jit(lambda q: is_physical(q, flow.cond.gamma))
         self.step_fraction_limit = jax.jit(lambda q, dq: step_fraction_limit(q, dq, flow.cond.gamma, max_relative_change))
-        self.jacobian = StructuredJacobian(flow.local_residual, self.shape, seed_batch)
+        if colouring is None:  # the 8-colour lattice where it applies (3-D, ni % 8 == 0): exact, 3.4× fewer seeds
+            colouring = "lattice" if len(self.shape) == 5 and self.shape[2] % 8 == 0 else "product"
+        self.jacobian = StructuredJacobian(flow.local_residual, self.shape, seed_batch, colouring)
 
     def _q(self, u):
         return jnp.asarray(u).reshape(self.shape)

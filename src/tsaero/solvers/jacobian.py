@@ -114,15 +114,30 @@ class ColouringPattern:
         return self.seeds.shape[0]
 
 
-def structured_colouring(nvar: int, ni: int, *rest: int) -> ColouringPattern:
+COLOURINGS = ("product", "lattice")
+
+
+def structured_colouring(nvar: int, ni: int, *rest: int, colouring: str = "product") -> ColouringPattern:
     """Distance-2 colouring of the star stencil (the cell and its ±1 neighbours along each axis) on an
-    ni × nj (× nk) grid, i periodic: colour (i mod p) + p (j mod 3) (+ 3p (k mod 3))."""
+    ni × nj (× nk) grid, i periodic.
+
+    "product": colour (i mod p) + p (j mod 3) (+ 3p (k mod 3)), 3p (9p) colours. "lattice" (3-D, ni divisible by
+    8): colour (i + 2j + 3k) mod 8 — the seven cells of a star get the seven distinct colours 0, ±1, ±2, ±3 mod 8,
+    so 8 colours serve where the product needs 27 (3.4× fewer seeds). Either is checked: no row sees a colour twice.
+    """
     cells = (ni, *rest)
-    p = _period(ni)
+    if colouring not in COLOURINGS:
+        raise ValueError(f"colouring must be one of {', '.join(COLOURINGS)}, got {colouring!r}")
     idx = np.meshgrid(*(np.arange(c) for c in cells), indexing="ij")
-    colour, ncol = idx[0] % p, p
-    for x in idx[1:]:
-        colour, ncol = colour + ncol * (x % 3), ncol * 3
+    if colouring == "lattice":
+        if len(cells) != 3 or ni % 8:
+            raise ValueError(f"colouring: 'lattice' needs a 3-D grid with cells around divisible by 8, got {cells}")
+        colour, ncol = (idx[0] + 2 * idx[1] + 3 * idx[2]) % 8, 8
+    else:
+        p = _period(ni)
+        colour, ncol = idx[0] % p, p
+        for x in idx[1:]:
+            colour, ncol = colour + ncol * (x % 3), ncol * 3
     seeds = np.zeros((ncol * nvar, nvar, *cells))
     for c in range(ncol):
         for v in range(nvar):
@@ -150,7 +165,12 @@ def structured_colouring(nvar: int, ni: int, *rest: int) -> ColouringPattern:
                 cols.append(v * n_cells + c_flat)
                 gather.append(np.ravel_multi_index((cc * nvar + v, np.full_like(cc, w), *here),
                                                    (ncol * nvar, nvar, *cells)))
-    return ColouringPattern(nvar, cells, seeds, np.concatenate(rows), np.concatenate(cols), np.concatenate(gather))
+    rows, cols, gather = np.concatenate(rows), np.concatenate(cols), np.concatenate(gather)
+    n_keys = np.unique(rows.astype(np.int64) * (ncol * nvar) + colour.reshape(-1)[cols % n_cells] * nvar
+                       + cols // n_cells).size
+    if n_keys != rows.size:
+        raise AssertionError(f"colouring {colouring!r}: two columns of one colour meet in a row")
+    return ColouringPattern(nvar, cells, seeds, rows, cols, gather)
 
 
 class StructuredJacobian:
@@ -158,16 +178,16 @@ class StructuredJacobian:
     (n, nvar, ni, nj, nk).
 
     ``seed_batch`` caps how many colour seeds go through one vmapped jvp (None: all at once); a 3-D grid needs
-    it, as every seed holds a whole state.
+    it, as every seed holds a whole state. ``colouring``: see `structured_colouring`.
 
     ``matrices(q, …, diag)`` builds J_k + diag(diag_k) for every instance k; `block_diagonal_solver` and
     `circulant_kronecker_solver` factorize what a problem makes of them. Timings of the last build: `timings`.
     """
 
-    def __init__(self, local_residual, shape, seed_batch: int | None = None):
+    def __init__(self, local_residual, shape, seed_batch: int | None = None, colouring: str = "product"):
         self.shape = tuple(shape)
         n, nvar, *cells = self.shape
-        self.pattern = structured_colouring(nvar, *cells)
+        self.pattern = structured_colouring(nvar, *cells, colouring=colouring)
         n_seeds = self.pattern.n_seeds
         self.seed_batch = n_seeds if seed_batch is None else min(int(seed_batch), n_seeds)
         seeds = np.broadcast_to(self.pattern.seeds[:, None], (n_seeds, n, nvar, *cells))
