@@ -134,7 +134,8 @@ def test_cli_steady_wing_tiny_end_to_end(tmp_path):
     cp = np.genfromtxt(out / "cp_stations.csv", delimiter=",", names=True, dtype=None, encoding=None)
     assert sorted(set(np.round(cp["station_eta"], 2))) == [0.2, 0.44, 0.65, 0.8, 0.9, 0.96, 0.99]
     assert len(cp) == 7 * g.ni and set(cp["surface"]) == {"upper", "lower"}
-    assert cp["x_over_c"].min() > -0.05 and cp["x_over_c"].max() < 1.05  # local chord fractions
+    inboard = cp["station_eta"] <= 0.9  # local chord fractions (at 0.96 and 0.99 the tiny grid's layers reach the cap)
+    assert cp["x_over_c"][inboard].min() > -0.01 and cp["x_over_c"][inboard].max() < 1.01
     assert (out / "cp_stations.png").stat().st_size > 10_000 and (out / "wall_cp.csv").exists()
 
 

@@ -33,7 +33,7 @@ PUBLISHED = {"onera-m6": dict(mach=0.8395, alpha_deg=3.06, CL=0.2865, CD=0.0117,
                               source="SU2 inviscid ONERA M6 tutorial (read from its plot, ±0.0003)")}
 # Schmitt & Charpin test 2308 stations η = y/b (the sixth is 0.96: shared/reference/onera_m6/ORIGIN.md).
 M6_STATIONS = (0.20, 0.44, 0.65, 0.80, 0.90, 0.96, 0.99)
-DEFAULT_PRECONDITIONER = ("schwarz", dict(width=2, overlap=1))
+DEFAULT_PRECONDITIONER = ("schwarz", dict(width=1, overlap=0, sweeps=2))
 
 
 def prolong_cells3d(q):
@@ -67,11 +67,16 @@ def station_cp(flow: TimeSpectralWingFlow, cp, stations):
         y = eta * pf.semi_span
         k = int(np.clip(np.searchsorted(y_layer, y) - 1, 0, len(y_layer) - 2))
         t = float(np.clip((y - y_layer[k]) / (y_layer[k + 1] - y_layer[k]), 0.0, 1.0))
-        c, xle = float(pf.chord(y)), float(pf.leading_edge(y))
-        x = (1 - t) * centres[:, k, 0] + t * centres[:, k + 1, 0]
-        z = (1 - t) * centres[:, k, 2] + t * centres[:, k + 1, 2]
+        # chord fractions of each layer first (a station outside the layers takes the nearest one's)
+        xc, zc = [], []
+        for kk in (k, k + 1):
+            c, xle = float(pf.chord(y_layer[kk])), float(pf.leading_edge(y_layer[kk]))
+            xc.append((centres[:, kk, 0] - xle) / c)
+            zc.append(centres[:, kk, 2] / c)
+        x = (1 - t) * xc[0] + t * xc[1]
+        z = (1 - t) * zc[0] + t * zc[1]
         p = (1 - t) * cp[:, k] + t * cp[:, k + 1]
-        for xi, zi, pi in zip((x - xle) / c, z / c, p):
+        for xi, zi, pi in zip(x, z, p):
             rows.append((float(eta), float(xi), float(zi), "upper" if zi >= 0 else "lower", float(pi)))
     return rows
 
@@ -108,13 +113,15 @@ def _level_chain(start_level: str | None, level: str):
 
 def steady_wing(wing: str = "onera-m6", mach: float = 0.8395, alpha_deg: float = 3.06, mesh: str = "coarse",
                 rtol: float = 1e-10, max_steps: int = 80, precond: str = "schwarz", precond_options: dict | None = None,
-                start_level: str | None = None, coarse_rtol: float = 1e-6, seed_batch: int = 27, out=None,
-                progress=None) -> Result:
+                start_level: str | None = None, coarse_rtol: float = 1e-6, refined_cfl: float = 50.0,
+                seed_batch: int = 8, out=None, progress=None) -> Result:
     """Steady Euler solution of a wing (n = 1) on the O-H grid `mesh`; writes the results folder `out` if given.
 
     ``precond``: the stand-in for the first-order Jacobian's inverse, "schwarz" (default; ``precond_options``
     width, overlap, sweeps), "lu" (the global sparse LU) or "ilu". ``start_level``: converge on that coarser
-    nested level first (to ``coarse_rtol``), then on each finer one from the injected state.
+    nested level first (to ``coarse_rtol``), then on each finer one from the injected state, starting its pseudo
+    time at CFL ``refined_cfl`` (the 2-D solver's `REFINED_CFL`; a converged injected flow needs no slow start).
+    ``seed_batch``: colour seeds per vmapped jvp of the Jacobian build (memory against speed).
     """
     progress = progress_printer(progress)
     checks.number(rtol, "rtol", 0.0, 1.0)
@@ -136,7 +143,8 @@ def steady_wing(wing: str = "onera-m6", mach: float = 0.8395, alpha_deg: float =
             progress(f"level {lvl} ({flow.grid.ni}×{flow.grid.nj}×{flow.grid.nk} cells)")
             cb = lambda h: progress(f"  step {h['step']:3d}  residual {h['residual']:.3e}  CFL {h['cfl']:.1e}  "  # noqa: E731
                                     f"GMRES {h['gmres']}  t {h['time']:.0f} s")
-        solver = NewtonKrylov(rtol=rtol if lvl == mesh else coarse_rtol, max_steps=max_steps, callback=cb)
+        solver = NewtonKrylov(rtol=rtol if lvl == mesh else coarse_rtol, max_steps=max_steps, callback=cb,
+                              cfl_initial=5.0 if q is None else refined_cfl)
         sol = solve_flow(flow, motion, q0=None if q is None else prolong_cells3d(q), solver=solver, system=system)
         h = sol.history
         stages.append(dict(level=lvl, converged=sol.converged, steps=len(h) - 1, message=sol.message,
