@@ -109,7 +109,7 @@ def parse_precond(spec):
     return name, opts
 
 
-def steady_solve(wing, level, rtol=1e-10, seed_batch=27, max_steps=80, refresh_every=3, precond="lu"):
+def steady_solve(wing, level, rtol=1e-10, seed_batch=20, max_steps=80, refresh_every=3, precond="lu"):
     mach, alpha = CASES[wing]
     g = make_wing_grid(wing, level)
     flow = TimeSpectralWingFlow(g, WingFlowConditions(mach, np.radians(alpha)), n=1)
@@ -132,7 +132,7 @@ def steady_solve(wing, level, rtol=1e-10, seed_batch=27, max_steps=80, refresh_e
                    jvp_s_mean=float(np.mean([b["jvp_s"] for b in builds])), fill=builds[-1]["fill"],
                    build_s_total=float(sum(b["total_s"] for b in builds)), applies=system.applies,
                    apply_s_mean=system.apply_s / max(system.applies, 1), apply_s_total=system.apply_s,
-                   first_build_s=builds[0]["total_s"])
+                   first_build_s=builds[0]["total_s"], seeds=system.jacobian.pattern.n_seeds)
     cl, cd, cm = (float(x) for x in np.asarray(flow.loads(jnp.asarray(sol.value), motion))[0])
     h = sol.history
     return dict(wing=wing, level=level, mach=mach, alpha_deg=alpha, cells=g.cells, converged=sol.converged,
@@ -147,14 +147,15 @@ def steady_solve(wing, level, rtol=1e-10, seed_batch=27, max_steps=80, refresh_e
 
 
 def table(solves):
-    rows = ["| wing | level | preconditioner | refresh | builds | build s (mean) | factor s (mean) | fill | apply s "
-            "(mean) | GMRES/step | steps | orders | wall s | peak GiB | C_L |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    rows = ["| wing | level | preconditioner | seeds | refresh | builds | build s (mean) | factor s (mean) | fill | "
+            "apply s (mean) | GMRES/step | steps | orders | wall s | peak GiB | C_L |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in solves.values():
         p = r["preconditioner"]
         if "spec" not in p:
             continue
-        rows.append(f"| {r['wing']} | {r['level']} | {p['spec']} | {r['refresh_every']} | {p['builds']} | "
+        rows.append(f"| {r['wing']} | {r['level']} | {p['spec']} | {p.get('seeds', '135 (product)')} | "
+                    f"{r['refresh_every']} | {p['builds']} | "
                     f"{p['build_s_mean']:.1f} | {p['factor_s_mean']:.1f} | {p['fill']:.1f} | {p['apply_s_mean']:.3f} | "
                     f"{r['gmres_per_step']:.1f} | {r['steps']} | {r['orders']:.2f} | {r['wall_s']:.0f} | "
                     f"{r['peak_rss_gib']:.2f} | {r['CL']:.4f} |")

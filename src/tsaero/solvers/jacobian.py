@@ -5,7 +5,8 @@ can share a colour when no row touches both, i.e. when they are not within L1 di
 c(i, j) = (i mod 3) + 3 (j mod 3) satisfies that with 9 colours; with 4 variables per cell this is 36 seed vectors,
 pushed through one vmapped `jax.jvp`, after which every Jacobian entry is read off its unique compressed column.
 A 3-D grid (i periodic, j and k bounded, 7-point star) is coloured the same way with (i mod 3) + 3 (j mod 3)
-+ 9 (k mod 3): 27 colours. All instances of a time-spectral state are assembled together: the seeds are the same
++ 9 (k mod 3): 27 colours, or by the lattice colouring (i + 2j + 3k) mod 8: 8 colours (the star's seven cells
+get 0, ±1, ±2, ±3 mod 8). All instances of a time-spectral state are assembled together: the seeds are the same
 for each instance, and the instance-local residual never couples them.
 """
 from __future__ import annotations
