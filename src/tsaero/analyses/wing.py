@@ -24,6 +24,7 @@ from ..flow.wing import TimeSpectralWingFlow, WingMotion, steady_wing_motion
 from ..io import ResultsFolder, write_vts
 from ..mesh.wing import WING_MESH_LEVELS, get_wing
 from ..problem import WingProblemDefinition
+from ..solvers.newton import NewtonKrylov
 from . import plots
 from .result import Result, compare, progress_printer
 
@@ -132,8 +133,6 @@ def steady_wing(wing: str = "onera-m6", mach: float = 0.8395, alpha_deg: float =
     chain = _level_chain(start_level, mesh)
     t0 = time.perf_counter()
     q, stages = None, []
-    from ..solvers.newton import NewtonKrylov
-
     for lvl in chain:
         flow = definition.at(mesh=lvl).time_spectral(1)
         motion = steady_wing_motion(flow.grid)
@@ -165,7 +164,9 @@ def steady_wing(wing: str = "onera-m6", mach: float = 0.8395, alpha_deg: float =
     if ref and np.isclose(mach, ref["mach"]) and np.isclose(alpha_deg, ref["alpha_deg"]):
         comparison = [compare(f"C_L ({mesh})", cl, ref["CL"], ref["source"]),
                       compare(f"C_D ({mesh})", cd, ref["CD"], ref["source"])]
+    # a stage that did not converge ends the sequence: what follows is that level's flow
     summary = dict(analysis="steady-wing", wing=definition.wing, mach=mach, alpha_deg=alpha_deg, mesh=mesh,
+                   solved_level=stages[-1]["level"],
                    grid_cells=[flow.grid.ni, flow.grid.nj, flow.grid.nk], cells=flow.grid.cells,
                    CL=cl, CD=cd, CM=cm, cl=cl, cd=cd, cm=cm,
                    reference=dict(area_root_chords2=pf.area, mean_aerodynamic_chord=pf.mean_aerodynamic_chord,
