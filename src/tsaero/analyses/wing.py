@@ -34,7 +34,7 @@ PUBLISHED = {"onera-m6": dict(mach=0.8395, alpha_deg=3.06, CL=0.2865, CD=0.0117,
                               source="SU2 inviscid ONERA M6 tutorial (read from its plot, ±0.0003)")}
 # Schmitt & Charpin test 2308 stations η = y/b (the sixth is 0.96: shared/reference/onera_m6/ORIGIN.md).
 M6_STATIONS = (0.20, 0.44, 0.65, 0.80, 0.90, 0.96, 0.99)
-DEFAULT_PRECONDITIONER = ("schwarz", dict(width=1, overlap=0, sweeps=2))
+DEFAULT_PRECONDITIONER = ("schwarz", dict(width=1, overlap=0, sweeps=3))
 
 
 def prolong_cells3d(q):
