@@ -15,10 +15,10 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import time
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -31,7 +31,7 @@ from ..timespectral import instance_times, trigonometric_interpolation
 from .motion import first_harmonic, magnitude_phase
 from .newton import CoupledNewtonKrylov, CoupledProblem
 from .start import theodorsen_estimate
-from .system import AeroelasticState, AeroelasticSystem, initial_state
+from .system import AeroelasticState, AeroelasticSystem, initial_state, system_loads
 
 
 def flow_only(system: AeroelasticSystem, q: AeroelasticState, rtol: float = 1e-6, progress=None):
@@ -101,7 +101,7 @@ def cold_start(system: AeroelasticSystem, vf=None, omega_ratio=None, plunge_rati
 
 def point_record(system: AeroelasticSystem, sol: Solution, extra=None) -> dict:
     s = sol.value
-    loads = np.asarray(jax.jit(system.loads)(s))
+    loads = np.asarray(system_loads(system, s))
     rec = dict(
         mach=system.mach, amplitude_deg=float(np.degrees(system.amplitude)), instances=system.n,
         vf=float(s.vf), omega_ratio=float(s.omega_ratio),
@@ -121,7 +121,12 @@ def point_record(system: AeroelasticSystem, sol: Solution, extra=None) -> dict:
 
 
 def save_state(path, q: AeroelasticState):
-    np.savez(path, **{k: np.asarray(v) for k, v in q._asdict().items()})
+    """Write q as an .npz file, atomically (a reader — a resuming run, another worker — never sees half of it)."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        np.savez(f, **{k: np.asarray(v) for k, v in q._asdict().items()})
+    os.replace(tmp, path)
 
 
 def load_state(path) -> AeroelasticState:
@@ -160,19 +165,39 @@ class Checkpoint:
         rec = dict(rec, key=key)
         if q is not None and rec.get("converged"):
             save_state(self.folder / (self._name(key) + ".npz"), q)
-        (self.folder / (self._name(key) + ".json")).write_text(json.dumps(jsonable(rec), indent=1))
-        new = not self.csv.exists()
-        with open(self.csv, "a", newline="") as f:
+        _atomic_write(self.folder / (self._name(key) + ".json"), json.dumps(jsonable(rec), indent=1))
+        self.rewrite_table()
+
+    def rewrite_table(self):
+        """points.csv from every point's JSON, in key order: one row per point, written atomically, so workers of
+        a parallel sweep sharing the folder never interleave rows (the last writer sees every finished point)."""
+        rows = []
+        for p in sorted(self.folder.glob("point_*.json")):
+            try:
+                rec = json.loads(p.read_text())
+            except (OSError, ValueError):  # being replaced by another worker: its own rewrite will list it
+                continue
+            rows.append([jsonable(rec.get(k)) for k in CSV_FIELDS])
+        rows.sort(key=lambda r: str(r[0]))
+        tmp = self.csv.with_name(f".{self.csv.name}.{os.getpid()}.tmp")
+        with open(tmp, "w", newline="") as f:
             w = csv.writer(f)
-            if new:
-                w.writerow(CSV_FIELDS)
-            w.writerow([jsonable(rec.get(k)) for k in CSV_FIELDS])
+            w.writerow(CSV_FIELDS)
+            w.writerows(rows)
+        os.replace(tmp, self.csv)
+
+
+def _atomic_write(path: Path, text: str):
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress):
     """Generic continuation: for each key build the system, start from the last converged state, solve, record."""
     records, last_q, last_sys = [], None, None
-    for key in keys:
+    solved_times = []
+    for idx, key in enumerate(keys):
         system = make_system(key)
         rec = checkpoint.record(key) if checkpoint else None
         if rec is not None and rec.get("converged"):
@@ -194,9 +219,12 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
                      f"start V_f = {float(q0.vf):.4f}, ω/ω_α = {float(q0.omega_ratio):.4f} ({info['method']})")
         sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, progress=progress)
         rec = point_record(system, sol, dict(start=info))
+        solved_times.append(rec["wall_time_s"])
         if progress:
+            left = len(keys) - idx - 1
+            eta = f", ETA {np.mean(solved_times) * left:.0f} s for {left} more" if left else ""
             progress(f"[{key}] {sol.message}; V_f = {rec['vf']:.4f}, ω/ω_α = {rec['omega_ratio']:.4f}, "
-                     f"{rec['wall_time_s']:.1f} s")
+                     f"{rec['wall_time_s']:.1f} s (point {idx + 1}/{len(keys)}{eta})")
         if checkpoint:
             checkpoint.write(key, rec, sol.value)
         records.append(dict(rec, key=key, state=sol.value if sol.converged else None))
@@ -324,7 +352,7 @@ def mach_continuation_start(system: AeroelasticSystem, vf=None, omega_ratio=None
         return cold_start(system, vf, omega_ratio, progress=progress)
     solver = solver or CoupledNewtonKrylov()
     q, path = None, []
-    for m in np.arange(subsonic_mach, system.mach - 1e-9, dmach):
+    for m in np.round(np.arange(subsonic_mach, system.mach - 1e-9, dmach), 10):
         sm = system.at(mach=float(m))
         q0 = cold_start(sm, vf, omega_ratio, progress=progress)[0] if q is None else q
         sol, _ = solve_point(sm, q0, solver, progress=progress)

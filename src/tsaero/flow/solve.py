@@ -17,7 +17,9 @@ from ..mesh import MESH_LEVELS, check_level
 from ..solvers.jacobian import (
     StructuredJacobian,
     block_diagonal_solver,
+    check_precision,
     circulant_kronecker_solver,
+    corrected_circulant_solver,
     ilu_factorization,
     lu_factorization,
     schwarz_factorization,
@@ -40,75 +42,95 @@ class FlowSystem:
     Schwarz over slabs of spanwise cell layers, one LU per slab (``local_options``: width, overlap, sweeps, axis;
     `tsaero.solvers.jacobian.schwarz_factorization`); "ilu", a threshold incomplete LU (drop_tol, fill_factor).
     ``colouring`` of the Jacobian's seeds (`tsaero.solvers.jacobian.structured_colouring`); None: "lattice" on a
-    3-D grid whose cells around divide by 8, else "product".
+    3-D grid whose cells around divide by 8, else "product". ``precision`` applies to the "lu" factors.
     """
 
     def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str = "nested_dissection",
                  max_relative_change: float = 0.2, time_coupling: str = "spectral", seed_batch: int | None = None,
-                 local_solver: str = "lu", local_options: dict | None = None, colouring: str | None = None):
+                 precision: str = "double", local_solver: str = "lu", local_options: dict | None = None,
+                 colouring: str | None = None):
         if time_coupling not in ("spectral", "block_jacobi"):
             raise ValueError(f"time_coupling must be 'spectral' or 'block_jacobi', got {time_coupling!r}")
         if local_solver not in LOCAL_SOLVERS:
             raise ValueError(f"local_solver must be one of {', '.join(LOCAL_SOLVERS)}, got {local_solver!r}")
         self.local_solver, self.local_options = local_solver, dict(local_options or {})
         self.time_coupling = time_coupling
+        self.precision = check_precision(precision)  # of the preconditioner's LU factors (`SparseLU`)
+        self.corrections = 0  # per-instance Jacobian corrections of the spectral preconditioner
         self.flow, self.motion, self.nodes0 = flow, motion, flow.nodes0
         self.shape = flow.shape
         self.ordering = ordering
-        self._geometry = jax.jit(flow.geometry)
-        self._residual = jax.jit(flow.residual)
-        # A plain jitted jvp: it costs ~2× a residual here, and compiles in half the time `jax.linearize` does.
-        self._jvp = jax.jit(lambda q, v, m, x0: jax.jvp(lambda x: flow.residual(x, m, x0), (q,), (v,))[1])
-        self._scale = jax.jit(flow.pseudo_time_scale)
-        self.is_physical = jax.jit(lambda q: is_physical(q, flow.cond.gamma))
-        self.step_fraction_limit = jax.jit(lambda q, dq: step_fraction_limit(q, dq, flow.cond.gamma, max_relative_change))
+        self.max_relative_change = float(max_relative_change)
         if colouring is None:  # the 8-colour lattice where it applies (3-D, ni % 8 == 0): exact, 3.4× fewer seeds
             colouring = "lattice" if len(self.shape) == 5 and self.shape[2] % 8 == 0 else "product"
-        self.jacobian = StructuredJacobian(flow.local_residual, self.shape, seed_batch, colouring)
+        self.jacobian = StructuredJacobian(_local_residual, self.shape, seed_batch, colouring)
 
     def _q(self, u):
         return jnp.asarray(u).reshape(self.shape)
 
     def residual(self, u):
-        return np.asarray(self._residual(self._q(u), self.motion, self.nodes0)).reshape(-1)
+        return np.asarray(_residual(self.flow, self._q(u), self.motion, self.nodes0)).reshape(-1)
 
     def linearize(self, u):
         q = self._q(u)
-        return lambda v: np.asarray(self._jvp(q, self._q(v), self.motion, self.nodes0)).reshape(-1)
+        return lambda v: np.asarray(_jvp(self.flow, q, self._q(v), self.motion, self.nodes0)).reshape(-1)
 
     def time_scale(self, u):
-        s = np.asarray(self._scale(self._q(u), self.motion, self.nodes0))  # (n, ni, nj)
+        s = np.asarray(_time_scale(self.flow, self._q(u), self.motion, self.nodes0))  # (n, ni, nj)
         return np.broadcast_to(s[:, None], self.shape).reshape(-1)
 
-    def preconditioner(self, u, shift, reuse=None):
+    def preconditioner(self, u, shift, reuse=None, precision: str | None = None, corrections: int | None = None):
+        """The first-order preconditioner at u (``shift``: the pseudo-time diagonal). ``precision`` of its LU
+        factors; ``corrections`` > 0: the spectral form's instance-mean Jacobian corrected by that many stationary
+        steps with each instance's own Jacobian (`corrected_circulant_solver`; for large amplitudes)."""
         if reuse is not None:
             return reuse
+        precision = self.precision if precision is None else check_precision(precision)
+        corrections = self.corrections if corrections is None else int(corrections)
         n, nvar, *cells = self.shape
         diag = None if shift is None else shift.reshape(n, -1)
-        mats = self.jacobian.matrices(self._q(u), self.motion, self.nodes0, diag=diag)
+        mats = self.jacobian.matrices(self._q(u), self.flow, self.motion, self.nodes0, diag=diag)
         perm, timings = self.jacobian.permutation(self.ordering), self.jacobian.timings
-        factor = self.factorization(perm)
+        factor = self.factorization(perm, precision)
         if n > 1 and self.time_coupling == "spectral":
-            _, geom, D = self._geometry(self.motion, self.nodes0)
+            _, geom, D = _geometry(self.flow, self.motion, self.nodes0)
             measure = np.asarray(self.flow.cell_measure(geom)).mean(axis=0)  # areas (2-D) or volumes (3-D)
             area = np.broadcast_to(measure[None], (nvar, *cells)).reshape(-1)
-            return circulant_kronecker_solver(sum(mats) / n, area, np.asarray(D)[:, 0], perm, timings, factor)
-        return block_diagonal_solver(mats, perm, timings, factor)
+            if corrections > 0:
+                return corrected_circulant_solver(mats, area, np.asarray(D), perm, timings, precision, corrections)
+            return circulant_kronecker_solver(sum(mats) / n, area, np.asarray(D)[:, 0], perm, timings, precision,
+                                              factor)
+        return block_diagonal_solver(mats, perm, timings, precision, factor)
 
-    def factorization(self, perm):
+    def factorization(self, perm, precision: str = "double"):
         """The factorization (`tsaero.solvers.jacobian`) of ``local_solver`` for this problem's cells."""
         _, nvar, *cells = self.shape
         if self.local_solver == "schwarz":
             return schwarz_factorization(tuple(cells), nvar, **self.local_options)
         if self.local_solver == "ilu":
             return ilu_factorization(perm, **self.local_options)
-        return lu_factorization(perm)
+        return lu_factorization(perm, precision)
 
     def step_limit(self, u, du):
-        return float(self.step_fraction_limit(self._q(u), self._q(du)))
+        return float(_step_fraction_limit(self.flow, self._q(u), self._q(du), self.max_relative_change))
 
     def admissible(self, u):
-        return bool(self.is_physical(self._q(u)))
+        return bool(_is_physical(self.flow, self._q(u)))
+
+
+# The jitted pieces take the flow problem as an argument (a pytree: Mach, angle and nodes traced), so every
+# FlowSystem of one grid level and instance count — each point of a sweep — shares one compilation.
+_geometry = jax.jit(lambda flow, motion, x0: flow.geometry(motion, x0))
+_residual = jax.jit(lambda flow, q, motion, x0: flow.residual(q, motion, x0))
+# A plain jitted jvp: it costs ~2× a residual here, and compiles in half the time `jax.linearize` does.
+_jvp = jax.jit(lambda flow, q, v, motion, x0: jax.jvp(lambda x: flow.residual(x, motion, x0), (q,), (v,))[1])
+_time_scale = jax.jit(lambda flow, q, motion, x0: flow.pseudo_time_scale(q, motion, x0))
+_is_physical = jax.jit(lambda flow, q: is_physical(q, flow.cond.gamma))
+_step_fraction_limit = jax.jit(lambda flow, q, dq, max_change: step_fraction_limit(q, dq, flow.cond.gamma, max_change))
+
+
+def _local_residual(q, flow, motion, x0):
+    return flow.local_residual(q, motion, x0)
 
 
 LOCAL_SOLVERS = ("lu", "schwarz", "ilu")
