@@ -20,6 +20,9 @@ from ..solvers.jacobian import (
     check_precision,
     circulant_kronecker_solver,
     corrected_circulant_solver,
+    ilu_factorization,
+    lu_factorization,
+    schwarz_factorization,
 )
 from ..solvers.newton import NewtonKrylov
 from .gas import dot
@@ -34,13 +37,23 @@ class FlowSystem:
     J̄ and Ā the instance means, solved over the DFT of the instances: for small motions close to the full
     Jacobian); "block_jacobi" drops D, which stalls GMRES once the pseudo time step is large (measured in
     benchmarks/flow_core.py).
+    ``local_solver`` is what stands for (the frequency systems of) the first-order Jacobian: "lu", its global
+    sparse LU in ``ordering`` (exact; the fill grows fastest with the grid); "schwarz", restricted additive
+    Schwarz over slabs of spanwise cell layers, one LU per slab (``local_options``: width, overlap, sweeps, axis;
+    `tsaero.solvers.jacobian.schwarz_factorization`); "ilu", a threshold incomplete LU (drop_tol, fill_factor).
+    ``colouring`` of the Jacobian's seeds (`tsaero.solvers.jacobian.structured_colouring`); None: "lattice" on a
+    3-D grid whose cells around divide by 8, else "product". ``precision`` applies to the "lu" factors.
     """
 
     def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str = "nested_dissection",
                  max_relative_change: float = 0.2, time_coupling: str = "spectral", seed_batch: int | None = None,
-                 precision: str = "double"):
+                 precision: str = "double", local_solver: str = "lu", local_options: dict | None = None,
+                 colouring: str | None = None):
         if time_coupling not in ("spectral", "block_jacobi"):
             raise ValueError(f"time_coupling must be 'spectral' or 'block_jacobi', got {time_coupling!r}")
+        if local_solver not in LOCAL_SOLVERS:
+            raise ValueError(f"local_solver must be one of {', '.join(LOCAL_SOLVERS)}, got {local_solver!r}")
+        self.local_solver, self.local_options = local_solver, dict(local_options or {})
         self.time_coupling = time_coupling
         self.precision = check_precision(precision)  # of the preconditioner's LU factors (`SparseLU`)
         self.corrections = 0  # per-instance Jacobian corrections of the spectral preconditioner
@@ -48,7 +61,9 @@ class FlowSystem:
         self.shape = flow.shape
         self.ordering = ordering
         self.max_relative_change = float(max_relative_change)
-        self.jacobian = StructuredJacobian(_local_residual, self.shape, seed_batch)
+        if colouring is None:  # the 8-colour lattice where it applies (3-D, ni % 8 == 0): exact, 3.4× fewer seeds
+            colouring = "lattice" if len(self.shape) == 5 and self.shape[2] % 8 == 0 else "product"
+        self.jacobian = StructuredJacobian(_local_residual, self.shape, seed_batch, colouring)
 
     def _q(self, u):
         return jnp.asarray(u).reshape(self.shape)
@@ -76,14 +91,25 @@ class FlowSystem:
         diag = None if shift is None else shift.reshape(n, -1)
         mats = self.jacobian.matrices(self._q(u), self.flow, self.motion, self.nodes0, diag=diag)
         perm, timings = self.jacobian.permutation(self.ordering), self.jacobian.timings
+        factor = self.factorization(perm, precision)
         if n > 1 and self.time_coupling == "spectral":
             _, geom, D = _geometry(self.flow, self.motion, self.nodes0)
             measure = np.asarray(self.flow.cell_measure(geom)).mean(axis=0)  # areas (2-D) or volumes (3-D)
             area = np.broadcast_to(measure[None], (nvar, *cells)).reshape(-1)
             if corrections > 0:
                 return corrected_circulant_solver(mats, area, np.asarray(D), perm, timings, precision, corrections)
-            return circulant_kronecker_solver(sum(mats) / n, area, np.asarray(D)[:, 0], perm, timings, precision)
-        return block_diagonal_solver(mats, perm, timings, precision)
+            return circulant_kronecker_solver(sum(mats) / n, area, np.asarray(D)[:, 0], perm, timings, precision,
+                                              factor)
+        return block_diagonal_solver(mats, perm, timings, precision, factor)
+
+    def factorization(self, perm, precision: str = "double"):
+        """The factorization (`tsaero.solvers.jacobian`) of ``local_solver`` for this problem's cells."""
+        _, nvar, *cells = self.shape
+        if self.local_solver == "schwarz":
+            return schwarz_factorization(tuple(cells), nvar, **self.local_options)
+        if self.local_solver == "ilu":
+            return ilu_factorization(perm, **self.local_options)
+        return lu_factorization(perm, precision)
 
     def step_limit(self, u, du):
         return float(_step_fraction_limit(self.flow, self._q(u), self._q(du), self.max_relative_change))
@@ -105,6 +131,9 @@ _step_fraction_limit = jax.jit(lambda flow, q, dq, max_change: step_fraction_lim
 
 def _local_residual(q, flow, motion, x0):
     return flow.local_residual(q, motion, x0)
+
+
+LOCAL_SOLVERS = ("lu", "schwarz", "ilu")
 
 
 def is_physical(q, gamma):
