@@ -97,7 +97,8 @@ class FlowSystem:
             measure = np.asarray(self.flow.cell_measure(geom)).mean(axis=0)  # areas (2-D) or volumes (3-D)
             area = np.broadcast_to(measure[None], (nvar, *cells)).reshape(-1)
             if corrections > 0:
-                return corrected_circulant_solver(mats, area, np.asarray(D), perm, timings, precision, corrections)
+                return corrected_circulant_solver(mats, area, np.asarray(D), perm, timings, precision, corrections,
+                                                  factor)
             return circulant_kronecker_solver(sum(mats) / n, area, np.asarray(D)[:, 0], perm, timings, precision,
                                               factor)
         return block_diagonal_solver(mats, perm, timings, precision, factor)

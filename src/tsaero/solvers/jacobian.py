@@ -360,7 +360,8 @@ def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=Non
     return solve
 
 
-def corrected_circulant_solver(mats, mass, C, perm=None, timings=None, precision: str = "double", corrections: int = 1):
+def corrected_circulant_solver(mats, mass, C, perm=None, timings=None, precision: str = "double", corrections: int = 1,
+                               factor=None):
     """v ↦ an approximate P⁻¹v for P = blockdiag(A_0 … A_{n−1}) + C ⊗ diag(mass), C circulant (n×n), by
     `corrections` stationary (Richardson) steps on the mean-Jacobian preconditioner P̄ = I ⊗ Ā + C ⊗ diag(mass):
 
@@ -376,7 +377,7 @@ def corrected_circulant_solver(mats, mass, C, perm=None, timings=None, precision
     (36 iterations without): the stationary iteration does not contract there. Off by default."""
     n, m = len(mats), mats[0].shape[0]
     C = np.asarray(C, dtype=float)
-    base = circulant_kronecker_solver(sum(mats) / n, mass, C[:, 0], perm, timings, precision)
+    base = circulant_kronecker_solver(sum(mats) / n, mass, C[:, 0], perm, timings, precision, factor)
     mats_t = [A.T.tocsr() for A in mats]
     mats = [A.tocsr() for A in mats]
 
