@@ -40,6 +40,12 @@ def split_segments(keys, n_segments: int):
     return [keys[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
+def _portable(solver):
+    """The solver without its progress callback (a closure over the driver's console cannot travel to a worker;
+    each worker logs to its own file instead)."""
+    return dataclasses.replace(solver, callback=None) if getattr(solver, "callback", None) is not None else solver
+
+
 def _file_progress(path):
     """A progress callback that appends each message, time-stamped, to a log file (readable while it runs)."""
     path = Path(path)
@@ -133,6 +139,7 @@ def parallel_flutter_boundary(system: AeroelasticSystem, machs, solver, checkpoi
         raise ValueError("out: a sweep on a cluster needs a results folder (its checkpoint folder holds the points)")
     ck = Path(checkpoint_dir)
     machs = [float(m) for m in machs]
+    solver = _portable(solver)
     segments = split_segments(machs, cluster_size(workers, scheduler))
     tasks = [(_boundary_segment, (system, seg, solver, ck, vf, omega_ratio, flow_rtol, warm_start, ck / f"segment_{k}.log"))
              for k, seg in enumerate(segments)]
@@ -165,6 +172,7 @@ def parallel_lco(systems: dict, amplitudes_deg, solver, checkpoint_root, workers
     if checkpoint_root is None:
         raise ValueError("out: a sweep on a cluster needs a results folder (its checkpoint folder holds the points)")
     root = Path(checkpoint_root)
+    solver = _portable(solver)
     Hs = sorted(systems)
     tasks = [(_lco_harmonic, (systems[H], list(amplitudes_deg), solver, root / f"H{H}", vf, omega_ratio,
                               root / f"H{H}.log")) for H in Hs]
