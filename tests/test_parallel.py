@@ -25,7 +25,8 @@ def test_split_segments_contiguous_and_complete():
 def test_two_worker_local_cluster_gives_the_serial_points(tmp_path):
     kw = dict(mesh="tiny", amplitude_deg=0.5, vf=2.0, omega_ratio=1.5)
     serial = tsaero.flutter_boundary("isogai", MACHS, out=tmp_path / "serial", **kw)
-    par = tsaero.flutter_boundary("isogai", MACHS, out=tmp_path / "par", workers=2, **kw)
+    shown = []  # a progress callback (the CLI's holds a console): it must stay with the driver, not travel
+    par = tsaero.flutter_boundary("isogai", MACHS, out=tmp_path / "par", workers=2, progress=shown.append, **kw)
     assert serial.converged and par.converged
     for a, b in zip(serial["points"], par["points"]):
         assert a["mach"] == b["mach"]
@@ -36,6 +37,7 @@ def test_two_worker_local_cluster_gives_the_serial_points(tmp_path):
     assert len(rows) == 1 + len(MACHS) and rows[1].startswith("0.5000")
     assert {json.loads(p.read_text())["key"] for p in ck.glob("point_*.json")} == {f"{m:.4f}" for m in MACHS}
     assert all((ck / f"segment_{k}.log").read_text().count("Newton") > 0 for k in range(2))  # progress streamed
+    assert any("2/2 points written" in m for m in shown)
     # a serial rerun on the parallel run's folder resumes every point (bit-identical: read back, not re-solved)
     again = tsaero.flutter_boundary("isogai", MACHS, out=tmp_path / "par", **kw)
     assert [p["vf"] for p in again["points"]] == [p["vf"] for p in par["points"]]
