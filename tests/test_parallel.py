@@ -21,7 +21,7 @@ def test_split_segments_contiguous_and_complete():
         split_segments(keys, 0)
 
 
-@pytest.mark.slow  # ~4 min on the 2-core machine: each worker process compiles the tiny-grid problem
+@pytest.mark.slow  # each worker process compiles the tiny-grid problem: 55 s with a warm XLA cache, ~4 min cold
 def test_two_worker_local_cluster_gives_the_serial_points(tmp_path):
     kw = dict(mesh="tiny", amplitude_deg=0.5, vf=2.0, omega_ratio=1.5)
     serial = tsaero.flutter_boundary("isogai", MACHS, out=tmp_path / "serial", **kw)
