@@ -37,11 +37,15 @@ def functional_value(name: str, system: AeroelasticSystem, x, x0):
     return jnp.mean(system.loads(fl.unflatten(x), x0)[:, col])
 
 
-def functional(problem: CoupledProblem, name: str):
-    """I(x_flat, nodes0) for a functional name (pure jnp)."""
+def _check_functional(name: str) -> str:
     if name not in FUNCTIONALS:
         raise ValueError(f"functions: must be among {', '.join(FUNCTIONALS)}, got {name!r}")
-    return partial(functional_value, name, problem.system)
+    return name
+
+
+def functional(problem: CoupledProblem, name: str):
+    """I(x_flat, nodes0) for a functional name (pure jnp)."""
+    return partial(functional_value, _check_functional(name), problem.system)
 
 
 def transposed_preconditioner(problem: CoupledProblem, x, flow_block=None):
@@ -63,9 +67,7 @@ _FUNCTIONAL_GRADIENTS = {name: jax.jit(jax.grad(partial(functional_value, name),
 
 
 def _functional_gradient(problem: CoupledProblem, name: str):
-    if name not in FUNCTIONALS:
-        raise ValueError(f"functions: must be among {', '.join(FUNCTIONALS)}, got {name!r}")
-    return partial(_FUNCTIONAL_GRADIENTS[name], problem.system)
+    return partial(_FUNCTIONAL_GRADIENTS[_check_functional(name)], problem.system)
 
 
 def coupled_adjoint(problem: CoupledProblem, x, functions=("vf",), rtol: float = 1e-8, restart: int = 30,

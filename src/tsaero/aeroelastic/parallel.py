@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..io.results import log_appender
 from .system import AeroelasticState, AeroelasticSystem
 
 # One thread of each kind per worker process: the workers share the machine's cores.
@@ -46,16 +47,18 @@ def _portable(solver):
     return dataclasses.replace(solver, callback=None) if getattr(solver, "callback", None) is not None else solver
 
 
-def _file_progress(path):
-    """A progress callback that appends each message, time-stamped, to a log file (readable while it runs)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+def _worker_solver(solver, progress):
+    """The solver as a worker runs it: its Newton steps go to the worker's own log."""
+    return dataclasses.replace(solver, callback=lambda h: progress(
+        f"    Newton {h['step']:3d}  ‖R‖ {h['residual']:.3e}  GMRES {h['gmres']:3d}  V_f {h['vf']:.5f}  {h['time']:.1f} s"))
 
-    def write(msg):
-        with open(path, "a") as f:
-            f.write(f"{time.strftime('%H:%M:%S')} {msg}\n")
 
-    return write
+def _host_states(recs):
+    """The records with their states as NumPy arrays (what travels back from a worker)."""
+    for r in recs:
+        if r.get("state") is not None:
+            r["state"] = AeroelasticState(*(np.asarray(v) for v in r["state"]))
+    return recs
 
 
 def _boundary_segment(system: AeroelasticSystem, machs, solver, checkpoint_dir, vf, omega_ratio, flow_rtol,
@@ -63,15 +66,10 @@ def _boundary_segment(system: AeroelasticSystem, machs, solver, checkpoint_dir, 
     """One Mach segment of a flutter boundary, run on a worker; its records with host (NumPy) states."""
     from .sweeps import flutter_boundary
 
-    progress = _file_progress(log_path)
-    solver = dataclasses.replace(solver, callback=lambda h: progress(
-        f"    Newton {h['step']:3d}  ‖R‖ {h['residual']:.3e}  GMRES {h['gmres']:3d}  V_f {h['vf']:.5f}  {h['time']:.1f} s"))
-    recs = flutter_boundary(system, machs, solver=solver, checkpoint_dir=checkpoint_dir, vf=vf,
-                            omega_ratio=omega_ratio, flow_rtol=flow_rtol, progress=progress, warm_start=warm_start)
-    for r in recs:
-        if r.get("state") is not None:
-            r["state"] = AeroelasticState(*(np.asarray(v) for v in r["state"]))
-    return recs
+    progress = log_appender(log_path)
+    return _host_states(flutter_boundary(system, machs, solver=_worker_solver(solver, progress),
+                                         checkpoint_dir=checkpoint_dir, vf=vf, omega_ratio=omega_ratio,
+                                         flow_rtol=flow_rtol, progress=progress, warm_start=warm_start))
 
 
 def cluster_client(workers: int | None = None, scheduler: str | None = None):
@@ -102,29 +100,20 @@ def cluster_client(workers: int | None = None, scheduler: str | None = None):
     return client, close
 
 
-def run_on_cluster(tasks, checkpoint_dir, n_points: int, workers: int | None = None, scheduler: str | None = None,
-                   progress=None):
-    """Run `tasks` — (function, args) pairs, each an independent unit writing its points under `checkpoint_dir` —
-    on a Dask cluster (`cluster_client`); their results in task order. While they run, the points written so far
-    (every ``point_*.json`` below the folder) and an ETA go to `progress`."""
+def run_on_cluster(make_tasks, checkpoint_dir, n_points: int, workers: int | None = None,
+                   scheduler: str | None = None, progress=None):
+    """Run the tasks ``make_tasks(n_workers)`` returns — (function, args) pairs, each an independent unit writing
+    its points under `checkpoint_dir` — on a Dask cluster (`cluster_client`; n_workers: the local cluster's size
+    or the scheduler's current worker count); their results in task order. While they run, the points written so
+    far (every ``point_*.json`` below the folder) and an ETA go to `progress`."""
+    client, close = cluster_client(workers, scheduler)  # validates the worker count before anything is written
     ck = Path(checkpoint_dir)
-    ck.mkdir(parents=True, exist_ok=True)
-    client, close = cluster_client(workers, scheduler)
     try:
-        futures = [client.submit(fn, *fargs, pure=False) for fn, fargs in tasks]
+        ck.mkdir(parents=True, exist_ok=True)
+        n_workers = int(workers) if scheduler is None else max(1, len(client.scheduler_info()["workers"]))
+        futures = [client.submit(fn, *fargs, pure=False) for fn, fargs in make_tasks(n_workers)]
         _watch(futures, ck, n_points, progress)
         return client.gather(futures)
-    finally:
-        close()
-
-
-def cluster_size(workers: int | None, scheduler: str | None) -> int:
-    """How many workers the units will be spread over (a scheduler's current worker count)."""
-    if scheduler is None:
-        return int(workers)
-    client, close = cluster_client(None, scheduler)
-    try:
-        return max(1, len(client.scheduler_info()["workers"]))
     finally:
         close()
 
@@ -140,9 +129,11 @@ def parallel_flutter_boundary(system: AeroelasticSystem, machs, solver, checkpoi
     ck = Path(checkpoint_dir)
     machs = [float(m) for m in machs]
     solver = _portable(solver)
-    segments = split_segments(machs, cluster_size(workers, scheduler))
-    tasks = [(_boundary_segment, (system, seg, solver, ck, vf, omega_ratio, flow_rtol, warm_start, ck / f"segment_{k}.log"))
-             for k, seg in enumerate(segments)]
+
+    def tasks(n_workers):
+        return [(_boundary_segment, (system, seg, solver, ck, vf, omega_ratio, flow_rtol, warm_start,
+                                     ck / f"segment_{k}.log")) for k, seg in enumerate(split_segments(machs, n_workers))]
+
     results = run_on_cluster(tasks, ck, len(machs), workers, scheduler, progress)
     from .sweeps import Checkpoint
 
@@ -154,15 +145,9 @@ def _lco_harmonic(system: AeroelasticSystem, amplitudes_deg, solver, checkpoint_
     """One harmonic count's LCO curve, run on a worker (a cold start: no lower-H solution to start from)."""
     from .sweeps import lco_curve
 
-    progress = _file_progress(log_path)
-    solver = dataclasses.replace(solver, callback=lambda h: progress(
-        f"    Newton {h['step']:3d}  ‖R‖ {h['residual']:.3e}  GMRES {h['gmres']:3d}  V_f {h['vf']:.5f}  {h['time']:.1f} s"))
-    recs = lco_curve(system, amplitudes_deg, solver=solver, checkpoint_dir=checkpoint_dir, vf=vf,
-                     omega_ratio=omega_ratio, progress=progress)
-    for r in recs:
-        if r.get("state") is not None:
-            r["state"] = AeroelasticState(*(np.asarray(v) for v in r["state"]))
-    return recs
+    progress = log_appender(log_path)
+    return _host_states(lco_curve(system, amplitudes_deg, solver=_worker_solver(solver, progress),
+                                  checkpoint_dir=checkpoint_dir, vf=vf, omega_ratio=omega_ratio, progress=progress))
 
 
 def parallel_lco(systems: dict, amplitudes_deg, solver, checkpoint_root, workers: int | None = None,
@@ -176,7 +161,8 @@ def parallel_lco(systems: dict, amplitudes_deg, solver, checkpoint_root, workers
     Hs = sorted(systems)
     tasks = [(_lco_harmonic, (systems[H], list(amplitudes_deg), solver, root / f"H{H}", vf, omega_ratio,
                               root / f"H{H}.log")) for H in Hs]
-    results = run_on_cluster(tasks, root, len(Hs) * len(amplitudes_deg), workers, scheduler, progress)
+    results = run_on_cluster(lambda n_workers: tasks, root, len(Hs) * len(amplitudes_deg), workers, scheduler,
+                             progress)
     return dict(zip(Hs, results))
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import time
 from pathlib import Path
 
@@ -23,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..flow.solve import prolong_cells, restrict_cells, solve_flow
-from ..io.results import jsonable
+from ..io.results import atomic_file, jsonable
 from ..mesh import MESH_LEVELS, coarser_level
 from ..solvers.newton import NewtonKrylov
 from ..solvers.solution import Solution, SolverError
@@ -122,11 +121,8 @@ def point_record(system: AeroelasticSystem, sol: Solution, extra=None) -> dict:
 
 def save_state(path, q: AeroelasticState):
     """Write q as an .npz file, atomically (a reader — a resuming run, another worker — never sees half of it)."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
+    with atomic_file(path, "wb") as f:
         np.savez(f, **{k: np.asarray(v) for k, v in q._asdict().items()})
-    os.replace(tmp, path)
 
 
 def load_state(path) -> AeroelasticState:
@@ -165,7 +161,8 @@ class Checkpoint:
         rec = dict(rec, key=key)
         if q is not None and rec.get("converged"):
             save_state(self.folder / (self._name(key) + ".npz"), q)
-        _atomic_write(self.folder / (self._name(key) + ".json"), json.dumps(jsonable(rec), indent=1))
+        with atomic_file(self.folder / (self._name(key) + ".json")) as f:
+            f.write(json.dumps(jsonable(rec), indent=1))
         self.rewrite_table()
 
     def rewrite_table(self):
@@ -179,18 +176,10 @@ class Checkpoint:
                 continue
             rows.append([jsonable(rec.get(k)) for k in CSV_FIELDS])
         rows.sort(key=lambda r: str(r[0]))
-        tmp = self.csv.with_name(f".{self.csv.name}.{os.getpid()}.tmp")
-        with open(tmp, "w", newline="") as f:
+        with atomic_file(self.csv, newline="") as f:
             w = csv.writer(f)
             w.writerow(CSV_FIELDS)
             w.writerows(rows)
-        os.replace(tmp, self.csv)
-
-
-def _atomic_write(path: Path, text: str):
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress):

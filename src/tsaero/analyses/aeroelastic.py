@@ -239,15 +239,16 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
         curves = parallel_lco(systems, amps, solver, root, workers=workers, scheduler=scheduler, vf=vf,
                               omega_ratio=omega_ratio, progress=progress)
         system = systems[Hs[-1]]
-    for H in [] if curves else Hs:
-        system = _system(case, mach, mesh, 2 * H + 1, amps[0])
-        ck = Path(str(out).rstrip("/") + f".checkpoint/H{H}") if out is not None else None
-        recs = lco_curve(system, amps, solver=solver, checkpoint_dir=ck, vf=vf, omega_ratio=omega_ratio,
-                         start_state=start, progress=progress)
-        curves[H] = recs
-        first_ok = next((r for r in recs if r["converged"]), None)
-        if first_ok is not None:
-            start = first_ok["state"]
+    else:
+        for H in Hs:
+            system = _system(case, mach, mesh, 2 * H + 1, amps[0])
+            ck = Path(str(out).rstrip("/") + f".checkpoint/H{H}") if out is not None else None
+            recs = lco_curve(system, amps, solver=solver, checkpoint_dir=ck, vf=vf, omega_ratio=omega_ratio,
+                             start_state=start, progress=progress)
+            curves[H] = recs
+            first_ok = next((r for r in recs if r["converged"]), None)
+            if first_ok is not None:
+                start = first_ok["state"]
     summary = dict(analysis="lco", case=case.name, mesh=mesh, grid=[system.flow.grid.ni, system.flow.grid.nj],
                    mach=system.mach, amplitudes_deg=amps, harmonics=Hs, precond=precond, workers=workers,
                    scheduler=scheduler, converged=all(r["converged"] for rs in curves.values() for r in rs),

@@ -1,12 +1,11 @@
 """What every analysis returns: `Result` (converged, history, summary, the solution) and its comparison table."""
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from ..cases import Case, get_case
+from ..io.results import log_appender
 
 
 @dataclass
@@ -75,12 +74,10 @@ def progress_printer(progress, log_path=None):
         show = progress or None
     if log_path is None:
         return show
-    log_path = Path(log_path)
+    log = log_appender(log_path)
 
     def tee(msg):
-        log_path.parent.mkdir(parents=True, exist_ok=True)  # on the first message: bad input leaves no folder
-        with open(log_path, "a") as f:
-            f.write(f"{time.strftime('%H:%M:%S')} {msg}\n")
+        log(msg)
         if show is not None:
             show(msg)
 

@@ -56,7 +56,6 @@ class FlowSystem:
         self.local_solver, self.local_options = local_solver, dict(local_options or {})
         self.time_coupling = time_coupling
         self.precision = check_precision(precision)  # of the preconditioner's LU factors (`SparseLU`)
-        self.corrections = 0  # per-instance Jacobian corrections of the spectral preconditioner
         self.flow, self.motion, self.nodes0 = flow, motion, flow.nodes0
         self.shape = flow.shape
         self.ordering = ordering
@@ -79,14 +78,13 @@ class FlowSystem:
         s = np.asarray(_time_scale(self.flow, self._q(u), self.motion, self.nodes0))  # (n, ni, nj)
         return np.broadcast_to(s[:, None], self.shape).reshape(-1)
 
-    def preconditioner(self, u, shift, reuse=None, precision: str | None = None, corrections: int | None = None):
+    def preconditioner(self, u, shift, reuse=None, precision: str | None = None, corrections: int = 0):
         """The first-order preconditioner at u (``shift``: the pseudo-time diagonal). ``precision`` of its LU
         factors; ``corrections`` > 0: the spectral form's instance-mean Jacobian corrected by that many stationary
         steps with each instance's own Jacobian (`corrected_circulant_solver`; for large amplitudes)."""
         if reuse is not None:
             return reuse
         precision = self.precision if precision is None else check_precision(precision)
-        corrections = self.corrections if corrections is None else int(corrections)
         n, nvar, *cells = self.shape
         diag = None if shift is None else shift.reshape(n, -1)
         mats = self.jacobian.matrices(self._q(u), self.flow, self.motion, self.nodes0, diag=diag)

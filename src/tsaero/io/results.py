@@ -11,6 +11,8 @@ import json
 import os
 import shutil
 import struct
+import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +32,33 @@ def jsonable(x):
     if isinstance(x, np.ndarray):
         return jsonable(x.tolist())
     return x
+
+
+@contextmanager
+def atomic_file(path, mode: str = "w", **kwargs):
+    """Open a sibling temporary file for writing and rename it onto `path` when the block ends, so a reader (a
+    resuming run, another worker of a parallel sweep) never sees half a file; on an error `path` is untouched."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, mode, **kwargs) as f:
+            yield f
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def log_appender(path):
+    """A progress callback appending each message, time-stamped, to the file `path` as it comes (the folder is made
+    at the first message, so a run that fails its input checks leaves none)."""
+    path = Path(path)
+
+    def append(msg):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a") as f:
+            f.write(f"{time.strftime('%H:%M:%S')} {msg}\n")
+
+    return append
 
 
 class ResultsFolder:
