@@ -98,6 +98,11 @@ def main(argv=None):
         w.writerows(rows)
     print(f"\nThomas LCO, {args.mesh}, H = {args.harmonics} (n = {n}), from {base[-1]}° (base curve {t_base:.0f} s); "
           f"GMRES cap {cap}")
+    ref = case.reference["simulate"]
+    at_ref = [r["vf"] for a, r in zip(base, recs) if abs(a - ref["alpha1_deg"]) < 1e-9 and r["converged"]]
+    if at_ref:
+        print(f"V_f at |α₁| = {ref['alpha1_deg']}° on the base curve: ours {at_ref[0]:.4f} ({args.mesh}), thesis "
+              f"{ref['vf']} ({ref['source']})")
     print(f"{'variant':<24} {'|α₁|°':>6} {'conv':>5} {'V_f':>8} {'steps':>5} {'at cap':>6} {'Newton s':>8}  GMRES per step")
     for name, run in summary["runs"].items():
         for p in run["points"]:
