@@ -15,6 +15,11 @@ from tsaero.cli import main
     (["forced", "--case", "ct6", "--alpha1", "0"], "alpha_amplitude_deg"),
     (["forced", "--case", "ct6", "--alpha1", "-1"], "alpha_amplitude_deg"),
     (["forced", "--case", "ct6", "--harmonics", "0"], "harmonics"),
+    (["flutter", "--case", "agard445.6", "--modes", "7"], "modes"),
+    (["flutter", "--case", "agard445.6", "--mach", "1.5"], "mach"),
+    (["flutter", "--case", "agard445.6", "--mesh", "huge"], "mesh"),
+    (["flutter", "--case", "agard445.6", "--vf", "0.4"], "omega_ratio"),
+    (["flutter-boundary", "--case", "agard445.6", "--mach", "0.9,0.6"], "mach"),
 ])
 def test_bad_input_names_the_field_and_writes_nothing(argv, field, tmp_path, capsys):
     out = tmp_path / "run"

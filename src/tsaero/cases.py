@@ -126,6 +126,9 @@ THOMAS_LCO = Case(
 )
 
 CASES = {c.name: c for c in (CT6, ISOGAI, THOMAS_LCO)}
+# The wing cases (`tsaero.analyses.wing_flutter`): AGARD 445.6 weakened model 3 with its modal table and Yates's
+# mass ratios and densities (thesis §6.2.1, Table 6.10)
+WING_CASES = ("agard445.6",)
 
 _CASE_FIELDS = {"name", "airfoil", "mach", "alpha_mean_deg", "amplitude_deg", "boundary_amplitude_deg"}
 _SECTION_FIELDS = {f.name for f in fields(TypicalSection)} - {"name"}

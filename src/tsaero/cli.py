@@ -13,7 +13,7 @@ import sys
 
 from rich.console import Console
 
-from .cases import CASES
+from .cases import CASES, WING_CASES
 from .io.results import jsonable
 from .mesh import MESH_LEVELS
 from .mesh.wing import WING_MESH_LEVELS
@@ -25,9 +25,14 @@ WING_MESHES = " | ".join(WING_MESH_LEVELS)
 
 
 def parse_range(text: str, field: str):
-    """A number or start:stop:step (inclusive), e.g. 0.70:0.90:0.02."""
+    """A number, a comma list (e.g. 0.499,0.678,0.901) or start:stop:step (inclusive), e.g. 0.70:0.90:0.02."""
     import numpy as np
 
+    if "," in str(text):
+        try:
+            return [float(p) for p in str(text).split(",")]
+        except ValueError:
+            raise ValueError(f"{field}: expected a comma list of numbers, got {text!r}") from None
     try:
         vals = [float(p) for p in str(text).split(":")]
     except ValueError:
@@ -65,7 +70,8 @@ _COUPLED = (
     ("--diag-corr", dict(type=float, default=0.0, help="diagonal correction ε_corr of eq. (3.14), ≥ 0")),
     ("--vf", dict(type=float, default=None, help="starting V_f (default: linear Theodorsen estimate)")),
     ("--omega-ratio", dict(type=float, default=None, help="starting ω/ω_α (default: the estimate)")),
-    ("--rtol", dict(type=float, default=1e-10, help="coupled residual reduction to converge to")),
+    ("--rtol", dict(type=float, default=None, help="coupled residual reduction to converge to (default 1e-10; "
+                                                  "a wing: 1e-9)")),
     ("--max-steps", dict(type=int, default=40, help="Newton steps per point")),
     ("--flow-refresh", dict(type=int, default=10, help="rebuild the flow preconditioner block every k Newton steps "
                                                        "(and when GMRES needs > 30)")),
@@ -81,11 +87,19 @@ _cluster = lambda units: (  # noqa: E731
                        "workers (each unit starts cold)")),
     ("--scheduler", dict(default=None, metavar="ADDRESS", help=f"run the {units} on an existing Dask cluster (the "
                          "results folder must be on a file system its workers share)")))
-_CASE = lambda d: ("--case", dict(default=d, help=f"{' | '.join(CASES)} | path to a .toml case file"))  # noqa: E731
+_CASE = lambda d: ("--case", dict(default=d, help=f"{' | '.join(CASES)} | {' | '.join(WING_CASES)} (wing) | path to "  # noqa: E731
+                                  "a .toml case file"))
+_WING = (
+    ("--modes", dict(type=int, default=4, help="wing: number of structural modes, 1–5 (AGARD 445.6 table)")),
+    ("--modal-amplitude", dict(type=float, default=None, help="wing: prescribed first-mode magnitude |η̄₁| = |η₁|/b "
+                                                              "(default 0.01)")),
+    ("--start-level", dict(default="tiny", help=f"wing: the coarsest nested level of the start ({WING_MESHES})")),
+)
 
 
 def _coupled_kw(a) -> dict:
-    return dict(vf=a.vf, omega_ratio=a.omega_ratio, rtol=a.rtol, max_steps=a.max_steps, refresh_every=a.flow_refresh,
+    return dict(vf=a.vf, omega_ratio=a.omega_ratio, rtol=1e-10 if a.rtol is None else a.rtol, max_steps=a.max_steps,
+                refresh_every=a.flow_refresh,
                 diagonal_correction=a.diag_corr, flow_precision=a.flow_precision, flow_corrections=a.flow_corrections)
 
 
@@ -115,13 +129,26 @@ def _simulate(a, api):
                         a.coupling_tol, gcl=a.gcl, design=a.design, out=a.out, progress=True)
 
 
+def _wing_kw(a) -> dict:
+    return dict(modes=a.modes, n=a.instances, amplitude=0.01 if a.modal_amplitude is None else a.modal_amplitude,
+                start_level=a.start_level, rtol=1e-9 if a.rtol is None else a.rtol, max_steps=a.max_steps, out=a.out,
+                progress=True)
+
+
 def _flutter(a, api):
+    if a.case in WING_CASES:
+        a.out = a.out if a.out != "results/flutter" else f"results/flutter_{a.case}"
+        return api.wing_flutter(a.case, 0.499 if a.mach is None else a.mach, a.mesh, vf=a.vf,
+                                omega_ratio=a.omega_ratio, **_wing_kw(a))
     preconds = [s.strip() for s in str(a.precond).split(",") if s.strip()]
     return api.flutter(a.case, a.mach, a.mesh, a.amplitude_deg, a.instances, preconds, warm_start_from=a.warm_start_from,
                        warm_start=a.warm_start, out=a.out, progress=True, **_coupled_kw(a))
 
 
 def _boundary(a, api):
+    if a.case in WING_CASES:
+        a.out = a.out if a.out != "results/flutter-boundary" else f"results/flutter-boundary_{a.case}"
+        return api.wing_flutter_boundary(a.case, parse_range(a.mach, "mach"), a.mesh, **_wing_kw(a))
     return api.flutter_boundary(a.case, parse_range(a.mach, "mach"), a.mesh, a.amplitude_deg, a.instances, a.precond,
                                 warm_start=a.warm_start, out=a.out, progress=True, workers=a.workers,
                                 scheduler=a.scheduler, **_coupled_kw(a))
@@ -151,6 +178,8 @@ SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction"),
                                   "wall_time_per_period_s"),
          "simulate": ("state", "periodic", "alpha1_deg", "frequency_ratio", "growth_rate", "damping"),
          "flutter": ("vf", "omega_ratio", "newton_steps", "gmres_total"),
+         "wing-flutter": ("vf", "omega_ratio", "reduced_frequency", "flutter_frequency_rad_s", "wall_time_s"),
+         "wing-flutter-boundary": ("n_converged",),
          "flutter-boundary": ("n_converged", "min_vf", "min_vf_mach"), "lco": (),
          "adjoint": ("functions_values", "adjoint_wall_time_s", "adjoint_to_primal"),
          "optimize": ("baseline", "optimized", "vf_ratio", "cd_ratio", "max_eq_violation", "max_ineq_violation",
@@ -218,11 +247,11 @@ def build_parser() -> argparse.ArgumentParser:
         ("--instances", dict(type=int, default=3, help="odd number of time instances n = 2H+1 ≥ 3")),
         ("--warm-start-from", dict(type=float, default=None, metavar="M",
                                    help="solve at Mach M first, then warm-start the requested Mach from it (§3.2)")),
-        _WARM, *_COUPLED, _OUT("flutter"))
+        _WARM, *_COUPLED, *_WING, _OUT("flutter"))
     add("flutter-boundary", _boundary, "flutter speed index over a Mach range (transonic dip)", _CASE("isogai"),
         ("--mach", dict(required=True, help="start:stop:step, ascending, e.g. 0.70:0.90:0.01")), _MESH,
         ("--amplitude-deg", dict(type=float, default=None, help="small prescribed pitch magnitude (deg)")),
-        ("--instances", dict(type=int, default=3, help="odd number of time instances")), _WARM, *_COUPLED,
+        ("--instances", dict(type=int, default=3, help="odd number of time instances")), _WARM, *_COUPLED, *_WING,
         *_cluster("contiguous Mach segments"), _OUT("flutter-boundary"))
     add("lco", _lco, "LCO curve |α₁|–V_f by continuation in amplitude", _CASE("thomas-lco"),
         ("--mach", dict(type=float, default=None, help="free-stream Mach number (default: the case's)")),

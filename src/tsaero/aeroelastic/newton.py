@@ -36,7 +36,7 @@ from ..flow.solve import flow_system, is_physical
 from ..solvers.jacobian import check_precision
 from ..solvers.newton import NewtonKrylov
 from ..solvers.solution import Solution
-from .system import AeroelasticState, AeroelasticSystem, Flattener
+from .system import AeroelasticState, AeroelasticSystem
 
 PRECONDITIONERS = ("direct", "schur", "sps", "none")
 
@@ -100,7 +100,7 @@ class CoupledProblem:
         self.system, self.precond, self.correction, self.flow_cfl = system, precond, float(correction), flow_cfl
         self.flow_precision = check_precision(flow_precision, "flow_precision")
         self.flow_corrections = checks.integer(flow_corrections, "flow_corrections", 0)
-        self.fl = Flattener(system.n, system.flow.shape)
+        self.fl = system.flattener()
         self.nodes0 = system.flow.nodes0
         self.last_flow_block = None  # the flow block of the latest preconditioner (the adjoint may reuse it)
         self.seed_flow_block = None  # a flow block to use at the next rebuild (a nearby design's: `LCODesign`)
@@ -138,8 +138,7 @@ class CoupledProblem:
     def structure_block(self, x):
         """The dense Jacobian of (R_m, R_p, S_TS) with respect to (V_f, ω̄, uⁿ) at frozen loads (eq. 3.9)."""
         x = jnp.asarray(x)
-        loads = self._loads(x, self.nodes0)
-        return np.asarray(self._struct_jac(self.fl.split(x)[0], loads[:, 0], loads[:, 2]))
+        return np.asarray(self._struct_jac(self.fl.split(x)[0], self._loads(x, self.nodes0)))
 
     def preconditioner(self, x, shift=None, reuse=None):
         """The block-Jacobi P⁻¹ of eq. (3.8): the structure block is rebuilt every call, the flow block only when
@@ -168,14 +167,8 @@ class CoupledProblem:
 
 
 def _flat_residual(system: AeroelasticSystem, x, x0):
-    fl = Flattener(system.n, system.flow.shape)
+    fl = system.flattener()
     return fl.flatten(system.residual(fl.unflatten(x), x0))
-
-
-def _structure_rows(system: AeroelasticSystem, xs, cl, cm):
-    n = system.n
-    rm, rp, sh, sa = system.structure_residual(xs[0], xs[1], xs[2 : 2 + n], xs[2 + n :], cl, cm)
-    return jnp.concatenate([rm[None], rp[None], sh, sa])
 
 
 _coupled_residual = jax.jit(_flat_residual)
@@ -185,9 +178,10 @@ _coupled_jvp = jax.jit(lambda system, x, v, x0: jax.jvp(lambda y: _flat_residual
 # (benchmarks/adjoint_cost.py, tiny grid)
 _coupled_vjp = jax.jit(lambda system, x, w, x0: jax.vjp(lambda y: _flat_residual(system, y, x0), x)[1](w)[0])
 _coupled_vjp_nodes = jax.jit(lambda system, x, w, x0: jax.vjp(lambda n: _flat_residual(system, x, n), x0)[1](w)[0])
-_coupled_motion = jax.jit(lambda system, x: system.motion(Flattener(system.n, system.flow.shape).unflatten(x)))
-_coupled_loads = jax.jit(lambda system, x, x0: system.loads(Flattener(system.n, system.flow.shape).unflatten(x), x0))
-_structure_jacobian = jax.jit(lambda system, xs, cl, cm: jax.jacfwd(partial(_structure_rows, system))(xs, cl, cm))
+_coupled_motion = jax.jit(lambda system, x: system.motion(system.flattener().unflatten(x)))
+# the loads the structure rows take: (C_l, C_d, C_m) per instance for the airfoil, the generalized forces for a wing
+_coupled_loads = jax.jit(lambda system, x, x0: system.coupling_loads(system.flattener().unflatten(x), x0))
+_structure_jacobian = jax.jit(lambda system, xs, loads: jax.jacfwd(system.structure_rows)(xs, loads))
 
 
 @dataclass(frozen=True)
@@ -232,7 +226,7 @@ class CoupledNewtonKrylov(NewtonKrylov):
                               self.flow_corrections)
 
     def solve(self, problem: CoupledProblem | AeroelasticSystem, q0: AeroelasticState) -> Solution:
-        if isinstance(problem, AeroelasticSystem):
+        if not isinstance(problem, CoupledProblem):  # an airfoil's AeroelasticSystem or a WingAeroelasticSystem
             problem = self.problem(problem)
         problem.precond, problem.correction, problem.flow_cfl = self.precond, self.diagonal_correction, self.flow_cfl
         problem.flow_precision, problem.flow_corrections = self.flow_precision, self.flow_corrections

@@ -86,6 +86,20 @@ class AeroelasticSystem:
         """(n, 3) Cl, Cd, Cm (Cm about the elastic axis) per instance."""
         return self.flow.loads(s.flow, self.motion(s), nodes0)
 
+    # The protocol of `CoupledProblem` (shared with the wing's `WingAeroelasticSystem`): the flat layout, the loads
+    # the structure rows take, and those rows of the structure unknowns.
+    def flattener(self) -> Flattener:
+        return Flattener(self.n, self.flow.shape)
+
+    def coupling_loads(self, s: AeroelasticState, nodes0=None):
+        return self.loads(s, nodes0)
+
+    def structure_rows(self, xs, loads):
+        """The flat rows [R_m, R_p, S_h, S_α] of xs = [V_f, ω̄, h/bⁿ, αⁿ] at the loads (n, 3)."""
+        n = self.n
+        rm, rp, sh, sa = self.structure_residual(xs[0], xs[1], xs[2 : 2 + n], xs[2 + n :], loads[:, 0], loads[:, 2])
+        return jnp.concatenate([rm[None], rp[None], sh, sa])
+
     def residual(self, s: AeroelasticState, nodes0=None) -> AeroelasticState:
         """R(q), eq. (3.1); ``nodes0`` the undeformed grid (default: the problem's), an input for shape derivatives."""
         m = self.motion(s)

@@ -252,3 +252,46 @@ def wing_cp_stations(path, rows, experiment: dict, stations, title):
     axes.ravel()[0].legend(fontsize=6)
     _axes_grid(axes)
     _save(fig, path, title, 8)
+
+
+def mode_fits(path, structure):
+    """Fig. 6.17 analogue: each mode's table points (dots) over its 4th-order polynomial fit (surface)."""
+    from ..structure.modal import MODE_SCALE, TABLE_ROOT_CHORD_IN, read_mode_table
+
+    plt = _plt()
+    pts_in, shapes = read_mode_table()
+    pts = pts_in / TABLE_ROOT_CHORD_IN
+    r = structure.r
+    fig = plt.figure(figsize=(3.2 * r, 3.2))
+    xs, ys = np.meshgrid(np.linspace(0, 1, 21), np.linspace(0, 1, 21))
+    y = ys * pts[:, 1].max()
+    le = np.interp(y, pts[::11, 1], pts[::11, 0])
+    te = np.interp(y, pts[10::11, 1], pts[10::11, 0])
+    x = le + xs * (te - le)
+    fits = np.asarray(structure.shapes(x, y))
+    for m in range(r):
+        ax = fig.add_subplot(1, r, m + 1, projection="3d")
+        ax.plot_surface(x, y, fits[m], color="0.7", alpha=0.6, lw=0)
+        ax.scatter(pts[:, 0], pts[:, 1], MODE_SCALE * np.sqrt(structure.mass_kg) * shapes[m, :, 2], s=4, c="C0")
+        ax.set_title(f"mode {m + 1}: {structure.frequencies_rad_s[m]:.2f} rad/s\nfit max err "
+                     f"{100 * structure.fit_max[m]:.1f} %", fontsize=7)
+        ax.tick_params(labelsize=5)
+        ax.set_xlabel("x/c_r", fontsize=6)
+        ax.set_ylabel("y/c_r", fontsize=6)
+    _save(fig, path, f"{structure.name}: mode shapes Φ (eq. 6.5, dots) and their polynomial fits", 8)
+
+
+def wing_boundary(path, points, experiment: dict, title):
+    """V_f and ω/ω_α over M of a wing's flutter points beside the experiment ({M: dict(vf, omega_ratio)})."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    ok = [p for p in points if p.get("converged")]
+    em = sorted(experiment)
+    for ax, key, label in ((axes[0], "vf", "V_f"), (axes[1], "omega_ratio", "ω/ω_α")):
+        ax.plot([p["mach"] for p in ok], [p[key] for p in ok], "o-", label="tsaero (Euler, time spectral)")
+        ax.plot(em, [experiment[m][key] for m in em], "ks", mfc="none", label="Yates (experiment)")
+        ax.set_xlabel("M")
+        ax.set_ylabel(label)
+    axes[0].legend(fontsize=7)
+    _axes_grid(axes)
+    _save(fig, path, title)

@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import checks
 from ..flow.gas import primitive
-from ..flow.solve import LOCAL_SOLVERS, FlowSystem, solve_flow
+from ..flow.solve import LOCAL_SOLVERS, WING_LOCAL_SOLVER, FlowSystem, solve_flow
 from ..flow.wing import TimeSpectralWingFlow, WingMotion, steady_wing_motion
 from ..io import ResultsFolder, write_vts
 from ..mesh.wing import WING_MESH_LEVELS, get_wing
@@ -34,7 +34,7 @@ PUBLISHED = {"onera-m6": dict(mach=0.8395, alpha_deg=3.06, CL=0.2865, CD=0.0117,
                               source="SU2 inviscid ONERA M6 tutorial (read from its plot, ±0.0003)")}
 # Schmitt & Charpin test 2308 stations η = y/b (the sixth is 0.96: shared/reference/onera_m6/ORIGIN.md).
 M6_STATIONS = (0.20, 0.44, 0.65, 0.80, 0.90, 0.96, 0.99)
-DEFAULT_PRECONDITIONER = ("schwarz", dict(width=1, overlap=0, sweeps=3))
+DEFAULT_PRECONDITIONER = WING_LOCAL_SOLVER
 
 
 def prolong_cells3d(q):

@@ -31,13 +31,15 @@ import numpy as np
 
 from .. import checks
 from ..mesh.wing import cell_volumes, face_area_vectors
+from ..pytree import is_concrete, register_problem_pytree
 from .euler import _slopes, farfield_state, roe_flux
 from .gas import GAMMA, dot, primitive
 
 
 @dataclass(frozen=True)
 class WingFlowConditions:
-    """Static 3-D flow settings: free-stream Mach number and angle of attack α∞ (rad, in the x–z plane)."""
+    """3-D flow conditions: free-stream Mach number and angle of attack α∞ (rad, in the x–z plane) are traced
+    leaves (a sweep over Mach reuses one compilation), the gas constant and scheme options static."""
 
     mach: float
     alpha_inf: float = 0.0
@@ -46,14 +48,19 @@ class WingFlowConditions:
     entropy_fix: float = 0.05  # Harten's δ as a fraction of the Roe-averaged sound speed
 
     def __post_init__(self):
-        checks.number(self.mach, "mach", 0.0, 5.0)
-        checks.number(self.alpha_inf, "alpha_inf", -0.5, 0.5, open_low=False, open_high=False)
+        if is_concrete(self.mach):
+            checks.number(self.mach, "mach", 0.0, 5.0)
+        if is_concrete(self.alpha_inf):
+            checks.number(self.alpha_inf, "alpha_inf", -0.5, 0.5, open_low=False, open_high=False)
         if self.order not in (1, 2):
             raise ValueError(f"order must be 1 or 2, got {self.order}")
 
     def freestream_primitive(self):
         """(ρ, u, v, w, p) of the free stream: velocity M(cos α, 0, sin α)."""
-        return (1.0, self.mach * np.cos(self.alpha_inf), 0.0, self.mach * np.sin(self.alpha_inf), 1.0 / self.gamma)
+        return (1.0, self.mach * jnp.cos(self.alpha_inf), 0.0, self.mach * jnp.sin(self.alpha_inf), 1.0 / self.gamma)
+
+
+register_problem_pytree(WingFlowConditions, ("mach", "alpha_inf"))
 
 
 def freestream_state3d(cond: WingFlowConditions, shape):

@@ -156,13 +156,23 @@ def step_fraction_limit(q, dq, gamma, max_change):
 
 
 _SYSTEMS = weakref.WeakKeyDictionary()
+# The wing grids' stand-in for the first-order Jacobian's inverse: restricted additive Schwarz over one-layer
+# spanwise slabs, three sweeps (its fill stays a slab's; benchmarks/README.md)
+WING_LOCAL_SOLVER = ("schwarz", dict(width=1, overlap=0, sweeps=3))
+# Up to this many cells (the tiny wing level) the global sparse LU is cheap and exact where the slabs are not:
+# measured on the tiny AGARD grid, n = 3: 59 GMRES iterations per linear solve with the slabs
+TINY_WING_CELLS = 4000
 
 
 def flow_system(flow: TimeSpectralFlow) -> FlowSystem:
     """The one `FlowSystem` of a flow problem: the flow-only solves and the coupled solver's flow preconditioner
     share it, so its jitted functions (the coloured Jacobian above all) are traced once per problem."""
     if flow not in _SYSTEMS:
-        _SYSTEMS[flow] = FlowSystem(flow, None)
+        if len(flow.shape) == 5 and np.prod(flow.shape[2:]) > TINY_WING_CELLS:
+            name, options = WING_LOCAL_SOLVER
+            _SYSTEMS[flow] = FlowSystem(flow, None, seed_batch=8, local_solver=name, local_options=options)
+        else:
+            _SYSTEMS[flow] = FlowSystem(flow, None)
     return _SYSTEMS[flow]
 
 

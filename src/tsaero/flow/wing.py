@@ -170,7 +170,7 @@ class TimeSpectralWingFlow:
         return jnp.broadcast_to(freestream_state3d(self.cond, self.shape[2:]), self.shape)
 
 
-# A pytree so the shared FlowSystem can pass it to its jitted functions; the nodes are traced, the conditions
-# static here (the wing's Mach is not yet a traced input).
-register_problem_pytree(TimeSpectralWingFlow, ("nodes0",),
+# A pytree so the shared FlowSystem can pass it to its jitted functions: the conditions (Mach, angle) and the
+# nodes are traced, so a sweep in Mach compiles once per grid level and instance count.
+register_problem_pytree(TimeSpectralWingFlow, ("cond", "nodes0"),
                         static_keys={"grid": lambda g: (g.wing, g.level, tuple(g.nodes.shape))})

@@ -1,0 +1,276 @@
+"""`wing_flutter`, `wing_flutter_boundary`: the coupled time-spectral flutter point of a wing with a modal
+structure (thesis §6.2.2: AGARD 445.6 weakened model 3), beside Yates's experiment.
+
+A point is solved level by level over the nested wing grids: on the start level the steady flow, then (unless a
+start is given) the k-method on the CFD's generalized aerodynamic matrices (`linear_flutter_estimate`) for
+(V_f, ω̄) and the modal ratios, a flow-only time-spectral solve at that motion, and the coupled Newton–Krylov
+solve; on each finer level the flow state is injected, converged flow-only at the coarser level's motion, and
+the coupled system solved again. A boundary continues in Mach from the previous point's (V_f, ω̄, η̄) (§6.2.2).
+"""
+from __future__ import annotations
+
+import csv
+import time
+from importlib import resources
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import checks
+from ..aeroelastic.motion import magnitude_phase
+from ..aeroelastic.newton import CoupledNewtonKrylov
+from ..aeroelastic.wing import (
+    WingAeroelasticSystem,
+    first_mode_motion,
+    harmonic_modal_motion,
+    initial_wing_state,
+    linear_flutter_estimate,
+)
+from ..cases import WING_CASES
+from ..flow.solve import solve_flow
+from ..flow.wing import steady_wing_motion
+from ..io import ResultsFolder, write_vts
+from ..mesh.wing import WING_MESH_LEVELS
+from ..problem import WingProblemDefinition
+from ..solvers.newton import NewtonKrylov
+from ..structure.modal import SLUG_FT3_KG_M3, TABLE_6_10_DENSITIES, agard445_modal
+from . import plots
+from .result import Result, compare, progress_printer
+from .wing import _level_chain, prolong_cells3d, wing_fields
+
+
+def yates_flutter() -> dict:
+    """Yates's experimental flutter points {Mach: dict(mu, vf, omega_ratio)} (tsaero/data/agard445_yates_flutter.csv,
+    a copy of shared/reference/agard445/yates_experimental_flutter.csv; its header names the sources)."""
+    text = resources.files("tsaero.data").joinpath("agard445_yates_flutter.csv").read_text()
+    rows = csv.DictReader(line for line in text.splitlines() if not line.startswith("#"))
+    return {float(r["Mach"]): dict(mu=float(r["mu"]), vf=float(r["Vf"]), omega_ratio=float(r["freq_ratio"]))
+            for r in rows}
+
+
+def flutter_density(mach: float) -> tuple:
+    """ρ∞ (slug/ft³) of thesis Table 6.10 at a listed Mach number, else linearly interpolated between them
+    (returns (density, how))."""
+    ms = np.array(sorted(TABLE_6_10_DENSITIES))
+    checks.number(mach, "mach", float(ms[0]), float(ms[-1]), open_low=False, open_high=False)
+    for m in ms:
+        if abs(mach - m) < 1e-9:
+            return TABLE_6_10_DENSITIES[float(m)], "thesis Table 6.10"
+    return float(np.interp(mach, ms, [TABLE_6_10_DENSITIES[float(m)] for m in ms])), \
+        "interpolated linearly in M between thesis Table 6.10's densities"
+
+
+def wing_system(case: str, mach: float, mesh: str, modes: int, n: int, amplitude: float,
+                density_slug_ft3: float | None = None) -> WingAeroelasticSystem:
+    checks.one_of(case, WING_CASES, "case")
+    checks.one_of(modes, (1, 2, 3, 4, 5), "modes")
+    rho = flutter_density(mach)[0] if density_slug_ft3 is None else checks.positive(density_slug_ft3, "density")
+    structure = agard445_modal(modes)
+    mu = structure.mass_ratio(rho * SLUG_FT3_KG_M3)
+    return WingAeroelasticSystem(structure, WingProblemDefinition(case, mach, mesh), n, mu, amplitude)
+
+
+def _flow_only(system, q0, s, rtol, progress):
+    sol = solve_flow(system.flow, system.motion(s), q0=q0, solver=NewtonKrylov(rtol=rtol, max_steps=60,
+                                                                                 cfl_initial=50.0))
+    if progress is not None:
+        progress(f"  flow-only: {'converged' if sol.converged else 'NOT converged'} in {len(sol.history) - 1} "
+                 f"steps, {sol.stats['wall_time']:.0f} s")
+    return sol
+
+
+def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "tiny", start=None, rtol=1e-9,
+                     max_steps: int = 30, progress=None):
+    """The coupled solution on system's level, through the nested levels from `start_level`. ``start``: None (the
+    k-method estimate on the start level) or dict(vf, omega_ratio, eta_b) from a neighbouring point. Returns
+    (Solution of the last level, stages, estimate or None)."""
+    chain = _level_chain(start_level, system.definition.mesh)
+    stages, estimate, s_prev, sol = [], None, None, None
+    for lvl in chain:
+        sysl = system.at(mesh=lvl)
+        t0 = time.perf_counter()
+        if progress is not None:
+            g = sysl.flow.grid
+            progress(f"level {lvl} ({g.ni}×{g.nj}×{g.nk} cells, n={system.n}, {system.r} modes)")
+        if s_prev is None:
+            f1 = sysl.definition.time_spectral(1)
+            steady = solve_flow(f1, steady_wing_motion(f1.grid), solver=NewtonKrylov(rtol=1e-9, max_steps=60))
+            if not steady.converged:
+                raise RuntimeError(f"wing flutter: the steady flow on {lvl} did not converge: {steady.message}")
+            q_flow = jnp.broadcast_to(jnp.asarray(steady.value), sysl.flow.shape)
+            if start is None:
+                if progress is not None:
+                    progress("  k-method on the CFD's generalized aerodynamic matrices")
+                estimate = linear_flutter_estimate(sysl, steady.value[0], progress=progress)
+                vf, om = estimate["vf"], estimate["omega_ratio"]
+                eta = harmonic_modal_motion(system.n, system.amplitude, estimate["modal_ratio"], system.phase)
+                if progress is not None:
+                    progress(f"  estimate: V_f = {vf:.4f}, ω/ω_α = {om:.4f}, k = {estimate['k']:.4f}")
+            else:
+                vf, om = float(start["vf"]), float(start["omega_ratio"])
+                eta = first_mode_motion(system.n, system.r, system.amplitude, system.phase) \
+                    if start.get("eta_b") is None else np.asarray(start["eta_b"])
+            s = initial_wing_state(sysl, vf, om, eta_b=eta, flow_state=q_flow)
+        else:
+            s = initial_wing_state(sysl, float(s_prev.vf), float(s_prev.omega_ratio), eta_b=np.asarray(s_prev.eta_b),
+                                   flow_state=prolong_cells3d(s_prev.flow))
+        fo = _flow_only(sysl, s.flow, s, 1e-8, progress)
+        if not fo.converged:
+            stages.append(dict(level=lvl, converged=False, message=f"flow-only: {fo.message}"))
+            return fo, stages, estimate
+        s = s._replace(flow=jnp.asarray(fo.value))
+        cb = None
+        if progress is not None:
+            cb = lambda h: progress(f"  Newton {h['step']:2d}  residual {h['residual']:.3e}  V_f {h.get('vf', 0):.5f}  "  # noqa: E731
+                                    f"ω/ω_α {h.get('omega_ratio', 0):.5f}  GMRES {h['gmres']}  t {h['time']:.0f} s")
+        sol = CoupledNewtonKrylov(rtol=rtol, max_steps=max_steps, callback=cb).solve(sysl, s)
+        stages.append(dict(level=lvl, converged=sol.converged, message=sol.message, newton_steps=len(sol.history) - 1,
+                           gmres_total=sol.stats.get("gmres_total"), flow_only_steps=len(fo.history) - 1,
+                           vf=float(sol.value.vf), omega_ratio=float(sol.value.omega_ratio),
+                           wall_time_s=time.perf_counter() - t0))
+        if not sol.converged:
+            return sol, stages, estimate
+        s_prev = sol.value
+    return sol, stages, estimate
+
+
+def _point_summary(system, sol, stages, estimate, mach, wall):
+    s = sol.value
+    st = system.structure
+    vf, om = float(s.vf), float(s.omega_ratio)
+    mags = [magnitude_phase(jnp.asarray(e)) for e in np.asarray(s.eta_b)]
+    yates = yates_flutter()
+    ref = next((v for m, v in yates.items() if abs(m - mach) < 1e-9), None)
+    comparison = []
+    if ref is not None:
+        comparison = [compare(f"V_f ({system.definition.mesh}, {system.r} modes)", vf, ref["vf"],
+                              "Yates AGARD-R-765 experiment"),
+                      compare("ω/ω_α", om, ref["omega_ratio"], "Yates AGARD-R-765 experiment")]
+    return dict(analysis="wing-flutter", case=system.definition.wing, mach=mach, mesh=system.definition.mesh,
+                modes=system.r, instances=system.n, amplitude_eta1=system.amplitude, mass_ratio=system.mass_ratio,
+                vf=vf, omega_ratio=om, reduced_frequency=om / (vf * np.sqrt(system.mass_ratio)),
+                flutter_frequency_rad_s=om * st.omega_alpha,
+                flutter_speed_m_s=vf * np.sqrt(system.mass_ratio) * st.omega_alpha * st.semichord_m,
+                omega_alpha_rad_s=st.omega_alpha, modal_first_harmonic=[dict(mode=m + 1, magnitude=float(a),
+                                                                              phase_rad=float(p))
+                                                                         for m, (a, p) in enumerate(mags)],
+                converged=sol.converged, message=sol.message, stages=stages,
+                estimate=None if estimate is None else {k: v for k, v in estimate.items()
+                                                        if k not in ("scan", "modal_ratio")},
+                structure=dict(frequencies_rad_s=list(st.frequencies_rad_s), mass_kg=st.mass_kg,
+                               frustum_volume_m3=st.frustum_volume_m3, ref_area_m2=st.ref_area_m2,
+                               semichord_m=st.semichord_m, fit_rms=list(st.fit_rms), fit_max=list(st.fit_max)),
+                density_source=flutter_density(mach)[1] if 0.499 <= mach <= 1.141 else "given",
+                yates=ref, comparison=comparison,
+                note="Yates's V_f uses the measured ω_α = 239.3 rad/s, ours ω₂ = 239.80 rad/s of the mode table",
+                wall_time_s=wall)
+
+
+def wing_flutter(case: str = "agard445.6", mach: float = 0.499, mesh: str = "coarse", modes: int = 4, n: int = 3,
+                 amplitude: float = 0.01, start_level: str | None = "tiny", vf: float | None = None,
+                 omega_ratio: float | None = None, rtol: float = 1e-9, max_steps: int = 30,
+                 density_slug_ft3: float | None = None, out=None, progress=None) -> Result:
+    """One coupled time-spectral flutter point of the AGARD 445.6 wing (thesis §6.2.2) with `modes` modes, n
+    instances and the first mode's magnitude |η̄₁| = `amplitude`; writes the results folder `out` if given."""
+    progress = progress_printer(progress)
+    checks.one_of(mesh, WING_MESH_LEVELS, "mesh")
+    checks.positive(amplitude, "amplitude")
+    if (vf is None) != (omega_ratio is None):
+        raise ValueError("vf, omega_ratio: give both starting values or neither (the k-method estimate)")
+    system = wing_system(case, mach, mesh, modes, n, amplitude, density_slug_ft3)
+    t0 = time.perf_counter()
+    start = None if vf is None else dict(vf=vf, omega_ratio=omega_ratio)
+    sol, stages, estimate = solve_wing_point(system, start_level, start, rtol, max_steps, progress)
+    if not stages or not stages[-1].get("converged") or "vf" not in stages[-1]:
+        summary = dict(analysis="wing-flutter", case=case, mach=mach, mesh=mesh, modes=modes, converged=False,
+                       message=stages[-1]["message"] if stages else sol.message, stages=stages,
+                       wall_time_s=time.perf_counter() - t0)
+        if out is not None:
+            with ResultsFolder(out) as rf:
+                rf.json("summary.json", summary)
+        return Result(summary, sol.history, None)
+    summary = _point_summary(system, sol, stages, estimate, mach, time.perf_counter() - t0)
+    if out is not None:
+        write_point_folder(out, system, sol, summary, estimate)
+    return Result(summary, sol.history, sol.value)
+
+
+def write_point_folder(out, system: WingAeroelasticSystem, sol, summary, estimate=None):
+    """summary.json, the Newton history, the modal motion per instance, the wall C_p per instance, one VTK file per
+    instance (ParaView) and the plots of the modes and their fits."""
+    s = sol.value
+    sysl = system.at(mesh=summary["mesh"])
+    motion = jax.jit(sysl.motion)(s)
+    cp = np.asarray(jax.jit(lambda ss: sysl.flow.wall_cp(ss.flow, sysl.motion(ss)))(s))
+    with ResultsFolder(out) as rf:
+        rf.json("summary.json", summary)
+        rf.csv("residual_history.csv", ["step", "residual", "vf", "omega_ratio", "gmres_iterations"],
+               [(e["step"], e["residual"], e.get("vf"), e.get("omega_ratio"), e["gmres"]) for e in sol.history])
+        eta = np.asarray(s.eta_b)
+        rf.csv("modal_motion.csv", ["instance"] + [f"eta_b_mode{m + 1}" for m in range(system.r)],
+               [(i, *eta[:, i]) for i in range(system.n)])
+        nodes = np.asarray(sysl.flow.nodes(motion))[:, :, 0]
+        rf.csv("wall_cp.csv", ["instance", "i", "k", "x", "y", "z", "cp"],
+               [(t, i, k, *nodes[t, i, k], cp[t, i, k]) for t in range(system.n) for i in range(cp.shape[1])
+                for k in range(cp.shape[2])])
+        if estimate is not None:
+            rf.csv("k_method_scan.csv", ["k"] + [f"re_branch{j + 1}" for j in range(system.r)]
+                   + [f"im_branch{j + 1}" for j in range(system.r)],
+                   [(row["k"], *[z.real for z in row["eigenvalues"]], *[z.imag for z in row["eigenvalues"]])
+                    for row in estimate["scan"]])
+        for t in range(system.n):
+            write_vts(rf.path(f"flow_instance{t}.vts"), *wing_fields(sysl.flow, s.flow, motion, t))
+        plots.mode_fits(rf.path("mode_shapes.png"), system.structure)
+
+
+def wing_flutter_boundary(case: str = "agard445.6", machs=(0.499, 0.678, 0.901, 0.954), mesh: str = "coarse",
+                          modes: int = 4, n: int = 3, amplitude: float = 0.01, start_level: str | None = "tiny",
+                          rtol: float = 1e-9, max_steps: int = 30, out=None, progress=None) -> Result:
+    """The flutter boundary V_f(M), ω/ω_α(M) in Mach continuation (§6.2.2): the first point from the k-method
+    estimate, every next one from the previous point's (V_f, ω̄, η̄). Each point is written as it finishes."""
+    progress = progress_printer(progress)
+    machs = [checks.number(float(m), "mach", 0.0, 5.0) for m in machs]
+    if any(b <= a for a, b in zip(machs, machs[1:])):
+        raise ValueError(f"mach: the boundary's Mach numbers must increase, got {machs}")
+    t0 = time.perf_counter()
+    points, start = [], None
+    for j, m in enumerate(machs):
+        if progress is not None:
+            progress(f"point {j + 1}/{len(machs)}: M = {m}")
+        r = wing_flutter(case, m, mesh, modes, n, amplitude, start_level,
+                         None if start is None else start["vf"], None if start is None else start["omega_ratio"],
+                         rtol, max_steps, out=None if out is None else f"{out}/M{m:.3f}", progress=progress)
+        points.append(r.summary)
+        if r.converged:
+            start = dict(vf=r.summary["vf"], omega_ratio=r.summary["omega_ratio"])
+        if out is not None:
+            _write_boundary(out, case, mesh, modes, points, time.perf_counter() - t0)
+    summary = _boundary_summary(case, mesh, modes, points, time.perf_counter() - t0)
+    return Result(summary, [], None)
+
+
+def _boundary_summary(case, mesh, modes, points, wall):
+    yates = yates_flutter()
+    comparison = []
+    for p in points:
+        ref = next((v for mm, v in yates.items() if abs(mm - p["mach"]) < 1e-9), None)
+        if ref is not None and p.get("converged"):
+            comparison.append(compare(f"V_f M={p['mach']}", p["vf"], ref["vf"], "Yates experiment"))
+            comparison.append(compare(f"ω/ω_α M={p['mach']}", p["omega_ratio"], ref["omega_ratio"],
+                                      "Yates experiment"))
+    return dict(analysis="wing-flutter-boundary", case=case, mesh=mesh, modes=modes,
+                n_converged=sum(bool(p.get("converged")) for p in points),
+                points=[{k: p.get(k) for k in ("mach", "converged", "vf", "omega_ratio", "wall_time_s", "message")}
+                        for p in points],
+                converged=all(p.get("converged") for p in points), comparison=comparison, wall_time_s=wall)
+
+
+def _write_boundary(out, case, mesh, modes, points, wall):
+    summary = _boundary_summary(case, mesh, modes, points, wall)
+    with ResultsFolder(out) as rf:
+        rf.json("summary.json", summary)
+        rf.csv("points.csv", ["mach", "converged", "vf", "omega_ratio", "wall_time_s"],
+               [(p["mach"], p.get("converged"), p.get("vf"), p.get("omega_ratio"), p.get("wall_time_s"))
+                for p in points])
+        plots.wing_boundary(rf.path("flutter_boundary.png"), points, yates_flutter(), f"{case} {mesh}, {modes} modes")

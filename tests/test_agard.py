@@ -1,0 +1,146 @@
+"""AGARD 445.6 modal structure and the coupled wing residual (thesis §2.2.2, §2.4, §6.2.1; issue 12), tiny grid."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tsaero.aeroelastic.newton import _coupled_jvp, _coupled_residual
+from tsaero.aeroelastic.wing import (
+    WingAeroelasticSystem,
+    harmonic_modal_motion,
+    initial_wing_state,
+)
+from tsaero.mesh.wing import check_grid3d
+from tsaero.problem import WingProblemDefinition
+from tsaero.structure.modal import (
+    LBF_S2_PER_IN_KG,
+    MODE_SCALE,
+    SLUG_FT3_KG_M3,
+    TABLE_ROOT_CHORD_IN,
+    YATES_MASS_RATIOS,
+    agard445_modal,
+    fit_mode,
+    frustum_volume,
+    modal_residual,
+    polynomial_terms,
+    read_mode_table,
+)
+from tsaero.timespectral import instance_times, spectral_derivative_matrix
+
+
+@pytest.fixture(scope="module")
+def system():
+    st = agard445_modal(4)
+    mu = st.mass_ratio(YATES_MASS_RATIOS[0.499][1] * SLUG_FT3_KG_M3)
+    return WingAeroelasticSystem(st, WingProblemDefinition("agard445.6", 0.499, "tiny"), 3, mu, 0.01)
+
+
+def test_unit_conversion_and_normalization_follow_eqs_6_1_to_6_5():
+    # 1 lbf·s²/in = 175.127 kg and c = 1/√175.127 = 0.075565 (thesis eqs. 6.1, 6.4, 6.5)
+    assert LBF_S2_PER_IN_KG == pytest.approx(175.127, abs=5e-4)
+    assert MODE_SCALE == pytest.approx(0.075565, abs=1e-6)
+    st = agard445_modal(5)
+    # Φᵀ(M/m₀)Φ = c² m₀ Φ̃ᵀMΦ̃ / m₀ = c² · 175.127 kg = I: the scaled table shapes are the fit's data
+    assert MODE_SCALE**2 * LBF_S2_PER_IN_KG == pytest.approx(1.0, rel=1e-12)
+    pts_in, shapes = read_mode_table()
+    phi = MODE_SCALE * np.sqrt(st.mass_kg) * shapes[0, :, 2]
+    fit = np.asarray(st.shapes(pts_in[:, 0] / TABLE_ROOT_CHORD_IN, pts_in[:, 1] / TABLE_ROOT_CHORD_IN))[0]
+    assert np.abs(fit - phi).max() <= 0.01 * np.abs(phi).max()
+    # the four subsonic points of Yates give one wing mass m₀ = μρV₀ (eq. 2.28)
+    V0 = frustum_volume(0.559, 0.369, 0.762)
+    masses = [mu * rho * SLUG_FT3_KG_M3 * V0 for mu, rho in YATES_MASS_RATIOS.values()]
+    assert np.ptp(masses) / np.mean(masses) < 1e-4
+    assert st.mass_ratio(YATES_MASS_RATIOS[0.954][1] * SLUG_FT3_KG_M3) == pytest.approx(225.82, rel=1e-4)
+    assert st.frequency_ratios[1] == 1.0 and st.frequency_ratios[0] == pytest.approx(60.3135 / 239.7976)
+
+
+def test_polynomial_fit_is_exact_for_a_quartic_and_reproduces_the_table():
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(0, 1.5, (60, 2))
+    coef = rng.standard_normal(15)
+    assert polynomial_terms(pts[:, 0], pts[:, 1]).shape == (60, 15)
+    assert np.allclose(fit_mode(pts, polynomial_terms(pts[:, 0], pts[:, 1]) @ coef), coef, atol=1e-9)
+    st = agard445_modal(5)
+    # measured fit residual (largest |fit − table| over the mode's max |Φ|): 0.5 %, 2.5 %, 5.3 %, 8.4 %, 32 %
+    limits = (0.01, 0.03, 0.06, 0.09, 0.35)
+    assert all(e <= lim for e, lim in zip(st.fit_max, limits)), st.fit_max
+    assert all(r <= e for r, e in zip(st.fit_rms, st.fit_max))
+
+
+def test_modal_residual_is_exact_in_vacuo_and_its_jvp_matches_fd():
+    st = agard445_modal(3)
+    n = 5
+    D1 = jnp.asarray(spectral_derivative_matrix(n, 1.0))
+    phi = instance_times(n, 1.0)
+    # without air, each mode oscillating at its own natural frequency solves eq. (2.27)
+    for m in range(st.r):
+        eta = np.zeros((st.r, n))
+        eta[m] = 0.3 * np.sin(phi + 0.2)
+        S = modal_residual(st, 0.4, st.frequency_ratios[m], jnp.asarray(eta), jnp.zeros((st.r, n)), D1)
+        assert np.abs(np.asarray(S)).max() < 1e-12
+    rng = np.random.default_rng(1)
+    args = (0.45, 0.6, rng.standard_normal((st.r, n)), rng.standard_normal((st.r, n)))
+    tang = (0.3, -0.7, rng.standard_normal((st.r, n)), rng.standard_normal((st.r, n)))
+    f = lambda vf, om, eta, gaf: modal_residual(st, vf, om, eta, gaf, D1)  # noqa: E731
+    jv = np.asarray(jax.jvp(f, tuple(jnp.asarray(a) for a in args), tuple(jnp.asarray(t) for t in tang))[1])
+    h = 1e-6
+    fd = (np.asarray(f(*[a + h * t for a, t in zip(args, tang)])) - np.asarray(f(*[a - h * t for a, t in
+                                                                                      zip(args, tang)]))) / (2 * h)
+    assert np.linalg.norm(jv - fd) <= 1e-8 * np.linalg.norm(jv)
+
+
+def test_mode_transfer_moves_the_wall_keeps_the_far_field_and_the_slit_closed(system):
+    vol, surf = np.asarray(system.volume_shapes), np.asarray(system.surface_shapes)
+    b = system.structure.semichord_chords
+    assert np.allclose(vol[:, :, 0], surf * b)  # the wall moves by Φ̌₃ η̄ b (eq. 2.51), the loads see the same Φ̌₃
+    assert np.abs(vol[:, :, -1]).max() == 0.0  # the far field stays put
+    assert np.abs(vol[..., :2]).max() == 0.0  # only u₃ (the thesis neglects u₁, u₂)
+    grid = system.flow.grid
+    nodes = np.asarray(grid.nodes)
+    for m in range(system.r):  # every mode at a peak displacement of 0.1 root chord keeps every cell positive
+        moved = nodes + 0.1 / np.abs(vol[m]).max() * vol[m]
+        check_grid3d(moved, f"mode {m + 1}")
+        slit = ~np.asarray(grid.wall)
+        k_slit = np.nonzero(slit)[0] + 1  # node layers past the tip cap: upper and lower wall nodes coincide
+        w = moved[:, 0]
+        ni = w.shape[0]
+        for i in range(1, ni // 2):
+            assert np.allclose(w[i, k_slit[1:]], w[ni - i, k_slit[1:]], atol=1e-12)
+
+
+def test_coupled_wing_residual_jvp_matches_central_differences(system):
+    fl = system.flattener()
+    eta = harmonic_modal_motion(3, 0.01, [1.0, -0.2 + 0.2j, 0.07 - 0.03j, 0.005])
+    q0 = initial_wing_state(system, 0.43, 0.6, eta_b=eta)
+    rng = np.random.default_rng(2)
+    x = np.array(fl.flatten(q0))
+    x[fl.n_struct:] += 1e-2 * rng.standard_normal(x.size - fl.n_struct)  # a non-uniform flow
+    F = lambda y: np.asarray(_coupled_residual(system, jnp.asarray(y), system.flow.nodes0))  # noqa: E731
+    assert np.isfinite(F(x)).all()
+    for block in ("structure", "flow"):
+        v = np.zeros_like(x)
+        sl = slice(0, fl.n_struct) if block == "structure" else slice(fl.n_struct, None)
+        v[sl] = rng.standard_normal(v[sl].size)
+        jv = np.asarray(_coupled_jvp(system, jnp.asarray(x), jnp.asarray(v), system.flow.nodes0))
+        # the limiter's smoothing makes the flow's FD step-sensitive: the best of two steps
+        err = min(np.linalg.norm(jv - (F(x + h * v) - F(x - h * v)) / (2 * h)) for h in (1e-6, 1e-7))
+        assert err <= 2e-6 * np.linalg.norm(jv), (block, err / np.linalg.norm(jv))
+        if block == "structure":  # the structure unknowns reach every row: motion, loads and the grid
+            assert np.linalg.norm(jv[fl.n_struct:]) > 0 and np.linalg.norm(jv[:fl.n_struct]) > 0
+
+
+@pytest.mark.slow  # ~2 min: the k-method scan, the flow-only and coupled solves on the tiny wing
+def test_tiny_wing_flutter_point_converges_near_the_experiment(tmp_path):
+    from tsaero.analyses.wing_flutter import wing_flutter
+
+    r = wing_flutter("agard445.6", 0.499, "tiny", modes=4, out=tmp_path / "agard")
+    assert r.converged, r.summary["message"]
+    s = r.summary
+    # measured on the tiny grid (24×16×6 cells): V_f 0.4271, ω/ω_α 0.6125 (Yates: 0.4459, 0.5353); the k-method
+    # estimate within 3 % of the coupled solution
+    assert abs(s["vf"] / 0.4459 - 1) < 0.10 and abs(s["omega_ratio"] / 0.5353 - 1) < 0.2
+    assert abs(s["estimate"]["vf"] / s["vf"] - 1) < 0.05
+    assert s["modal_first_harmonic"][0]["magnitude"] == pytest.approx(0.01, rel=1e-8)
+    names = {p.name for p in (tmp_path / "agard").iterdir()}
+    assert {"summary.json", "residual_history.csv", "modal_motion.csv", "wall_cp.csv", "k_method_scan.csv",
+            "flow_instance0.vts", "mode_shapes.png"} <= names
