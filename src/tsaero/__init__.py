@@ -30,7 +30,8 @@ if _CACHE != "0":
 
 __version__ = "0.1.0"
 _API = ("steady", "steady_wing", "forced", "forced_time_accurate", "simulate", "flutter", "flutter_boundary", "lco",
-        "adjoint", "optimize", "wing_flutter", "wing_flutter_boundary", "Result")
+        "adjoint", "optimize", "wing_flutter", "wing_flutter_boundary", "wing_lco",
+        "Result")
 __all__ = list(_API)
 
 

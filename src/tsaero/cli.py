@@ -91,8 +91,8 @@ _CASE = lambda d: ("--case", dict(default=d, help=f"{' | '.join(CASES)} | {' | '
                                   "a .toml case file"))
 _WING = (
     ("--modes", dict(type=int, default=4, help="wing: number of structural modes, 1–5 (AGARD 445.6 table)")),
-    ("--modal-amplitude", dict(type=float, default=None, help="wing: prescribed first-mode magnitude |η̄₁| = |η₁|/b "
-                                                              "(default 0.01)")),
+    ("--modal-amplitude", dict(default=None, help="wing: prescribed first-mode magnitude |η̄₁| = |η₁|/b (default "
+                                                  "0.01; lco: start:stop:step or a comma list)")),
     ("--start-level", dict(default="tiny", help=f"wing: the coarsest nested level of the start ({WING_MESHES})")),
 )
 
@@ -129,10 +129,18 @@ def _simulate(a, api):
                         a.coupling_tol, gcl=a.gcl, design=a.design, out=a.out, progress=True)
 
 
-def _wing_kw(a) -> dict:
-    return dict(modes=a.modes, n=a.instances, amplitude=0.01 if a.modal_amplitude is None else a.modal_amplitude,
-                start_level=a.start_level, rtol=1e-9 if a.rtol is None else a.rtol, max_steps=a.max_steps, out=a.out,
-                progress=True)
+def _wing_kw(a, sweep: bool = False) -> dict:
+    """The wing's options; `sweep`: the LCO's list of amplitudes and n = 2H+1 from --harmonics (default H = 2)."""
+    amplitudes = [0.01] if a.modal_amplitude is None else parse_range(a.modal_amplitude, "modal_amplitude")
+    if sweep:
+        hs = _int_list("2" if a.harmonics is None else a.harmonics, "harmonics")
+        if len(hs) != 1:
+            raise ValueError(f"harmonics: a wing LCO takes one harmonic count, got {a.harmonics!r}")
+        n = 2 * hs[0] + 1
+    else:
+        n = a.instances
+    return dict(modes=a.modes, n=n, amplitude=amplitudes if sweep else amplitudes[0], start_level=a.start_level,
+                rtol=1e-9 if a.rtol is None else a.rtol, max_steps=a.max_steps, out=a.out, progress=True)
 
 
 def _flutter(a, api):
@@ -155,9 +163,16 @@ def _boundary(a, api):
 
 
 def _lco(a, api):
+    if a.case in WING_CASES:
+        a.out = a.out if a.out != "results/lco" else f"results/lco_{a.case}"
+        kw = _wing_kw(a, sweep=True)
+        kw["amplitudes"] = kw.pop("amplitude")
+        return api.wing_lco(a.case, 0.954 if a.mach is None else a.mach, mesh=a.mesh, **kw)
+    if a.amplitude_deg is None:
+        raise ValueError("--amplitude-deg: an LCO curve of a section needs its pitch magnitudes, e.g. 0.1:2.0:0.1")
     return api.lco(a.case, a.mach, parse_range(a.amplitude_deg, "amplitude_deg"),
-                   _int_list(a.harmonics, "harmonics"), a.mesh, a.precond, out=a.out, progress=True, workers=a.workers,
-                   scheduler=a.scheduler, **_coupled_kw(a))
+                   _int_list("1" if a.harmonics is None else a.harmonics, "harmonics"), a.mesh, a.precond, out=a.out,
+                   progress=True, workers=a.workers, scheduler=a.scheduler, **_coupled_kw(a))
 
 
 def _adjoint(a, api):
@@ -179,7 +194,7 @@ SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction"),
          "simulate": ("state", "periodic", "alpha1_deg", "frequency_ratio", "growth_rate", "damping"),
          "flutter": ("vf", "omega_ratio", "newton_steps", "gmres_total"),
          "wing-flutter": ("vf", "omega_ratio", "reduced_frequency", "flutter_frequency_rad_s", "wall_time_s"),
-         "wing-flutter-boundary": ("n_converged",),
+         "wing-flutter-boundary": ("n_converged",), "wing-lco": ("n_converged", "branch"),
          "flutter-boundary": ("n_converged", "min_vf", "min_vf_mach"), "lco": (),
          "adjoint": ("functions_values", "adjoint_wall_time_s", "adjoint_to_primal"),
          "optimize": ("baseline", "optimized", "vf_ratio", "cd_ratio", "max_eq_violation", "max_ineq_violation",
@@ -255,9 +270,10 @@ def build_parser() -> argparse.ArgumentParser:
         *_cluster("contiguous Mach segments"), _OUT("flutter-boundary"))
     add("lco", _lco, "LCO curve |α₁|–V_f by continuation in amplitude", _CASE("thomas-lco"),
         ("--mach", dict(type=float, default=None, help="free-stream Mach number (default: the case's)")),
-        ("--amplitude-deg", dict(required=True, help="start:stop:step (deg, > 0), e.g. 0.1:2.0:0.1")),
-        ("--harmonics", dict(default="1", help="comma list of harmonic counts H (n = 2H+1), e.g. 1,2,3")), _MESH,
-        *_COUPLED, *_cluster("harmonic counts' curves"), _OUT("lco"))
+        ("--amplitude-deg", dict(default=None, help="start:stop:step (deg, > 0), e.g. 0.1:2.0:0.1 (a section)")),
+        ("--harmonics", dict(default=None, help="comma list of harmonic counts H (n = 2H+1), e.g. 1,2,3 (default 1; "
+                                                "a wing: one count, default 2)")), _MESH,
+        *_COUPLED, *_WING, *_cluster("harmonic counts' curves"), _OUT("lco"))
     add("adjoint", _adjoint, "coupled-adjoint gradients of V_f, mean C_l, mean C_d w.r.t. FFD shape variables and "
         "the angle of attack at an LCO point, with a finite-difference check (Tables 7.1–7.2)", _CASE("thomas-lco"),
         ("--mach", dict(type=float, default=0.825, help="free-stream Mach number, 0 < M < 1")),

@@ -31,6 +31,7 @@ from ..flow.wing import TimeSpectralWingFlow, WingMotion
 from ..problem import WingProblemDefinition
 from ..pytree import register_problem_pytree
 from ..solvers.krylov import fgmres
+from ..solvers.solution import SolverError
 from ..structure.modal import ModalStructure, modal_residual, surface_modes, volume_modes
 from ..timespectral import instance_times, spectral_derivative_matrix
 from .motion import prescribed_motion_residual
@@ -213,8 +214,9 @@ def generalized_aerodynamic_matrix(system: WingAeroelasticSystem, steady_flow, k
         rhs, _ = _linear_response(system, q, zero, om, zq, jnp.asarray(deta))
         sol = fgmres(matvec, -np.asarray(rhs).ravel(), P, rtol=rtol, restart=60, maxiter=maxiter)
         if not sol.converged:
-            raise RuntimeError(f"generalized_aerodynamic_matrix: the linear flow solve of mode {m + 1} at k = {k} "
-                               f"did not converge (residual {sol.residual_norm:.3e} after {sol.iterations} iterations)")
+            raise SolverError(f"generalized_aerodynamic_matrix: the linear flow solve of mode {m + 1} at k = {k} "
+                              f"did not converge (residual {sol.residual_norm:.3e} after {sol.iterations} iterations)",
+                              [])
         iterations.append(sol.iterations)
         _, dforce = _linear_response(system, q, zero, om, jnp.asarray(sol.x).reshape(flow.shape), jnp.asarray(deta))
         A[:, m] = 2.0 / n * (np.asarray(dforce) * phase[:, None]).sum(axis=0)

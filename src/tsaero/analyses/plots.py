@@ -295,3 +295,15 @@ def wing_boundary(path, points, experiment: dict, title):
     axes[0].legend(fontsize=7)
     _axes_grid(axes)
     _save(fig, path, title)
+
+
+def wing_lco(path, points, title):
+    """LCO amplitude |η̄₁| over V_f (Fig. 6.28 analogue)."""
+    plt = _plt()
+    ok = [p for p in points if p.get("converged")]
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.plot([p["vf"] for p in ok], [p["amplitude"] for p in ok], "o-")
+    ax.set_xlabel("V_f")
+    ax.set_ylabel("|η̄₁| (first-mode magnitude over b)")
+    _axes_grid(ax)
+    _save(fig, path, title)

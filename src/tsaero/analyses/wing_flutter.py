@@ -5,13 +5,16 @@ A point is solved level by level over the nested wing grids: on the start level 
 start is given) the k-method on the CFD's generalized aerodynamic matrices (`linear_flutter_estimate`) for
 (V_f, ω̄) and the modal ratios, a flow-only time-spectral solve at that motion, and the coupled Newton–Krylov
 solve; on each finer level the flow state is injected, converged flow-only at the coarser level's motion, and
-the coupled system solved again. A boundary continues in Mach from the previous point's (V_f, ω̄, η̄) (§6.2.2).
+the coupled system solved again. A boundary is a sequence of such points; an LCO curve continues in the
+first mode's amplitude from the previous solution (§6.2.3).
 """
 from __future__ import annotations
 
 import csv
+import json
 import time
 from importlib import resources
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -31,13 +34,17 @@ from ..cases import WING_CASES
 from ..flow.solve import solve_flow
 from ..flow.wing import steady_wing_motion
 from ..io import ResultsFolder, write_vts
+from ..io.results import atomic_file, jsonable
 from ..mesh.wing import WING_MESH_LEVELS
 from ..problem import WingProblemDefinition
 from ..solvers.newton import NewtonKrylov
+from ..solvers.solution import SolverError
 from ..structure.modal import SLUG_FT3_KG_M3, TABLE_6_10_DENSITIES, agard445_modal
 from . import plots
 from .result import Result, compare, progress_printer
-from .wing import _level_chain, prolong_cells3d, wing_fields
+from .wing import _level_chain, prolong_cells3d, station_cp, wing_fields
+
+CP_STATIONS = (0.2, 0.5, 0.8, 0.95)  # span fractions η = y/b of the C_p plots per instance (Figs. 6.21–6.23)
 
 
 def yates_flutter() -> dict:
@@ -97,7 +104,8 @@ def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "t
             f1 = sysl.definition.time_spectral(1)
             steady = solve_flow(f1, steady_wing_motion(f1.grid), solver=NewtonKrylov(rtol=1e-9, max_steps=60))
             if not steady.converged:
-                raise RuntimeError(f"wing flutter: the steady flow on {lvl} did not converge: {steady.message}")
+                raise SolverError(f"wing flutter: the steady flow on {lvl} did not converge: {steady.message}",
+                                  steady.history)
             q_flow = jnp.broadcast_to(jnp.asarray(steady.value), sysl.flow.shape)
             if start is None:
                 if progress is not None:
@@ -221,33 +229,106 @@ def write_point_folder(out, system: WingAeroelasticSystem, sol, summary, estimat
                     for row in estimate["scan"]])
         for t in range(system.n):
             write_vts(rf.path(f"flow_instance{t}.vts"), *wing_fields(sysl.flow, s.flow, motion, t))
+            rows = station_cp(sysl.flow, cp[t], CP_STATIONS)
+            plots.wing_cp_stations(rf.path(f"cp_stations_instance{t}.png"), rows, {}, CP_STATIONS,
+                                   f"{summary['case']} M={summary['mach']} {summary['mesh']}: instance {t + 1}/"
+                                   f"{system.n} at the flutter point (V_f = {summary['vf']:.4f})")
         plots.mode_fits(rf.path("mode_shapes.png"), system.structure)
 
 
 def wing_flutter_boundary(case: str = "agard445.6", machs=(0.499, 0.678, 0.901, 0.954), mesh: str = "coarse",
                           modes: int = 4, n: int = 3, amplitude: float = 0.01, start_level: str | None = "tiny",
                           rtol: float = 1e-9, max_steps: int = 30, out=None, progress=None) -> Result:
-    """The flutter boundary V_f(M), ω/ω_α(M) in Mach continuation (§6.2.2): the first point from the k-method
-    estimate, every next one from the previous point's (V_f, ω̄, η̄). Each point is written as it finishes."""
+    """The flutter boundary V_f(M), ω/ω_α(M) (§6.2.2, Fig. 6.20). Each point starts from its own k-method estimate
+    on the start level (the experiment's Mach steps, up to 0.18, are wide for a continuation, and a point then
+    does not depend on its neighbour); each is written as it finishes: <out>/M<mach>/ and points.csv."""
     progress = progress_printer(progress)
     machs = [checks.number(float(m), "mach", 0.0, 5.0) for m in machs]
     if any(b <= a for a, b in zip(machs, machs[1:])):
         raise ValueError(f"mach: the boundary's Mach numbers must increase, got {machs}")
+    for m in machs:
+        flutter_density(m)
     t0 = time.perf_counter()
-    points, start = [], None
+    points = []
     for j, m in enumerate(machs):
         if progress is not None:
             progress(f"point {j + 1}/{len(machs)}: M = {m}")
-        r = wing_flutter(case, m, mesh, modes, n, amplitude, start_level,
-                         None if start is None else start["vf"], None if start is None else start["omega_ratio"],
-                         rtol, max_steps, out=None if out is None else f"{out}/M{m:.3f}", progress=progress)
+        r = wing_flutter(case, m, mesh, modes, n, amplitude, start_level, rtol=rtol, max_steps=max_steps,
+                         out=None if out is None else f"{out}/M{m:.3f}", progress=progress)
         points.append(r.summary)
-        if r.converged:
-            start = dict(vf=r.summary["vf"], omega_ratio=r.summary["omega_ratio"])
         if out is not None:
             _write_boundary(out, case, mesh, modes, points, time.perf_counter() - t0)
-    summary = _boundary_summary(case, mesh, modes, points, time.perf_counter() - t0)
+    return Result(_boundary_summary(case, mesh, modes, points, time.perf_counter() - t0), [], None)
+
+
+def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.03, 0.05, 0.07, 0.1),
+             mesh: str = "coarse", modes: int = 4, n: int = 5, start_level: str | None = "tiny", rtol: float = 1e-9,
+             max_steps: int = 30, out=None, progress=None) -> Result:
+    """LCO continuation in the first mode's magnitude |η̄₁| (§6.2.3, Figs. 6.27–6.29): the first amplitude as a
+    flutter point, each next one from the previous solution with η̄ scaled to the new magnitude (flow-only, then
+    coupled). V_f rising with the amplitude is a supercritical LCO branch, falling a subcritical one."""
+    progress = progress_printer(progress)
+    amplitudes = [checks.positive(float(a), "amplitude") for a in amplitudes]
+    if any(b <= a for a, b in zip(amplitudes, amplitudes[1:])):
+        raise ValueError(f"amplitude: the LCO amplitudes must increase, got {amplitudes}")
+    t0 = time.perf_counter()
+    system = wing_system(case, mach, mesh, modes, n, amplitudes[0])
+    sol, stages, estimate = solve_wing_point(system, start_level, None, rtol, max_steps, progress)
+    points = [dict(amplitude=amplitudes[0], converged=sol.converged, vf=float(sol.value.vf),
+                   omega_ratio=float(sol.value.omega_ratio), newton_steps=len(sol.history) - 1)]
+    for a in amplitudes[1:]:
+        if not points[-1]["converged"]:
+            break
+        prev, sys_a = sol.value, system.at(amplitude=a)
+        if progress is not None:
+            progress(f"amplitude |η̄₁| = {a}")
+        s = prev._replace(eta_b=jnp.asarray(prev.eta_b) * (a / points[-1]["amplitude"]))
+        fo = _flow_only(sys_a, s.flow, s, 1e-8, progress)
+        if not fo.converged:
+            points.append(dict(amplitude=a, converged=False, message=f"flow-only: {fo.message}"))
+            break
+        cb = None if progress is None else (lambda h: progress(f"  Newton {h['step']:2d}  residual "  # noqa: E731
+                                                               f"{h['residual']:.3e}  V_f {h.get('vf', 0):.5f}"))
+        sol = CoupledNewtonKrylov(rtol=rtol, max_steps=max_steps, callback=cb).solve(sys_a, s._replace(
+            flow=jnp.asarray(fo.value)))
+        points.append(dict(amplitude=a, converged=sol.converged, vf=float(sol.value.vf),
+                           omega_ratio=float(sol.value.omega_ratio), newton_steps=len(sol.history) - 1,
+                           message=sol.message))
+        if out is not None:
+            _write_sweep(out, dict(analysis="wing-lco", case=case, mach=mach, points=points, finished=False),
+                         *_lco_table(points), lambda path: plots.wing_lco(path, points, f"{case} M={mach} {mesh}, "
+                                                                          f"{modes} modes, n={n}"))
+    ok = [p for p in points if p["converged"]]
+    trend = None
+    if len(ok) >= 2:
+        trend = "supercritical" if ok[-1]["vf"] > ok[0]["vf"] else "subcritical"
+    summary = dict(analysis="wing-lco", case=case, mach=mach, mesh=mesh, modes=modes, instances=n, points=points,
+                   n_converged=len(ok), branch=trend, converged=len(ok) == len(amplitudes),
+                   first_point_stages=stages, wall_time_s=time.perf_counter() - t0)
+    if out is not None:
+        _write_sweep(out, summary, *_lco_table(points),
+                     lambda path: plots.wing_lco(path, points, f"{case} M={mach} {mesh}, {modes} modes, n={n}"))
     return Result(summary, [], None)
+
+
+def _lco_table(points):
+    return (["amplitude_eta1", "converged", "vf", "omega_ratio", "newton_steps"],
+            [(p["amplitude"], p["converged"], p.get("vf"), p.get("omega_ratio"), p.get("newton_steps"))
+             for p in points])
+
+
+def _write_sweep(out, summary, header, rows, plot):
+    """A sweep's summary.json, points.csv and plot, each replaced atomically as points finish (the points' own
+    folders beside them stay)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    with atomic_file(out / "summary.json") as f:
+        f.write(json.dumps(jsonable(summary), indent=2))
+    with atomic_file(out / "points.csv", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows([jsonable(v) for v in r] for r in rows)
+    plot(out / "sweep.png")
 
 
 def _boundary_summary(case, mesh, modes, points, wall):
@@ -267,10 +348,8 @@ def _boundary_summary(case, mesh, modes, points, wall):
 
 
 def _write_boundary(out, case, mesh, modes, points, wall):
-    summary = _boundary_summary(case, mesh, modes, points, wall)
-    with ResultsFolder(out) as rf:
-        rf.json("summary.json", summary)
-        rf.csv("points.csv", ["mach", "converged", "vf", "omega_ratio", "wall_time_s"],
-               [(p["mach"], p.get("converged"), p.get("vf"), p.get("omega_ratio"), p.get("wall_time_s"))
-                for p in points])
-        plots.wing_boundary(rf.path("flutter_boundary.png"), points, yates_flutter(), f"{case} {mesh}, {modes} modes")
+    _write_sweep(out, _boundary_summary(case, mesh, modes, points, wall),
+                 ["mach", "converged", "vf", "omega_ratio", "wall_time_s"],
+                 [(p["mach"], p.get("converged"), p.get("vf"), p.get("omega_ratio"), p.get("wall_time_s"))
+                  for p in points],
+                 lambda path: plots.wing_boundary(path, points, yates_flutter(), f"{case} {mesh}, {modes} modes"))
