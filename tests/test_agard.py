@@ -54,6 +54,17 @@ def test_unit_conversion_and_normalization_follow_eqs_6_1_to_6_5():
     assert st.frequency_ratios[1] == 1.0 and st.frequency_ratios[0] == pytest.approx(60.3135 / 239.7976)
 
 
+def test_speed_index_gives_the_experiments_flutter_speed():
+    from tsaero.analyses.wing_flutter import freestream_at_flutter, wing_system
+
+    # Yates at M = 0.499: V_f = 0.4459 ↔ U_f = 565.8 ft/s (ρ∞ 0.000830 slug/ft³); ours uses ω₂ = 239.80 rad/s where
+    # the experiment's V_f used the measured 239.3 (0.2 %), so U∞ agrees to 0.5 % (§2.3.5)
+    fs = freestream_at_flutter(wing_system("agard445.6", 0.499, "tiny", 4, 3, 0.01), 0.4459)
+    assert fs["U_m_s"] == pytest.approx(565.8 * 0.3048, rel=5e-3)
+    assert fs["rho_kg_m3"] == pytest.approx(0.000830 * SLUG_FT3_KG_M3, rel=1e-9)
+    assert fs["U_m_s"] / fs["a_m_s"] == pytest.approx(0.499)
+
+
 def test_polynomial_fit_is_exact_for_a_quartic_and_reproduces_the_table():
     rng = np.random.default_rng(0)
     pts = rng.uniform(0, 1.5, (60, 2))
@@ -144,3 +155,20 @@ def test_tiny_wing_flutter_point_converges_near_the_experiment(tmp_path):
     names = {p.name for p in (tmp_path / "agard").iterdir()}
     assert {"summary.json", "residual_history.csv", "modal_motion.csv", "wall_cp.csv", "k_method_scan.csv",
             "flow_instance0.vts", "mode_shapes.png"} <= names
+
+
+@pytest.mark.slow  # ~4 min: two tiny flutter points through the command line
+def test_cli_wing_boundary_writes_each_point_and_the_sweep(tmp_path):
+    import json
+
+    from tsaero.cli import main
+
+    out = tmp_path / "boundary"
+    rc = main(["flutter-boundary", "--case", "agard445.6", "--mach", "0.499,0.678", "--mesh", "tiny", "--modes", "3",
+               "--out", str(out)])
+    summary = json.loads((out / "summary.json").read_text())
+    assert rc == 0 and summary["n_converged"] == 2
+    assert (out / "M0.499" / "summary.json").exists() and (out / "M0.678" / "flow_instance2.vts").exists()
+    assert (out / "points.csv").read_text().count("\n") == 3 and (out / "sweep.png").exists()
+    vf = [p["vf"] for p in summary["points"]]
+    assert vf[1] < vf[0]  # V_f falls toward the transonic dip (Yates: 0.4459 → 0.4174)

@@ -114,15 +114,20 @@ class WingAeroelasticSystem:
         """ω c_r/a∞ = ω̄ M / (V_f √μ b/c_r): V_f = U∞/(√μ ω_α b) and U∞ = M a∞ (eq. 2.28)."""
         return omega_ratio * self.mach / (vf * jnp.sqrt(self.mass_ratio) * self.structure.semichord_chords)
 
-    def motion(self, s: WingAeroelasticState) -> WingMotion:
+    def modal_motion(self, eta_b, omega_flow) -> WingMotion:
         """The grid motion of eqs. (2.50)–(2.51): node displacements Σ_m η̄_mⁿ Φ̌_m b/c_r per instance."""
-        disp = jnp.einsum("mn,m...->n...", s.eta_b, self.volume_shapes)
-        return WingMotion(self.omega_flow(s.vf, s.omega_ratio), disp)
+        return WingMotion(omega_flow, jnp.einsum("mn,m...->n...", eta_b, self.volume_shapes))
+
+    def motion(self, s: WingAeroelasticState) -> WingMotion:
+        return self.modal_motion(s.eta_b, self.omega_flow(s.vf, s.omega_ratio))
+
+    def generalized_force_coefficients(self, q, motion: WingMotion, nodes0=None):
+        """f̄_r (n, r): the generalized forces of eq. (2.55) over q∞ S_ref per instance (eq. 2.26)."""
+        q_ref = 0.5 * self.mach**2 * self.flow.grid.wing.planform.area
+        return self.flow.generalized_forces(q, motion, self.surface_shapes, nodes0) / q_ref
 
     def coupling_loads(self, s: WingAeroelasticState, nodes0=None):
-        """f̄_r (n, r): the generalized forces of eq. (2.55) over q∞ S_ref per instance."""
-        q_ref = 0.5 * self.mach**2 * self.flow.grid.wing.planform.area
-        return self.flow.generalized_forces(s.flow, self.motion(s), self.surface_shapes, nodes0) / q_ref
+        return self.generalized_force_coefficients(s.flow, self.motion(s), nodes0)
 
     def loads(self, s: WingAeroelasticState, nodes0=None):
         """(n, 3) C_L, C_D, C_M per instance."""
@@ -176,10 +181,8 @@ def initial_wing_state(system: WingAeroelasticSystem, vf: float, omega_ratio: fl
 
 def _flow_and_forces(system: WingAeroelasticSystem, q, eta_b, omega_flow):
     """(A_TS, f̄_r) at a prescribed modal motion η̄ (r, n) of flow frequency ω c_r/a∞ (no V_f, ω̄ involved)."""
-    motion = WingMotion(omega_flow, jnp.einsum("mn,m...->n...", eta_b, system.volume_shapes))
-    q_ref = 0.5 * system.mach**2 * system.flow.grid.wing.planform.area
-    forces = system.flow.generalized_forces(q, motion, system.surface_shapes) / q_ref
-    return system.flow.residual(q, motion), forces
+    motion = system.modal_motion(eta_b, omega_flow)
+    return system.flow.residual(q, motion), system.generalized_force_coefficients(q, motion)
 
 
 _linear_response = jax.jit(lambda system, q, eta, om, dq, deta: jax.jvp(

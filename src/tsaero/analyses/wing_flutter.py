@@ -68,6 +68,22 @@ def flutter_density(mach: float) -> tuple:
         "interpolated linearly in M between thesis Table 6.10's densities"
 
 
+GAS_CONSTANT_AIR = 287.05  # J/(kg K)
+
+
+def freestream_at_flutter(system: WingAeroelasticSystem, vf: float) -> dict:
+    """The dimensional free stream V_f implies (§2.3.5): U∞ = V_f √μ ω_α b, a∞ = U∞/M, T∞ = a∞²/(γR), with the
+    case's ρ∞ (μ = m₀/(ρ∞V₀)) p∞ = ρ∞RT∞; the dimensionless flow itself depends on M and k only."""
+    st = system.structure
+    rho = st.mass_kg / (system.mass_ratio * st.frustum_volume_m3)
+    U = vf * np.sqrt(system.mass_ratio) * st.omega_alpha * st.semichord_m
+    a = U / float(system.mach)
+    gamma = system.flow.cond.gamma
+    T = a * a / (gamma * GAS_CONSTANT_AIR)
+    return dict(U_m_s=U, a_m_s=a, T_K=T, p_Pa=rho * GAS_CONSTANT_AIR * T, rho_kg_m3=rho,
+                dynamic_pressure_Pa=0.5 * rho * U * U)
+
+
 def wing_system(case: str, mach: float, mesh: str, modes: int, n: int, amplitude: float,
                 density_slug_ft3: float | None = None) -> WingAeroelasticSystem:
     checks.one_of(case, WING_CASES, "case")
@@ -160,6 +176,7 @@ def _point_summary(system, sol, stages, estimate, mach, wall):
                 vf=vf, omega_ratio=om, reduced_frequency=om / (vf * np.sqrt(system.mass_ratio)),
                 flutter_frequency_rad_s=om * st.omega_alpha,
                 flutter_speed_m_s=vf * np.sqrt(system.mass_ratio) * st.omega_alpha * st.semichord_m,
+                freestream=freestream_at_flutter(system, vf),
                 omega_alpha_rad_s=st.omega_alpha, modal_first_harmonic=[dict(mode=m + 1, magnitude=float(a),
                                                                               phase_rad=float(p))
                                                                          for m, (a, p) in enumerate(mags)],
