@@ -95,8 +95,10 @@ def _steady(a, api):
         a.out = out
         return api.steady_wing(a.wing, a.mach, a.alpha, a.mesh or "coarse", rtol=a.rtol, precond=a.precond,
                                start_level=a.start_level, max_steps=a.max_steps, out=out, progress=True)
+    if a.model != "euler" and a.wing is None and a.reynolds is None:
+        raise ValueError(f"--reynolds: the {a.model} model needs a Reynolds number per chord")
     return api.steady(a.airfoil, a.mach, a.alpha, a.mesh or "medium", farfield=a.farfield, rtol=a.rtol, out=a.out,
-                      progress=True)
+                      progress=True, model=a.model, reynolds=a.reynolds)
 
 
 def _forced(a, api):
@@ -145,7 +147,7 @@ def _optimize(a, api):
                         out=a.out, progress=True)
 
 
-SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction"),
+SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction", "yplus_max"),
          "steady-wing": ("CL", "CD", "CM", "orders_of_reduction"), "forced": ("max_cl", "max_cm", "orders_of_reduction"),
          "forced-time-accurate": ("max_cl", "max_cm", "last_period_max_cl_change", "newton_per_step",
                                   "wall_time_per_period_s"),
@@ -170,7 +172,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tsaero", description="Time-spectral flutter and LCO analysis (tsaero).")
     sub = parser.add_subparsers(dest="command", required=True)
     add = lambda name, run, help, *specs: _add(sub.add_parser(name, help=help), *specs).set_defaults(run=run)  # noqa: E731
-    add("steady", _steady, "steady Euler solution of an airfoil, or of a wing with --wing",
+    add("steady", _steady, "steady Euler or RANS solution of an airfoil, or Euler of a wing with --wing",
         ("--airfoil", dict(default="naca0012", help="naca0012 | naca64a010")),
         ("--wing", dict(default=None, help="onera-m6 | agard445.6: solve the wing instead of an airfoil")),
         ("--mach", dict(type=float, required=True, help="free-stream Mach number, 0 < M < 1")),
@@ -182,6 +184,10 @@ def build_parser() -> argparse.ArgumentParser:
                                                    "(spanwise planes + 3 sweeps, default) | lu (global sparse LU) | ilu")),
         ("--start-level", dict(default=None, help=f"wing: converge on this coarser level first ({WING_MESHES})")),
         ("--max-steps", dict(type=int, default=80, help="wing: Newton steps at most per level")),
+        ("--model", dict(default="euler", choices=["euler", "rans", "laminar"],
+                         help="airfoil: Euler (default), RANS with Spalart-Allmaras (SA-neg) or laminar "
+                              "Navier-Stokes, on the blunt-trailing-edge RANS O-grids of Table 6.2")),
+        ("--reynolds", dict(type=float, default=None, help="airfoil, rans/laminar: Reynolds number per chord")),
         ("--rtol", dict(type=float, default=1e-10, help="residual reduction to converge to")), _OUT("steady"))
     add("forced", _forced, "forced pitching (CT6): time spectral, or time accurate with --time-accurate",
         _CASE("ct6"), _MESH, ("--harmonics", dict(type=int, default=1, help="h ≥ 1: n = 2h+1 time instances")),

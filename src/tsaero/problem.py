@@ -19,10 +19,12 @@ from .flow.bdf import TimeAccurateFlow
 from .flow.euler import FlowConditions
 from .flow.euler3d import WingFlowConditions
 from .flow.problem import TimeSpectralFlow
+from .flow.rans import MODELS, TimeSpectralRansFlow, flow_conditions
 from .flow.wing import TimeSpectralWingFlow
 from .geometry import get_airfoil
 from .geometry.ffd import FFDBox
 from .mesh import OGrid, check_grid, check_level, make_ogrid
+from .mesh.ogrid import make_rans_ogrid
 from .mesh.warp import DesignGrid
 from .mesh.wing import WingGrid, check_wing_level, get_wing, make_wing_grid
 
@@ -67,12 +69,27 @@ class ProblemDefinition:
     order: int = 2
     vortex_correction: bool = False
     shape: ShapeDesign | None = None  # a design's grid (FFD + Δα) instead of the level's baseline grid
+    model: str = "euler"  # "euler" | "rans" (SA-neg) | "laminar"; viscous models run on the RANS O-grids
+    reynolds: float | None = None  # per chord, ρ∞U∞c/μ∞: required by the viscous models
 
     def __post_init__(self):
         get_airfoil(self.airfoil)
         check_level(self.mesh)
         checks.mach(self.mach)
         checks.number(self.alpha_mean_deg, "alpha_mean_deg")
+        checks.one_of(self.model, MODELS, "model")
+        if self.viscous:
+            if self.reynolds is None:
+                raise ValueError(f"reynolds: the {self.model} model needs a Reynolds number per chord, got None")
+            checks.positive(self.reynolds, "reynolds")
+            if self.vortex_correction:
+                raise ValueError("farfield: the viscous models use the characteristic far field (no point vortex)")
+            if self.shape is not None:
+                raise ValueError("shape: design grids are Euler grids; not available with the viscous models")
+
+    @property
+    def viscous(self) -> bool:
+        return self.model != "euler"
 
     @classmethod
     def from_case(cls, case: Case, mach: float | None = None, mesh: str = "coarse", **options) -> ProblemDefinition:
@@ -87,6 +104,8 @@ class ProblemDefinition:
 
     @property
     def grid(self) -> OGrid:
+        if self.viscous:  # Table 6.2's RANS family: blunt trailing edge, first cell 1e-6 c on the fine level
+            return make_rans_ogrid(self.airfoil, self.mesh)
         base = make_ogrid(self.airfoil, self.mesh)
         if self.shape is None:
             return base
@@ -96,6 +115,9 @@ class ProblemDefinition:
 
     @property
     def conditions(self) -> FlowConditions:
+        if self.viscous:
+            return flow_conditions(self.model, self.mach, float(np.radians(self.alpha_mean_deg)), self.reynolds,
+                                   order=self.order)
         return FlowConditions(self.mach, float(np.radians(self.alpha_mean_deg)), order=self.order,
                               vortex_correction=self.vortex_correction)
 
@@ -105,10 +127,14 @@ class ProblemDefinition:
 
     def time_spectral(self, n: int = 1) -> TimeSpectralFlow:
         """The time-spectral problem with n instances (n = 1: steady)."""
+        if self.viscous:
+            return TimeSpectralRansFlow(n=n, **self._shared())
         return TimeSpectralFlow(n=n, **self._shared())
 
     def time_accurate(self) -> TimeAccurateFlow:
         """The physical-time step problem of the BDF2 reference on the same grid, conditions and motion."""
+        if self.viscous:
+            raise ValueError(f"model: the time-accurate reference is Euler only so far, got {self.model!r}")
         return TimeAccurateFlow(**self._shared())
 
 

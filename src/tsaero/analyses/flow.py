@@ -29,7 +29,7 @@ def flow_fields(flow: TimeSpectralFlow, q, motion: Motion):
     g = flow.cond.gamma
     out = []
     for k in range(flow.n):
-        rho, u, v, p = (np.asarray(a) for a in primitive(np.asarray(q[k]), g))
+        rho, u, v, p = (np.asarray(a) for a in primitive(np.asarray(q[k][:4]), g))  # a RANS state has 5
         out.append((nodes[k], dict(density=rho, velocity=np.stack([u, v, 0 * u], -1), pressure=p,
                                    mach=np.sqrt(u * u + v * v) / np.sqrt(g * p / rho),
                                    cp=(p - 1 / g) / (0.5 * flow.cond.mach**2))))
@@ -71,15 +71,21 @@ def _residual_csv(rf, history):
 
 
 def steady(airfoil: str = "naca0012", mach: float = 0.8, alpha_deg: float = 0.0, mesh: str = "medium",
-           farfield: str = "vortex", rtol: float = 1e-10, out=None, progress=None) -> Result:
-    """Steady Euler solution (n = 1) with grid sequencing from the tiny (48×16) grid; writes `out` if given.
+           farfield: str = "vortex", rtol: float = 1e-10, out=None, progress=None, model: str = "euler",
+           reynolds: float | None = None) -> Result:
+    """Steady solution (n = 1) with grid sequencing from the tiny grid; writes `out` if given.
 
-    Starting on the tiny grid cuts the coarse grid's pseudo-time steps from 39 to 15 for this case (the flow
-    develops where steps are cheap).
+    ``model``: "euler" (default; 48×16 tiny grid first), or "rans" (SA-neg) / "laminar" at ``reynolds`` per chord
+    on the RANS O-grids of Table 6.2 (blunt trailing edge; tiny 68×16 first), with the characteristic far field
+    (the point-vortex correction is an inviscid far-field model); the summary then reports y⁺ of the first cells.
+    Starting on the tiny grid cuts the coarse Euler grid's pseudo-time steps from 39 to 15 for NACA 0012 M = 0.8
+    (the flow develops where steps are cheap).
     """
     progress = progress_printer(progress)
     checks.one_of(farfield, ("vortex", "characteristic"), "farfield")
-    definition = ProblemDefinition(airfoil, mach, mesh, alpha_deg, vortex_correction=farfield == "vortex")
+    viscous = model != "euler"
+    definition = ProblemDefinition(airfoil, mach, mesh, alpha_deg, vortex_correction=farfield == "vortex" and not viscous,
+                                   model=model, reynolds=reynolds)
     motion = steady_motion()
     t0 = time.perf_counter()
     sol, flow = solve_flow_sequenced(lambda lvl: definition.at(mesh=lvl).time_spectral(1), mesh, motion,
@@ -88,9 +94,14 @@ def steady(airfoil: str = "naca0012", mach: float = 0.8, alpha_deg: float = 0.0,
     q = jnp.asarray(sol.value)
     cl, cd, cm = (float(v) for v in np.asarray(flow_loads(flow, q, motion))[0])
     summary = dict(analysis="steady", airfoil=airfoil, mach=mach, alpha_deg=alpha_deg, mesh=mesh,
-                   grid=[flow.grid.ni, flow.grid.nj], farfield=farfield, cl=cl, cd=cd, cm=cm,
-                   moment_reference=[0.25, 0.0], **_solve_summary(sol), comparison=[],
+                   grid=[flow.grid.ni, flow.grid.nj], farfield="characteristic" if viscous else farfield, cl=cl, cd=cd,
+                   cm=cm, moment_reference=[0.25, 0.0], model=model, **_solve_summary(sol), comparison=[],
                    wall_time_s=time.perf_counter() - t0)
+    if viscous:
+        from ..flow.rans import flow_wall_yplus
+
+        yplus = np.asarray(flow_wall_yplus(flow, q, motion))[0]
+        summary.update(reynolds=reynolds, yplus_max=float(yplus.max()), yplus_mean=float(yplus.mean()))
     if out is not None:
         x, y = wall_x(flow)
         cp = np.asarray(flow_wall_cp(flow, q, motion))[0]

@@ -115,12 +115,15 @@ def _smooth_periodic(v: np.ndarray, eps: float, passes: int) -> np.ndarray:
     return v
 
 
-def march_ogrid(surface: np.ndarray, nj: int, first_spacing: float, far_field: float) -> np.ndarray:
+def march_ogrid(surface: np.ndarray, nj: int, first_spacing: float, far_field: float,
+                position_smoothing_length: float | None = None) -> np.ndarray:
     """Extrude a closed surface outward layer by layer along smoothed normals (hyperbolic-style marching).
 
     Near the wall the normals are barely smoothed (orthogonal cells); farther out the layers are smoothed
     increasingly so the grid relaxes toward a circle with evenly spaced nodes and cannot fold behind the sharp
-    trailing edge.
+    trailing edge. ``position_smoothing_length``: the positions are smoothed in proportion to min(1, Δs/length) of
+    the layer step Δs — a RANS grid's 1e-6 c layers would otherwise be folded by moving the nodes along the wall
+    (around a blunt base's corners above all); None: smoothed fully from the first layer (the Euler grids).
     """
     r = _growth_ratio(first_spacing, far_field, nj)
     nodes = np.empty((surface.shape[0], nj + 1, 2))
@@ -133,7 +136,10 @@ def march_ogrid(surface: np.ndarray, nj: int, first_spacing: float, far_field: f
         n /= np.linalg.norm(n, axis=-1, keepdims=True)
         ds = first_spacing * r**k
         x_new = x + ds * n
-        x_new = _smooth_periodic(x_new, 0.05 + 0.45 * frac, 1 + int(4 * frac))
+        eps = 0.05 + 0.45 * frac
+        if position_smoothing_length is not None:
+            eps *= min(1.0, ds / position_smoothing_length)
+        x_new = _smooth_periodic(x_new, eps, 1 + int(4 * frac))
         nodes[:, k + 1] = x_new
         x = x_new
     return nodes
@@ -154,3 +160,59 @@ def make_ogrid(airfoil: str = "naca0012", level: str = "medium") -> OGrid:
     nodes = np.ascontiguousarray(fine[::step, ::step])
     check_grid(nodes, name=f"{airfoil} {level} O-grid")
     return OGrid(nodes=nodes, airfoil=airfoil.lower(), level=level)
+
+
+# ---- RANS O-grids (Table 6.2): blunt trailing edge, first cell 1e-6 c on the fine level ----
+# A "tiny" level (every 8th node of the fine grid) for tests, then the thesis's three, coarsest first.
+RANS_MESH_SIZES = {"tiny": (68, 16), "coarse": (136, 32), "medium": (272, 64), "fine": (544, 128)}
+RANS_MESH_LEVELS = tuple(RANS_MESH_SIZES)
+RANS_FINE_WALL_SPACING = 1e-6
+RANS_CUT_CHORD = 0.99  # §6.1.1: the section is cut at 99 % chord and rescaled to unit chord
+RANS_HALF_BASE_CELLS = 8  # cells on each half of the blunt base on the fine level (one on the tiny level)
+
+
+def check_rans_level(level: str, field: str = "mesh") -> str:
+    if level not in RANS_MESH_LEVELS:
+        raise ValueError(f"{field}: unknown RANS level {level!r}; allowed: {', '.join(RANS_MESH_LEVELS)}")
+    return level
+
+
+def blunt_surface(airfoil: str, n_cells: int, half_base: int, cut: float = RANS_CUT_CHORD) -> np.ndarray:
+    """Surface nodes (n_cells, 2) of the section cut at x = `cut` and rescaled to unit chord (§6.1.1): node 0 at the
+    middle of the blunt base, down the base (``half_base`` cells) to the lower corner, the lower surface to the
+    leading edge, the upper surface back and down the base (clockwise, like `Airfoil.surface`). The chordwise
+    nodes are cosine-clustered toward both edges, so the cells next to the base corners are small."""
+    foil = get_airfoil(airfoil)
+    n_side = n_cells // 2 - half_base  # cells from a base corner to the leading edge
+    theta = np.pi * np.arange(n_side + 1) / n_side
+    x_cut = cut * 0.5 * (1.0 + np.cos(theta))  # from the cut (corner) to the leading edge
+    t = foil.half_thickness(x_cut) / cut
+    X = x_cut / cut
+    t[-1] = 0.0
+    h = t[0]
+    base_lo = np.stack([np.ones(half_base), -h * np.arange(half_base) / half_base], -1)
+    lower = np.stack([X, -t], -1)  # corner → leading edge
+    upper = np.stack([X[::-1], t[::-1]], -1)[1:]  # leading edge (excluded) → upper corner
+    base_up = np.stack([np.ones(half_base - 1), h * (1.0 - np.arange(1, half_base) / half_base)], -1)
+    surf = np.concatenate([base_lo, lower, upper, base_up])
+    assert surf.shape[0] == n_cells, surf.shape
+    return surf
+
+
+@lru_cache(maxsize=8)
+def _rans_fine_nodes(airfoil: str) -> np.ndarray:
+    ni, nj = RANS_MESH_SIZES["fine"]
+    surf = blunt_surface(airfoil, ni, RANS_HALF_BASE_CELLS)
+    return march_ogrid(surf, nj, RANS_FINE_WALL_SPACING, FAR_FIELD_DISTANCE, position_smoothing_length=1e-2)
+
+
+def make_rans_ogrid(airfoil: str = "naca0012", level: str = "coarse") -> OGrid:
+    """The RANS O-grid of Table 6.2 (136×32, 272×64, 544×128; "tiny" 68×16 for tests), blunt trailing edge, first
+    cell 1e-6 c on the fine level (2e-6·(1+r)… on the coarser ones: every 2nd / 4th node), nested. Its ``level`` is
+    "rans-<level>", so the compiled residuals never mix it up with the Euler grid of the same name."""
+    check_rans_level(level)
+    fine = _rans_fine_nodes(airfoil.lower())
+    step = RANS_MESH_SIZES["fine"][0] // RANS_MESH_SIZES[level][0]
+    nodes = np.ascontiguousarray(fine[::step, ::step])
+    check_grid(nodes, name=f"{airfoil} RANS {level} O-grid")
+    return OGrid(nodes=nodes, airfoil=airfoil.lower(), level=f"rans-{level}")
