@@ -258,3 +258,14 @@ def test_rans_ogrid_levels_are_nested_with_blunt_base():
     h = get_airfoil("naca0012").half_thickness(0.99) / 0.99
     assert base.sum() == 2 * 2 + 1 and np.isclose(wall[base, 1].max(), h) and np.isclose(wall[base, 1].min(), -h)
     assert wall[:, 0].min() == 0.0
+
+
+def test_ct6_carries_its_reynolds_number():
+    from tsaero.cases import CT6, ISOGAI
+    from tsaero.problem import ProblemDefinition
+
+    assert CT6.reynolds == 12.56e6
+    d = ProblemDefinition.from_case(CT6, mesh="tiny", model="rans")
+    assert d.reynolds == 12.56e6 and d.time_spectral(3).cond.reynolds == 12.56e6
+    with pytest.raises(ValueError, match="reynolds"):  # Isogai has no Reynolds number yet: say so
+        ProblemDefinition.from_case(ISOGAI, mesh="tiny", model="rans")

@@ -5,8 +5,8 @@ A `Case` names everything of a benchmark that is not a solver setting: the airfo
 section (Tables 6.7, 6.8), and the thesis's reference values, which every analysis prints beside its own numbers.
 
 A TOML case file holds an optional table `[case]` (name, airfoil, alpha_mean_deg, mach, amplitude_deg,
-boundary_amplitude_deg) and a table `[section]` with the fields of `TypicalSection` (a, x_alpha, r_alpha2,
-omega_h_ratio = ω_h/ω_α, mu; optional omega_alpha_rad_s in rad/s), e.g.
+boundary_amplitude_deg, reynolds — per chord, for the viscous models) and a table `[section]` with the fields of
+`TypicalSection` (a, x_alpha, r_alpha2, omega_h_ratio = ω_h/ω_α, mu; optional omega_alpha_rad_s in rad/s), e.g.
 
     [case]
     airfoil = "naca0012"
@@ -61,6 +61,11 @@ class Case:
     section: TypicalSection | None = None
     amplitude_deg: float = 0.5  # default prescribed pitch magnitude of a flutter/LCO point
     boundary_amplitude_deg: float = 0.1  # ... of a flutter-boundary point
+    # Reynolds number per chord, ρ∞U∞c/μ∞, for the viscous models (`ProblemDefinition(model="rans")`); None: the
+    # case has none (Euler only). Policy when V_f changes (coupled system, not wired yet): held fixed at this
+    # value, i.e. V_f is read as a change of ω_α at fixed free-stream state (the wind-tunnel point of the case);
+    # the alternative, a density change at fixed M (Re ∝ ρ ∝ V_f²), would make Re an unknown of R(q).
+    reynolds: float | None = None
     reference: dict = field(default_factory=dict, compare=False, hash=False)
 
     def __post_init__(self):
@@ -72,6 +77,8 @@ class Case:
         checks.positive(self.boundary_amplitude_deg, "boundary_amplitude_deg")
         if self.mach is not None:
             checks.mach(self.mach)
+        if self.reynolds is not None:
+            checks.positive(self.reynolds, "reynolds")
         if self.section is not None and self.pivot_x is not None:
             raise ValueError(f"{self.name}: pivot_x is the section's elastic axis; give one of the two")
 
@@ -92,6 +99,7 @@ class Case:
 # Davis's CT6 (thesis Table 6.1); the references are the thesis's inviscid results, Table 6.3.
 CT6 = Case(
     "ct6", mach=0.796, pivot_x=0.25, forcing=ForcedPitch(alpha_amplitude_deg=1.01, reduced_frequency=0.202),
+    reynolds=12.56e6,  # Davis's experiment (thesis §6.1.1, the RANS CT6 runs)
     reference=dict(
         source="thesis Table 6.3 (Euler, time-accurate N=256 and time-spectral)",
         max_cl={"coarse": {"TA": 0.109715, "TS1": 0.109495, "TS2": 0.109812, "TS3": 0.109700},
@@ -127,7 +135,7 @@ THOMAS_LCO = Case(
 
 CASES = {c.name: c for c in (CT6, ISOGAI, THOMAS_LCO)}
 
-_CASE_FIELDS = {"name", "airfoil", "mach", "alpha_mean_deg", "amplitude_deg", "boundary_amplitude_deg"}
+_CASE_FIELDS = {"name", "airfoil", "mach", "alpha_mean_deg", "amplitude_deg", "boundary_amplitude_deg", "reynolds"}
 _SECTION_FIELDS = {f.name for f in fields(TypicalSection)} - {"name"}
 _SECTION_REQUIRED = ("a", "x_alpha", "r_alpha2", "omega_h_ratio", "mu")
 

@@ -97,6 +97,8 @@ class ProblemDefinition:
         mach = case.mach if mach is None else mach
         if mach is None:
             raise ValueError(f"mach: the case {case.name!r} gives no default Mach number; pass one")
+        if options.get("model", "euler") != "euler" and options.get("reynolds") is None:
+            options["reynolds"] = case.reynolds  # the case's own (CT6: Davis's 12.56e6); None fails validation
         return cls(case.airfoil, float(mach), mesh, case.alpha_mean_deg, case.pivot, **options)
 
     def at(self, **changes) -> ProblemDefinition:
