@@ -34,7 +34,17 @@ from .. import checks
 from ..pytree import is_concrete, register_problem_pytree
 from ..timespectral import apply_instances, spectral_derivative_matrix
 from . import sa
-from .euler import FaceGeometry, FlowConditions, _slopes, face_geometry, farfield_state, gcl_area_rate, roe_flux, wall_pressure
+from .euler import (
+    FaceGeometry,
+    FlowConditions,
+    _slopes,
+    face_geometry,
+    farfield_state,
+    gcl_area_rate,
+    pressure_coefficient,
+    roe_flux,
+    wall_pressure,
+)
 from .gas import conservative, freestream_primitive, primitive
 from .problem import TimeSpectralFlow, register_flow_problem
 from .viscous import (
@@ -476,6 +486,11 @@ class TimeSpectralRansFlow(TimeSpectralFlow):
         if cond.turbulence == "sa-neg":
             q = jnp.concatenate([q, (sa.NU_TILDE_FREESTREAM_RATIO * rho * ones)[None]])
         return jnp.broadcast_to(q, self.shape)
+
+    def wall_cp(self, q, motion, nodes0=None):
+        """(n, ni) C_p on the wall faces (from the mean-flow part of the state)."""
+        _, geom, _ = self.geometry(motion, nodes0)
+        return jax.vmap(lambda qq, gg: pressure_coefficient(qq[:4], gg.face, self.cond))(q, geom)
 
     def wall_forces(self, q, motion, nodes0=None):
         """(n, 2, ni): the viscous force on each wall face (pressure not included), per instance."""
