@@ -269,3 +269,12 @@ def test_ct6_carries_its_reynolds_number():
     assert d.reynolds == 12.56e6 and d.time_spectral(3).cond.reynolds == 12.56e6
     with pytest.raises(ValueError, match="reynolds"):  # Isogai has no Reynolds number yet: say so
         ProblemDefinition.from_case(ISOGAI, mesh="tiny", model="rans")
+
+
+def test_cli_rans_without_reynolds_names_the_option(tmp_path, capsys):
+    from tsaero.cli import main
+
+    out = tmp_path / "run"
+    assert main(["steady", "--mach", "0.5", "--model", "rans", "--mesh", "tiny", "--out", str(out)]) == 2
+    assert "--reynolds" in capsys.readouterr().err
+    assert not out.exists()
