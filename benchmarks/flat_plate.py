@@ -7,6 +7,10 @@ Reference (TMR, CFL3D and FUN3D on the finest 545 × 385 grid, SA): C_f(x = 0.97
 benchmarks/out/flat_plate/grid_study.json (with each level's residual history).
 
     PYTHONPATH=src taskset -c 1 python benchmarks/flat_plate.py [--levels coarse,medium,fine] [--rtol 1e-10]
+        [--cfl 1] [--inviscid-time-step]
+
+``--inviscid-time-step``: the local pseudo time step from the convective spectral radius only (the experiment of
+what the near-wall cells need; the results go to flat_plate_inviscid_dt/).
 """
 import argparse
 import json
@@ -17,14 +21,30 @@ import jax.numpy as jnp
 import numpy as np
 
 import tsaero  # noqa: F401  (float64)
-from tsaero.flow.problem import steady_motion
-from tsaero.flow.rans import RansConditions, TimeSpectralRansFlow, flow_skin_friction
+from tsaero.flow.problem import register_flow_problem, steady_motion
+from tsaero.flow.rans import RansConditions, TimeSpectralRansFlow, flow_skin_friction, rans_spectral_radius
 from tsaero.flow.solve import prolong_cells, solve_flow
 from tsaero.mesh.plate import first_cell_height, make_plate_grid
 from tsaero.solvers.newton import NewtonKrylov
 
 REFERENCE = {"cf_x0.97": 0.002706, "cd": 0.00286}
 MACH, REYNOLDS = 0.2, 5e6
+
+
+class InviscidTimeStepFlow(TimeSpectralRansFlow):
+    """The plate problem with the viscous term dropped from the local pseudo time step (the experiment)."""
+
+    def pseudo_time_scale(self, q, motion, nodes0=None):
+        import dataclasses
+
+        import jax
+
+        _, geom, _ = self.geometry(motion, nodes0)
+        cond = dataclasses.replace(self.cond, reynolds=1e300)  # μ∞ → 0: the convective radius alone
+        return jax.vmap(lambda qq, gg: rans_spectral_radius(qq, gg, cond, self.boundaries))(q, geom)
+
+
+register_flow_problem(InviscidTimeStepFlow)
 
 
 def richardson(f1, f2, f3, r=2.0):
@@ -56,14 +76,16 @@ def main():
     ap.add_argument("--rtol", type=float, default=1e-10)
     ap.add_argument("--max-steps", type=int, default=300)
     ap.add_argument("--cfl", type=float, default=1.0)
+    ap.add_argument("--inviscid-time-step", action="store_true")
     args = ap.parse_args()
-    out = Path(__file__).parent / "out" / "flat_plate"
+    out = Path(__file__).parent / "out" / ("flat_plate_inviscid_dt" if args.inviscid_time_step else "flat_plate")
+    problem = InviscidTimeStepFlow if args.inviscid_time_step else TimeSpectralRansFlow
     out.mkdir(parents=True, exist_ok=True)
     cond = RansConditions(MACH, 0.0, reynolds=REYNOLDS)
     rows, q = [], None
     for level in args.levels.split(","):
         grid = make_plate_grid(level)
-        flow = TimeSpectralRansFlow(grid, cond, n=1)
+        flow = problem(grid, cond, n=1)
         solver = NewtonKrylov(rtol=args.rtol, max_steps=args.max_steps, cfl_initial=args.cfl,
                               callback=lambda h: print(f"  step {h['step']:3d} res {h['residual']:.3e} "
                                                        f"cfl {h['cfl']:.2e} gmres {h['gmres']} "
@@ -85,6 +107,8 @@ def main():
               f"CD {nums['cd']:.6f} (ref {REFERENCE['cd']})  y+ {nums['yplus_x097']:.2f}  "
               f"{sol.message}  {wall:.1f} s", flush=True)
         (out / "grid_study.json").write_text(json.dumps(dict(case="TMR 2DZP flat plate, SA-neg", mach=MACH,
+                                                             cfl_initial=args.cfl,
+                                                             inviscid_time_step=args.inviscid_time_step,
                                                              reynolds_per_length=REYNOLDS, reference=REFERENCE,
                                                              levels=rows), indent=1))
         if not sol.converged:
