@@ -523,8 +523,9 @@ class TimeSpectralRansFlow(TimeSpectralFlow):
     def loads_at(self, q, alpha, plunge_c, nodes0=None):
         """(k, 3): Cl, Cd, Cm of pressure and friction, Cm about the moving moment reference (chord = 1).
 
-        Friction comes from the wall velocity gradient of the static grid at each position (the wall's own
-        velocity changes the wall shear only through the flow it has produced)."""
+        Limitation (steady-exact only): the friction is evaluated with the wall at rest at each position, as
+        these loads get positions, not the motion; on a moving wall the shear is (u₀ − u_wall)/d, so unsteady
+        friction loads need the wall velocity (`wall_forces` with the motion has it) — not wired yet."""
         bnd = self.boundaries
         nodes = self.nodes(alpha, plunge_c, nodes0)
         zero = jnp.zeros_like(nodes)
