@@ -75,7 +75,9 @@ _COUPLED = (
 )
 _WARM = ("--warm-start", dict(default="two-level", help="how a point starts from its neighbour (§3.2): 'single' = "
                               "flow-only + coupled solve on this grid; 'two-level' = the same on the next coarser "
-                              "nested grid first, its change carried up"))
+                              "nested grid first, its change carried up; 'arclength' (flutter-boundary) = 'single', and a "
+                              "point that fails is reached by pseudo-arclength continuation in (state, Mach) from the "
+                              "last two converged points (steep V_f(M), folds)"))
 _cluster = lambda units: (  # noqa: E731
     ("--workers", dict(type=int, default=None, help=f"run the {units} on a local Dask cluster of N single-threaded "
                        "workers (each unit starts cold)")),

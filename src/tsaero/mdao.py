@@ -34,6 +34,7 @@ class LCOComponent(om.ExplicitComponent):
         self.add_output("area", val=0.0, units="m**2", desc="section area (chords²)")
         self.declare_partials("*", "*")
         self._state, self._solved = self.options["start"], {}
+        self._state_x = np.zeros(d.n_vars)  # the design of _state (the start: the baseline)
 
     def _x(self, inputs):
         return np.r_[np.asarray(inputs["shape"], float), float(np.asarray(inputs["dalpha"]).ravel()[0])]
@@ -42,10 +43,10 @@ class LCOComponent(om.ExplicitComponent):
         key = x.tobytes()
         if key not in self._solved:
             try:
-                q, _ = self.options["design"].solve(x, self._state)
+                q, _ = self.options["design"].solve(x, self._state, start_x=self._state_x)
             except DesignFailure as exc:
                 raise om.AnalysisError(str(exc)) from None
-            self._state = q
+            self._state, self._state_x = q, x
             self._solved = {key: q}  # the latest design only: compute_partials follows its compute
         return self._solved[key]
 

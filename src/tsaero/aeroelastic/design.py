@@ -58,6 +58,11 @@ def thickness_stations(wall: np.ndarray, stations) -> tuple[np.ndarray, np.ndarr
     return iu, il
 
 
+def _extrapolate(q_prev: AeroelasticState, q: AeroelasticState) -> AeroelasticState:
+    """The secant predictor 2q − q_prev of the next equal substep (every field, the flow included)."""
+    return AeroelasticState(*(2 * b - a for a, b in zip(q_prev, q)))
+
+
 class LCODesign:
     """The LCO point of `system` as a function of the design x = (FFD displacements, Δα in deg)."""
 
@@ -119,32 +124,71 @@ class LCODesign:
         J = np.asarray(self._geo_jac(jnp.asarray(self.check(x))))
         return dict(area=J[0], thickness=J[1:])
 
-    def solve(self, x, start: AeroelasticState, reuse_preconditioner: bool = True,
-              direct_steps: int = 12) -> tuple[AeroelasticState, dict]:
-        """The converged coupled state of design x from `start` (the previous design's state): a coupled Newton
-        solve of at most `direct_steps` steps, and if that fails, the warm start of §3.2 on the new grid — a
+    def solve(self, x, start: AeroelasticState, reuse_preconditioner: bool = True, direct_steps: int = 12,
+              start_x=None, substeps=(2, 4, 8)) -> tuple[AeroelasticState, dict]:
+        """The converged coupled state of design x from `start` (the converged state of design `start_x`, the
+        previous design): a coupled Newton solve of at most `direct_steps` steps; if that fails and `start_x` is
+        given, continuation in the design — the straight line from start_x to x in k equal substeps (k from
+        `substeps` in turn), each a warm-started coupled solve from the previous substep's state extrapolated
+        along the line (a secant predictor in the design); and last, the warm start of §3.2 on the new grid — a
         flow-only solve with the start's motion, then the coupled solve. With ``reuse_preconditioner`` the first
-        Newton step uses the previous solve's flow block (a nearby design's)."""
-        nodes0 = self.problem.nodes0 = self.nodes0(x)
+        Newton step uses the previous solve's flow block (a nearby design's).
+
+        Why substeps: at a transonic LCO point (Isogai, M = 0.85, 1°, coarse) V_f and the shock positions move
+        fast with the shape, and a move of 0.001 c per FFD point and 0.1° left the warm-started Newton at
+        ‖R₀‖ ≈ 3e-2 stalling in its line search; the state along the line is a smooth function of the design, so
+        short steps keep each start inside Newton's basin."""
+        x = self.check(x)
         if reuse_preconditioner:
             self.problem.seed_flow_block = self.problem.last_flow_block
         t0 = time.perf_counter()
-        sol = dataclasses.replace(self.solver, max_steps=direct_steps).solve(self.problem, start)
-        steps, method = sol.stats["steps"], "coupled"
+        sol, steps, method = self._direct(x, start, direct_steps), 0, "coupled"
+        steps += sol.stats["steps"]
+        tried = []
+        if not sol.converged and start_x is not None:
+            x_prev = self.check(start_x)
+            for k in substeps:
+                ok, q, q_last, n_steps = True, start, None, 0
+                for j in range(1, k + 1):
+                    xj = x_prev + (j / k) * (x - x_prev)
+                    q0 = q if q_last is None else _extrapolate(q_last, q)
+                    if not self.problem.admissible(np.asarray(self.problem.fl.flatten(q0))):
+                        q0 = q  # the predictor left the physical states (a negative pressure): plain warm start
+                    try:
+                        sj = self._direct(xj, q0, direct_steps)
+                    except DesignFailure:  # a folded intermediate grid: x itself is checked below
+                        ok = False
+                        break
+                    n_steps += sj.stats["steps"]
+                    if not sj.converged:
+                        ok = False
+                        break
+                    q_last, q = q, sj.value
+                steps += n_steps
+                tried.append(dict(substeps=k, converged=ok, newton_steps=n_steps))
+                if ok:
+                    sol, method = sj, f"coupled, then continuation in the design ({k} substeps)"
+                    break
         if not sol.converged:
+            nodes0 = self.problem.nodes0 = self.nodes0(x)
             fs = solve_flow(self.system.flow, self.system.motion(start), q0=start.flow,
                             solver=NewtonKrylov(rtol=1e-6), nodes0=nodes0)
             if np.isfinite(fs.history[-1]["residual"]):
                 start = start._replace(flow=jnp.asarray(fs.value))
             sol = self.solver.solve(self.problem, start)
-            steps, method = steps + sol.stats["steps"], "coupled, then flow-only + coupled"
+            steps, method = steps + sol.stats["steps"], method + ", then flow-only + coupled"
         self.analyses += 1
         info = dict(converged=sol.converged, message=sol.message, newton_steps=steps, method=method,
-                    gmres_total=sol.stats["gmres_total"], wall_time_s=time.perf_counter() - t0,
+                    gmres_total=sol.stats["gmres_total"], wall_time_s=time.perf_counter() - t0, substeps=tried,
                     history=[{k: h[k] for k in ("step", "residual", "gmres", "vf")} for h in sol.history])
         if not sol.converged:
             raise DesignFailure(f"coupled solve of the design did not converge: {sol.message}", sol.history)
         return sol.value, info
+
+    def _direct(self, x, start, max_steps):
+        """At most `max_steps` coupled Newton steps on the grid of design x from `start` (the grid checked)."""
+        self.problem.nodes0 = self.nodes0(x)
+        return dataclasses.replace(self.solver, max_steps=max_steps).solve(self.problem, start)
 
     def functions(self, x, q: AeroelasticState) -> dict:
         """V_f, mean C_l, mean C_d (eq. 7.1) of the converged state q of design x, and its geometry."""

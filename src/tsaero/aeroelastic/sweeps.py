@@ -182,8 +182,10 @@ class Checkpoint:
             w.writerows(rows)
 
 
-def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress):
-    """Generic continuation: for each key build the system, start from the last converged state, solve, record."""
+def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress,
+               rescue=None):
+    """Generic continuation: for each key build the system, start from the last converged state, solve, record.
+    ``rescue(records, system)`` (optional) is tried on a point whose solve failed: a (Solution, info) or None."""
     records, last_q, last_sys = [], None, None
     solved_times = []
     for idx, key in enumerate(keys):
@@ -207,6 +209,11 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
             progress(f"[{key}] M = {system.mach:.3f}, |α₁| = {np.degrees(system.amplitude):.3f}°, n = {system.n}: "
                      f"start V_f = {float(q0.vf):.4f}, ω/ω_α = {float(q0.omega_ratio):.4f} ({info['method']})")
         sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, progress=progress)
+        if not sol.converged and rescue is not None:
+            rescued = rescue(records, system)
+            if rescued is not None:
+                sol, more = rescued
+                info = dict(info, rescue=more)
         rec = point_record(system, sol, dict(start=info))
         solved_times.append(rec["wall_time_s"])
         if progress:
@@ -227,7 +234,9 @@ def flutter_boundary(system: AeroelasticSystem, machs, solver=None, checkpoint_d
     """V_f(M) of `system` (small prescribed amplitude) over Mach ascending, warm-started point to point (§6.1.3).
 
     ``warm_start``: "single" is §3.2 as written (the neighbour's state, flow-only, coupled); "two-level" passes
-    through the next coarser nested grid first (`two_level_warm_start`).
+    through the next coarser nested grid first (`two_level_warm_start`); "arclength" is "single", and a point whose
+    solve fails is reached by pseudo-arclength continuation in (q, M) from the last two converged points
+    (`continuation.mach_arclength`: the steep rise of V_f(M) past the dip, and folds).
     """
     check_warm_start(warm_start)
     machs = [float(m) for m in machs]
@@ -240,10 +249,35 @@ def flutter_boundary(system: AeroelasticSystem, machs, solver=None, checkpoint_d
         nxt = lambda q, old, new: (q, {})  # noqa: E731
     return _run_sweep([f"{m:.4f}" for m in machs], lambda key: system.at(mach=float(key)),
                       lambda s: first_start(s, vf, omega_ratio, solver, progress), nxt, solver,
-                      Checkpoint(checkpoint_dir) if checkpoint_dir else None, flow_rtol, progress)
+                      Checkpoint(checkpoint_dir) if checkpoint_dir else None, flow_rtol, progress,
+                      rescue=(lambda recs, s: arclength_rescue(recs, s, solver, progress))
+                      if warm_start == "arclength" else None)
 
 
-WARM_STARTS = ("single", "two-level")
+def arclength_rescue(records, system: AeroelasticSystem, solver, progress=None):
+    """The point of `system` by pseudo-arclength continuation from the last two converged points of `records`
+    (the same grid and n): (Solution, info), or None with fewer than two such points or if the continuation
+    fails (the point stays recorded as not converged)."""
+    from .continuation import branch_points, mach_arclength
+
+    pts = [p for p in branch_points(records) if p[0] < system.mach][-2:]
+    if len(pts) < 2:
+        return None
+    if progress:
+        progress(f"  pseudo-arclength continuation in Mach from M = {pts[0][0]:.4f}, {pts[1][0]:.4f}")
+    t0 = time.perf_counter()
+    try:
+        sol, rec = mach_arclength(system, pts, system.mach, solver, progress=progress)
+    except SolverError as exc:
+        if progress:
+            progress(f"  arclength continuation failed: {exc}")
+        return None
+    sol.stats.update(total_time=time.perf_counter() - t0)
+    return sol, dict(method="pseudo-arclength continuation in Mach", points=rec["points"], folds=rec["folds"],
+                     rejected=rec["rejected"], wall_time_s=rec["wall_time_s"])
+
+
+WARM_STARTS = ("single", "two-level", "arclength")
 
 
 def check_warm_start(name, field: str = "warm_start"):

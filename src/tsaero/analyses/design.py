@@ -249,10 +249,13 @@ class _Study:
     """The evaluator the move-limit SLSQP calls: scaled variables z → the design x, one warm-started coupled solve
     per new design, adjoint gradients on request, constraints of the chosen problem."""
 
-    def __init__(self, design: LCODesign, problem: str, cl_target: float, start, vf_floor=None, progress=None):
+    def __init__(self, design: LCODesign, problem: str, cl_target: float, start, vf_floor=None, progress=None,
+                 start_x=None):
         self.design, self.problem, self.cl_target, self.progress = design, problem, cl_target, progress
         self.scale = np.r_[np.full(design.ffd.n_design, FFD_BOUND), 1.0]  # z = x / scale: FFD in 0.01 c, α in deg
+        # the latest converged state and its design: the warm start (and the line of the design continuation)
         self.state, self.states = start, {}
+        self.state_x = np.zeros(design.n_vars) if start_x is None else np.asarray(start_x, dtype=float)
         g0 = design.geometry(np.zeros(design.n_vars))
         self.area0, self.thick0 = g0["area"], g0["thickness"]
         self.vf_floor = vf_floor
@@ -271,18 +274,18 @@ class _Study:
                 if self.inject_failure_at is not None and len(self.records) + 1 == self.inject_failure_at:
                     self.inject_failure_at = None
                     raise DesignFailure("injected failure (test)")
-                q, info = self.design.solve(x, self.state)
+                q, info = self.design.solve(x, self.state, start_x=self.state_x)
                 f = self.design.functions(x, q)
                 self.states[key] = (q, f, len(self.records))
-                self.state = q
+                self.state, self.state_x = q, x
                 self.records.append(dict(evaluation=len(self.records) + 1, **{k: f[k] for k in ("vf", "cl_mean",
                                     "cd_mean", "area")}, area_ratio=f["area"] / self.area0, alpha_deg=
                                     self.design.alpha_mean_deg + x[-1], newton_steps=info["newton_steps"],
-                                    solve_time_s=info["wall_time_s"], x=x.tolist()))
+                                    solve_time_s=info["wall_time_s"], method=info["method"], x=x.tolist()))
                 if self.progress:
                     self.progress(f"  analysis {len(self.records)}: V_f {f['vf']:.6f}, C̄_l {f['cl_mean']:.5f}, "
                                   f"C̄_d {f['cd_mean']:.6f}, S/S₀ {f['area'] / self.area0:.5f}, "
-                                  f"{info['newton_steps']} Newton steps, {info['wall_time_s']:.1f} s")
+                                  f"{info['newton_steps']} Newton steps ({info['method']}), {info['wall_time_s']:.1f} s")
             q, f, _ = self.states[key]
             out = self._values(f)
             if gradients:
@@ -363,7 +366,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     f0 = design.functions(x0, q0)
     baseline = baseline or dict(vf=f0["vf"], cl_mean=f0["cl_mean"], cd_mean=f0["cd_mean"], area=f0["area"])
     study = _Study(design, problem, cl_target, q0 if saved is None else start_state, vf_floor=baseline["vf"],
-                   progress=progress)
+                   progress=progress, start_x=None if saved is None else np.asarray(saved["x"]) * np.r_[
+                       np.full(box.n_design, FFD_BOUND), 1.0])
     study.inject_failure_at = inject_failure_at
     lower = np.r_[np.full(box.n_design, -1.0), ALPHA_RANGE_DEG[0] - case.alpha_mean_deg]
     upper = np.r_[np.full(box.n_design, 1.0), ALPHA_RANGE_DEG[1] - case.alpha_mean_deg]
@@ -386,7 +390,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     x_opt = study.x(res.x)
     q_opt = study.states[np.asarray(res.x).tobytes()][0] if np.asarray(res.x).tobytes() in study.states else None
     if q_opt is None:  # resumed with no new accepted design: re-solve the saved one
-        q_opt, _ = design.solve(x_opt, start_state)
+        q_opt, _ = design.solve(x_opt, start_state, start_x=study.x(saved["x"]) if saved else None)
     f_opt = design.functions(x_opt, q_opt)
     final = study._values(f_opt)
     summary = dict(analysis="optimize", problem=problem, case=case.name, mach=mach, mesh=mesh,
