@@ -45,3 +45,36 @@ def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     r2 = tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, **kw)
     assert r2["passes"][0]["pass_"] == saved["pass"] + 1
     assert r2["optimized"]["vf"] >= s["optimized"]["vf"] - 1e-9
+
+
+@pytest.mark.slow  # a tiny baseline and five short coupled solves: ~60 s on a shared core
+def test_design_analysis_falls_back_to_pseudo_transient_and_design_continuation():
+    import dataclasses
+
+    from tsaero.aeroelastic.design import DesignFailure, LCODesign
+    from tsaero.aeroelastic.newton import CoupledNewtonKrylov
+    from tsaero.analyses.aeroelastic import _system
+    from tsaero.cases import ISOGAI
+    from tsaero.geometry.ffd import FFDBox
+
+    base = tsaero.flutter("isogai", mach=0.6, mesh="tiny", amplitude_deg=0.5)
+    design = LCODesign(_system(ISOGAI, 0.6, "tiny", 3, 0.5), FFDBox(n_chord=2), CoupledNewtonKrylov(rtol=1e-10))
+    x0 = np.zeros(design.n_vars)
+    q0, _ = design.solve(x0, base.solution)
+    x = np.r_[0.01, -0.01, 0.01, 0.01, 1.0]  # the design-box corner of Table 7.3 and 1°
+    ref, info_ref = design.solve(x, q0, direct_steps=40)  # the move in one line-search solve, given enough steps
+    assert info_ref["method"] == "coupled" and info_ref["newton_steps"] > 2
+    # one line-search step cannot reach it: the pseudo-transient solve does, to the same point
+    q, info = design.solve(x, q0, direct_steps=1)
+    assert info["method"] == "coupled, then pseudo-transient", info["method"]
+    assert float(q.vf) == pytest.approx(float(ref.vf), rel=1e-9)
+    # with every solve cut short (four steps; the pseudo-transient one ≈ Newton from CFL 1e8), only the substeps
+    # along the line from x0 get there (measured: 2 and 4 substeps fail, 8 converge) …
+    design.solver = dataclasses.replace(design.solver, max_steps=3)
+    kw = dict(direct_steps=4, ptc_steps=4, ptc_cfl=1e8, substeps=(2, 4, 8))
+    with pytest.raises(DesignFailure):  # … so without start_x the analysis fails (and says so)
+        design.solve(x, q0, **kw)
+    q, info = design.solve(x, q0, start_x=x0, **kw)
+    assert "continuation in the design" in info["method"] and info["substeps"][-1]["converged"], info
+    assert float(q.vf) == pytest.approx(float(ref.vf), rel=1e-9)
+    assert float(q.omega_ratio) == pytest.approx(float(ref.omega_ratio), rel=1e-9)

@@ -108,8 +108,9 @@ def _scaled(m, vf, scales):
 
 
 def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver: CoupledNewtonKrylov | None = None,
-                   ds: float = 0.5, ds_min: float = 0.02, ds_max: float = 2.0, scales=(0.005, 0.05),
-                   max_points: int = 40, corrector_rtol: float = 1e-8, corrector_steps: int = 12, progress=None):
+                   ds: float = 0.5, ds_min: float = 0.02, ds_max: float = 4.0, scales=(0.005, 0.05),
+                   max_points: int = 40, corrector_rtol: float = 1e-6, corrector_steps: int = 12, grow_steps: int = 6,
+                   on_point=None, progress=None):
     """Follow the branch through two converged points ``points = [(M₀, q₀), (M₁, q₁)]`` (M₁ > M₀, the same grid and
     n as `system`) to `target_mach` by pseudo-arclength steps (see the module docstring), then solve the point at
     the target with `solver` from the interpolation of the two bracketing points.
@@ -117,7 +118,10 @@ def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver
     Returns (Solution at the target, record): the record lists every continuation point (M, V_f, Newton steps),
     the arclength steps taken and rejected, and the folds passed (where M turned). The branch is followed through
     folds until a step brackets the target; a step below ``ds_min`` or ``max_points`` points without reaching the
-    target raise `SolverError`.
+    target raise `SolverError`. The step grows ×1.5 after a corrector of at most ``grow_steps`` Newton steps.
+    ``on_point(mach, state)`` is called with each continuation point (to save it).
+    The correctors converge to ``corrector_rtol`` (relative): their points serve only as predictors; the point at
+    the target is converged by `solver` to its own tolerance.
     """
     checks.mach(target_mach)
     if len(points) != 2:
@@ -137,7 +141,8 @@ def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver
     corrector = NewtonKrylov(rtol=corrector_rtol, atol=solver.atol, max_steps=corrector_steps,
                              globalization="line-search", krylov=solver.krylov, forcing_max=solver.forcing_max,
                              forcing_min=solver.forcing_min, forcing_ceiling=solver.forcing_ceiling,
-                             refresh_every=solver.refresh_every, callback=solver.callback)
+                             refresh_every=solver.refresh_every, forcing_damped=solver.forcing_damped,
+                             forcing_retry=solver.forcing_retry, callback=solver.callback)
     path = [dict(mach=m0, vf=float(z0[0])), dict(mach=m1, vf=float(z1[0]))]
     record = dict(points=path, rejected=[], weight=weight, scales=list(scales), folds=[])
     t0 = time.perf_counter()
@@ -164,6 +169,8 @@ def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver
         steps = len(sol.history) - 1
         path.append(dict(mach=float(z1[-1]), vf=float(z1[0]), ds=ds, newton_steps=steps,
                          gmres=int(sum(h["gmres"] for h in sol.history)), tangent=t.tolist()))
+        if on_point is not None:
+            on_point(float(z1[-1]), fl.unflatten(jnp.asarray(z1[:-1])))
         if progress:
             progress(f"  arclength point: M = {z1[-1]:.5f}, V_f = {z1[0]:.5f} (Δs = {ds:.3g}, {steps} Newton steps, "
                      f"tangent (t_M, t_V) = ({t[0]:.3f}, {t[1]:.3f}), {time.perf_counter() - t0:.0f} s)")
@@ -173,7 +180,7 @@ def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver
             record["folds"].append(dict(mach=float(z0[-1]), vf=float(z0[0])))
             if progress:
                 progress(f"  fold of the branch at M ≈ {z0[-1]:.5f}, V_f ≈ {z0[0]:.5f}")
-        ds = min(ds * (1.5 if steps <= 4 else 1.0), ds_max)
+        ds = min(ds * (1.5 if steps <= grow_steps else 1.0), ds_max)
     else:
         raise SolverError(f"arclength continuation: target M = {target_mach} not reached in {max_points} points "
                           f"(at M = {z1[-1]:.5f})", [])

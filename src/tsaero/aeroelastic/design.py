@@ -125,26 +125,38 @@ class LCODesign:
         return dict(area=J[0], thickness=J[1:])
 
     def solve(self, x, start: AeroelasticState, reuse_preconditioner: bool = True, direct_steps: int = 12,
-              start_x=None, substeps=(2, 4, 8)) -> tuple[AeroelasticState, dict]:
+              start_x=None, substeps=(2, 4), ptc_steps: int = 60, ptc_cfl: float = 10.0
+              ) -> tuple[AeroelasticState, dict]:
         """The converged coupled state of design x from `start` (the converged state of design `start_x`, the
-        previous design): a coupled Newton solve of at most `direct_steps` steps; if that fails and `start_x` is
-        given, continuation in the design — the straight line from start_x to x in k equal substeps (k from
-        `substeps` in turn), each a warm-started coupled solve from the previous substep's state extrapolated
-        along the line (a secant predictor in the design); and last, the warm start of §3.2 on the new grid — a
-        flow-only solve with the start's motion, then the coupled solve. With ``reuse_preconditioner`` the first
-        Newton step uses the previous solve's flow block (a nearby design's).
+        previous design), by the first of these that converges:
 
-        Why substeps: at a transonic LCO point (Isogai, M = 0.85, 1°, coarse) V_f and the shock positions move
-        fast with the shape, and a move of 0.001 c per FFD point and 0.1° left the warm-started Newton at
-        ‖R₀‖ ≈ 3e-2 stalling in its line search; the state along the line is a smooth function of the design, so
-        short steps keep each start inside Newton's basin."""
+        1. the coupled Newton solve with line search (eq. 3.3), at most `direct_steps` steps;
+        2. the same solve pseudo-transient — a diagonal A/Δt on the flow rows at a CFL number from `ptc_cfl`
+           growing as the residual falls (`CoupledProblem.time_scale`), at most `ptc_steps` steps;
+        3. with `start_x`: continuation in the design — the straight line from start_x to x in k equal substeps
+           (k from `substeps` in turn), each a pseudo-transient solve from the previous substep's state
+           extrapolated along the line (a secant predictor in the design), the intermediate ones converged
+           loosely;
+        4. the warm start of §3.2 on the new grid — a flow-only solve with the start's motion, then 1.
+
+        With ``reuse_preconditioner`` the first Newton step uses the previous solve's flow block (a nearby
+        design's).
+
+        Why 2 and 3: at a transonic LCO point (Isogai, M = 0.85, α = 3.77°, 1°, coarse) a move of 0.001 c per FFD
+        point and −0.1° left the line-search Newton at θ = 0.1 for step after step (‖R‖ 2.4e-3 → 8.7e-4 in 12
+        steps), and 4 then stalled at ‖R‖ = 4.2e-4 even with a direction solved to 1e-4 (161 s); even an eighth of
+        the move needed 12 damped steps. The pseudo-transient solve converged the whole move in 17 steps (22 s):
+        the diagonal keeps the early steps inside the region where the linearization holds."""
         x = self.check(x)
         if reuse_preconditioner:
             self.problem.seed_flow_block = self.problem.last_flow_block
         t0 = time.perf_counter()
-        sol, steps, method = self._direct(x, start, direct_steps), 0, "coupled"
-        steps += sol.stats["steps"]
+        sol, method = self._direct(x, start, direct_steps), "coupled"
+        steps = sol.stats["steps"]
         tried = []
+        if not sol.converged:
+            sol = self._direct(x, start, ptc_steps, ptc_cfl=ptc_cfl)
+            steps, method = steps + sol.stats["steps"], method + ", then pseudo-transient"
         if not sol.converged and start_x is not None:
             x_prev = self.check(start_x)
             for k in substeps:
@@ -154,8 +166,8 @@ class LCODesign:
                     q0 = q if q_last is None else _extrapolate(q_last, q)
                     if not self.problem.admissible(np.asarray(self.problem.fl.flatten(q0))):
                         q0 = q  # the predictor left the physical states (a negative pressure): plain warm start
-                    try:
-                        sj = self._direct(xj, q0, direct_steps)
+                    try:  # the intermediate designs only carry the state along: converged loosely
+                        sj = self._direct(xj, q0, ptc_steps, None if j == k else 1e-6, ptc_cfl=ptc_cfl)
                     except DesignFailure:  # a folded intermediate grid: x itself is checked below
                         ok = False
                         break
@@ -167,7 +179,7 @@ class LCODesign:
                 steps += n_steps
                 tried.append(dict(substeps=k, converged=ok, newton_steps=n_steps))
                 if ok:
-                    sol, method = sj, f"coupled, then continuation in the design ({k} substeps)"
+                    sol, method = sj, method + f", then continuation in the design ({k} substeps)"
                     break
         if not sol.converged:
             nodes0 = self.problem.nodes0 = self.nodes0(x)
@@ -185,10 +197,14 @@ class LCODesign:
             raise DesignFailure(f"coupled solve of the design did not converge: {sol.message}", sol.history)
         return sol.value, info
 
-    def _direct(self, x, start, max_steps):
-        """At most `max_steps` coupled Newton steps on the grid of design x from `start` (the grid checked)."""
+    def _direct(self, x, start, max_steps, rtol=None, ptc_cfl=None):
+        """At most `max_steps` coupled Newton steps on the grid of design x from `start` (the grid checked), to
+        the solver's tolerance or `rtol`; pseudo-transient from CFL `ptc_cfl` if given, else with line search."""
         self.problem.nodes0 = self.nodes0(x)
-        return dataclasses.replace(self.solver, max_steps=max_steps).solve(self.problem, start)
+        kw = dict(max_steps=max_steps, **({} if rtol is None else dict(rtol=rtol)))
+        if ptc_cfl is not None:
+            kw.update(globalization="pseudo-transient", cfl_initial=ptc_cfl)
+        return dataclasses.replace(self.solver, **kw).solve(self.problem, start)
 
     def functions(self, x, q: AeroelasticState) -> dict:
         """V_f, mean C_l, mean C_d (eq. 7.1) of the converged state q of design x, and its geometry."""

@@ -143,14 +143,15 @@ class CoupledProblem:
 
     def preconditioner(self, x, shift=None, reuse=None):
         """The block-Jacobi P⁻¹ of eq. (3.8): the structure block is rebuilt every call, the flow block only when
-        ``reuse`` (the previous preconditioner) is None — the lagged flow block."""
+        ``reuse`` (the previous preconditioner) is None — the lagged flow block. ``shift``: the pseudo-time
+        diagonal of a pseudo-transient solve (`time_scale`/CFL), which the flow block then includes."""
         Ps = StructurePreconditioner(self.structure_block(x), self.precond, self.correction)
         if reuse is not None:
             Pf = reuse.flow_block
-        elif self.seed_flow_block is not None:
+        elif self.seed_flow_block is not None and shift is None:
             Pf, self.seed_flow_block = self.seed_flow_block, None
         else:
-            Pf = self.flow_preconditioner(x)
+            Pf = self.flow_preconditioner(x, None if shift is None else self.fl.split(shift)[1])
 
         def apply(v):
             vs, vf = self.fl.split(v)
@@ -159,12 +160,28 @@ class CoupledProblem:
         apply.flow_block = self.last_flow_block = Pf
         return apply
 
-    def flow_preconditioner(self, x):
+    def _flow_system(self, x):
         fs = flow_system(self.system.flow)
         fs.motion, fs.nodes0 = self._motion(jnp.asarray(x)), self.nodes0
+        return fs
+
+    def flow_preconditioner(self, x, shift=None):
+        fs = self._flow_system(x)
         u = np.asarray(self.fl.split(x)[1])
-        shift = np.zeros_like(u) if self.flow_cfl is None else fs.time_scale(u) / self.flow_cfl
+        if shift is None:
+            shift = np.zeros_like(u) if self.flow_cfl is None else fs.time_scale(u) / self.flow_cfl
         return fs.preconditioner(u, shift, precision=self.flow_precision, corrections=self.flow_corrections)
+
+    def time_scale(self, x):
+        """A/Δt at CFL 1 for the pseudo-transient form of the coupled solve: the flow's (its spectral radii at
+        the state's motion) on the flow unknowns, 0 on (V_f, ω̄, uⁿ) — the structure and the prescribed-motion
+        rows stay algebraic, solved to the Newton step's accuracy at every pseudo time step."""
+        u = np.asarray(self.fl.split(x)[1])
+        return np.concatenate([np.zeros(self.fl.n_struct), self._flow_system(x).time_scale(u)])
+
+    def step_limit(self, x, dx):
+        """The flow's limit on a pseudo-transient step (relative change of ρ and p per cell)."""
+        return self._flow_system(x).step_limit(np.asarray(self.fl.split(x)[1]), np.asarray(self.fl.split(dx)[1]))
 
 
 def _flat_residual(system: AeroelasticSystem, x, x0):
@@ -210,6 +227,11 @@ class CoupledNewtonKrylov(NewtonKrylov):
     forcing_max: float = 0.5
     forcing_min: float = 1e-8
     forcing_ceiling: float | None = None
+    # After a damped step the next forcing term is at most 0.1, and a failed line search is retried with the
+    # direction solved to 1e-4 (the driver's forcing_retry): at a transonic point (Thomas, medium, M = 0.825;
+    # Isogai, coarse, M = 0.85 after a design move) Eisenstat–Walker had held η at forcing_max = 0.5 while the
+    # steps shrank (θ 0.1 … 0.003), each loose direction shortening the next step, until the search failed.
+    forcing_damped: float | None = 0.1
     precond: str = "direct"
     diagonal_correction: float = 0.0
     flow_cfl: float | None = None

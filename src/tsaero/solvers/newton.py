@@ -9,7 +9,9 @@ product of the problem's residual. The step is then globalized one of two ways:
   quadratically at the end; the step backtracks only to stay admissible and to keep the residual from blowing up,
   and a rejected step lowers the CFL number.
 * ``globalization="line-search"`` (the coupled system, eq. 3.3): S = 0 and backtracking on ½‖R(u + θδ)‖² with
-  the Armijo condition, quadratic then cubic interpolation.
+  the Armijo condition, quadratic then cubic interpolation. A failed search is retried once on the direction
+  solved to ``forcing_retry`` with a fresh preconditioner (an inexact direction is the usual reason it fails);
+  ``forcing_damped`` caps the forcing term after a damped step.
 
 The preconditioner is rebuilt every ``refresh_every`` steps, after a GMRES solve that took more than
 ``refresh_krylov_iterations`` iterations or failed, after a rejected or capped step, and (pseudo time) when the
@@ -62,6 +64,10 @@ class NewtonKrylov:
     forcing_min: float = 1e-4
     # the loosest η the target safeguard may set near convergence (None: forcing_max); 1 leaves it uncapped
     forcing_ceiling: float | None = 1.0
+    # line search: a failed search is retried once with the direction solved to this forcing term (None: never);
+    # after a damped step (θ < 1) the forcing term is at most forcing_damped (None: plain Eisenstat–Walker)
+    forcing_retry: float | None = 1e-4
+    forcing_damped: float | None = None
     ew_gamma: float = 0.9
     ew_alpha: float = 2.0
     krylov: tuple = (30, 90)  # (restart, maximum iterations) of FGMRES
@@ -123,6 +129,27 @@ class NewtonKrylov:
             else:
                 lam_cap = 1.0
                 lam, u_new, r_new, rn_new, nbt = self._line_search(problem, u, r, rnorm, kr.x, jv)
+                if u_new is None and self.forcing_retry is not None and eta > self.forcing_retry:
+                    # The line search failed on an inexact direction (η up to forcing_max while the residual
+                    # stalls: EW keeps η large exactly when steps are short, and the short steps come from the
+                    # loose direction). Before giving up: the Newton direction to a tight tolerance, with a fresh
+                    # preconditioner, and the line search once more.
+                    stats["retries"] = stats.get("retries", 0) + 1
+                    stats["t_residual"] += time.perf_counter() - tr
+                    tp = time.perf_counter()
+                    P = problem.preconditioner(u, shift, None)
+                    stats["factorizations"] += 1
+                    age = 1
+                    stats["t_precond"] += time.perf_counter() - tp
+                    tk = time.perf_counter()
+                    eta = self.forcing_retry
+                    kr = fgmres(matvec, -r, P, eta, restart=self.krylov[0], maxiter=self.krylov[1])
+                    stats["t_krylov"] += time.perf_counter() - tk
+                    stats["matvecs"] += kr.iterations
+                    last_krylov = kr.iterations if kr.converged else 10**9
+                    tr = time.perf_counter()
+                    lam, u_new, r_new, rn_new, nbt2 = self._line_search(problem, u, r, rnorm, kr.x, jv)
+                    nbt += nbt2
             stats["t_residual"] += time.perf_counter() - tr
             stats["backtracks"] += nbt
             entry = dict(step=step, gmres=kr.iterations, eta=eta, linear_residual=kr.residual_norm / rnorm,
@@ -144,6 +171,8 @@ class NewtonKrylov:
                 cfl, keep = self._next_cfl(cfl, ratio, lam, lam_cap)
                 P = P if keep else None
             eta = eisenstat_walker(eta, rnorm, prev, self.forcing_min, self.forcing_max, self.ew_gamma, self.ew_alpha)
+            if self.forcing_damped is not None and lam < 1.0:
+                eta = min(eta, self.forcing_damped)  # a damped step: the next direction more exact, not less
             ceiling = self.forcing_max if self.forcing_ceiling is None else self.forcing_ceiling
             eta = min(ceiling, max(eta, 0.5 * target / max(rnorm, 1e-300)))
             history.append(dict(entry, residual=rnorm, step_length=lam, cfl=cfl, time=time.perf_counter() - t_start,
