@@ -52,6 +52,14 @@ _jvp_m = jax.jit(lambda system, x, m, v, dm, x0: jax.jvp(
     lambda y, mm: _flat_residual(with_mach(system, mm), y, x0), (x, m), (v, dm))[1])
 
 
+class ContinuationError(SolverError):
+    """A continuation that did not reach its target; ``record`` holds the path it did follow."""
+
+    def __init__(self, message: str, history: list, record: dict):
+        super().__init__(message, history)
+        self.record = record
+
+
 class ArclengthProblem:
     """The bordered system in z = (q flat, M) for the Newton–Krylov driver (residual, linearize, admissible,
     preconditioner, monitor on flat NumPy vectors)."""
@@ -118,12 +126,15 @@ def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver
     Returns (Solution at the target, record): the record lists every continuation point (M, V_f, Newton steps),
     the arclength steps taken and rejected, and the folds passed (where M turned). The branch is followed through
     folds until a step brackets the target; a step below ``ds_min`` or ``max_points`` points without reaching the
-    target raise `SolverError`. The step grows ×1.5 after a corrector of at most ``grow_steps`` Newton steps.
+    target raise `ContinuationError` (a `SolverError` carrying the path followed). The step grows ×1.5 after a
+    corrector of at most ``grow_steps`` Newton steps.
     ``on_point(mach, state)`` is called with each continuation point (to save it).
     The correctors converge to ``corrector_rtol`` (relative): their points serve only as predictors; the point at
     the target is converged by `solver` to its own tolerance.
     """
     checks.mach(target_mach)
+    checks.positive(ds, "ds")
+    checks.positive(ds_min, "ds_min")
     if len(points) != 2:
         raise ValueError(f"points: need two converged points (M, state) on the branch, got {len(points)}")
     (m0, q0), (m1, q1) = [(float(m), q) for m, q in points]
@@ -163,8 +174,8 @@ def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver
                          f"{record['rejected'][-1]['message']}")
             ds *= 0.5
             if ds < ds_min:
-                raise SolverError(f"arclength continuation: step below {ds_min} at M = {z1[-1]:.5f}, V_f = "
-                                  f"{z1[0]:.5f} (record: {record})", [] if sol is None else sol.history)
+                raise ContinuationError(f"arclength continuation: step below {ds_min} at M = {z1[-1]:.5f}, "
+                                        f"V_f = {z1[0]:.5f}", [] if sol is None else sol.history, record)
         z0, z1 = z1, np.asarray(sol.value)
         steps = len(sol.history) - 1
         path.append(dict(mach=float(z1[-1]), vf=float(z1[0]), ds=ds, newton_steps=steps,
@@ -182,8 +193,9 @@ def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver
                 progress(f"  fold of the branch at M ≈ {z0[-1]:.5f}, V_f ≈ {z0[0]:.5f}")
         ds = min(ds * (1.5 if steps <= grow_steps else 1.0), ds_max)
     else:
-        raise SolverError(f"arclength continuation: target M = {target_mach} not reached in {max_points} points "
-                          f"(at M = {z1[-1]:.5f})", [])
+        raise ContinuationError(f"arclength continuation: target M = {target_mach} not reached in {max_points} "
+                                f"points (at M = {z1[-1]:.5f}, V_f = {z1[0]:.5f}; folds at "
+                                f"{[round(f['mach'], 6) for f in record['folds']]})", [], record)
     # the target between z0 and z1: interpolate, then the fixed-Mach solve
     f = (target_mach - z0[-1]) / (z1[-1] - z0[-1])
     zt = z0 + f * (z1 - z0)

@@ -210,10 +210,11 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
                      f"start V_f = {float(q0.vf):.4f}, ω/ω_α = {float(q0.omega_ratio):.4f} ({info['method']})")
         sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, progress=progress)
         if not sol.converged and rescue is not None:
-            rescued = rescue(records, system)
-            if rescued is not None:
-                sol, more = rescued
+            rescued, more = rescue(records, system)
+            if more is not None:
                 info = dict(info, rescue=more)
+            if rescued is not None:
+                sol = rescued
         rec = point_record(system, sol, dict(start=info))
         solved_times.append(rec["wall_time_s"])
         if progress:
@@ -256,22 +257,24 @@ def flutter_boundary(system: AeroelasticSystem, machs, solver=None, checkpoint_d
 
 def arclength_rescue(records, system: AeroelasticSystem, solver, progress=None):
     """The point of `system` by pseudo-arclength continuation from the last two converged points of `records`
-    (the same grid and n): (Solution, info), or None with fewer than two such points or if the continuation
-    fails (the point stays recorded as not converged)."""
-    from .continuation import branch_points, mach_arclength
+    (the same grid and n): (Solution or None, info or None) — None, None with fewer than two such points; a
+    continuation that fails leaves the point not converged, its info the path it followed and the folds."""
+    from .continuation import ContinuationError, branch_points, mach_arclength
 
     pts = [p for p in branch_points(records) if p[0] < system.mach][-2:]
     if len(pts) < 2:
-        return None
+        return None, None
     if progress:
         progress(f"  pseudo-arclength continuation in Mach from M = {pts[0][0]:.4f}, {pts[1][0]:.4f}")
     t0 = time.perf_counter()
     try:
         sol, rec = mach_arclength(system, pts, system.mach, solver, progress=progress)
-    except SolverError as exc:
+    except ContinuationError as exc:
         if progress:
             progress(f"  arclength continuation failed: {exc}")
-        return None
+        return None, dict(method="pseudo-arclength continuation in Mach (failed)", message=str(exc),
+                          points=exc.record["points"], folds=exc.record["folds"], rejected=exc.record["rejected"],
+                          wall_time_s=time.perf_counter() - t0)
     sol.stats.update(total_time=time.perf_counter() - t0)
     return sol, dict(method="pseudo-arclength continuation in Mach", points=rec["points"], folds=rec["folds"],
                      rejected=rec["rejected"], wall_time_s=rec["wall_time_s"])
