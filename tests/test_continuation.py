@@ -48,5 +48,8 @@ def test_arclength_continuation_lands_on_the_fixed_mach_solution():
     # the continuation's point at 0.81 is the fixed-Mach sweep's (warm-started from 0.805), to solver accuracy
     assert float(sol.value.vf) == pytest.approx(recs[2]["vf"], rel=1e-9)
     assert float(sol.value.omega_ratio) == pytest.approx(recs[2]["omega_ratio"], rel=1e-9)
+    # correctors cut to two line-search steps fail and are rerun pseudo-transient: the same point
+    sol2, rec2 = mach_arclength(_system(0.81), pts, 0.81, solver, ds=0.3, corrector_steps=2, ptc_cfl=1e3)
+    assert sol2.converged and float(sol2.value.vf) == pytest.approx(recs[2]["vf"], rel=1e-9)
     with pytest.raises(ValueError, match="points"):
         mach_arclength(_system(0.80), pts, 0.80, solver)

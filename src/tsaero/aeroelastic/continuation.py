@@ -22,6 +22,7 @@ the target is solved at fixed M from the linear interpolation of the two bracket
 from __future__ import annotations
 
 import copy
+import dataclasses
 import time
 
 import jax
@@ -69,7 +70,6 @@ class ArclengthProblem:
         self.m1, self.v1 = map(float, anchor)
         self.tm, self.tv = map(float, tangent)
         self.ds, (self.sm, self.sv), self.w = float(ds), map(float, scales), float(weight)
-        self._inner = {}
 
     def _n(self, m, vf):
         return self.w * (self.tm * (m - self.m1) / self.sm + self.tv * (vf - self.v1) / self.sv - self.ds)
@@ -95,13 +95,26 @@ class ArclengthProblem:
     def monitor(self, z, r):
         return dict(self.coupled.monitor(z[:-1], r[:-1]), mach=float(z[-1]))
 
-    def preconditioner(self, z, shift=None, reuse=None):
-        """diag(P(q; M), s_M/w): eq. (3.8)'s block preconditioner of the problem at the iterate's Mach number (its
-        flow block lagged like the fixed-Mach solve's), the border's diagonal inverted."""
-        inner = CoupledProblem(with_mach(self.system, float(z[-1])), self.coupled.precond, self.coupled.correction,
+    def _inner(self, m):
+        inner = CoupledProblem(with_mach(self.system, float(m)), self.coupled.precond, self.coupled.correction,
                                self.coupled.flow_cfl, self.coupled.flow_precision, self.coupled.flow_corrections)
         inner.nodes0 = self.coupled.nodes0
-        P = inner.preconditioner(z[:-1], None, None if reuse is None else reuse.inner)
+        return inner
+
+    def time_scale(self, z):
+        """The pseudo-transient diagonal (a corrector run pseudo-transient): the coupled problem's at the
+        iterate's Mach number, 0 on the border row."""
+        return np.concatenate([self._inner(z[-1]).time_scale(z[:-1]), [0.0]])
+
+    def step_limit(self, z, dz):
+        return self._inner(z[-1]).step_limit(z[:-1], dz[:-1])
+
+    def preconditioner(self, z, shift=None, reuse=None):
+        """diag(P(q; M), s_M/w): eq. (3.8)'s block preconditioner of the problem at the iterate's Mach number (its
+        flow block lagged like the fixed-Mach solve's; with a pseudo-time shift in a pseudo-transient corrector),
+        the border's diagonal inverted."""
+        P = self._inner(z[-1]).preconditioner(z[:-1], None if shift is None else shift[:-1],
+                                              None if reuse is None else reuse.inner)
         scale = self.sm / self.w / max(abs(self.tm), 0.1)
 
         def apply(v):
@@ -118,7 +131,7 @@ def _scaled(m, vf, scales):
 def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver: CoupledNewtonKrylov | None = None,
                    ds: float = 0.5, ds_min: float = 0.02, ds_max: float = 4.0, scales=(0.005, 0.05),
                    max_points: int = 40, corrector_rtol: float = 1e-6, corrector_steps: int = 12, grow_steps: int = 6,
-                   on_point=None, progress=None):
+                   ptc_cfl: float | None = 10.0, on_point=None, progress=None):
     """Follow the branch through two converged points ``points = [(M₀, q₀), (M₁, q₁)]`` (M₁ > M₀, the same grid and
     n as `system`) to `target_mach` by pseudo-arclength steps (see the module docstring), then solve the point at
     the target with `solver` from the interpolation of the two bracketing points.
@@ -128,7 +141,8 @@ def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver
     folds until a step brackets the target; a step below ``ds_min`` or ``max_points`` points without reaching the
     target raise `ContinuationError` (a `SolverError` carrying the path followed). The step grows ×1.5 after a
     corrector of at most ``grow_steps`` Newton steps.
-    ``on_point(mach, state)`` is called with each continuation point (to save it).
+    A corrector whose line search fails is rerun pseudo-transient from CFL ``ptc_cfl`` (None: not) before the
+    step is halved. ``on_point(mach, state)`` is called with each continuation point (to save it).
     The correctors converge to ``corrector_rtol`` (relative): their points serve only as predictors; the point at
     the target is converged by `solver` to its own tolerance.
     """
@@ -167,6 +181,11 @@ def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver
             sol = corrector.solve(prob, zp) if prob.admissible(zp) else None
             if sol is not None and sol.converged:
                 break
+            if sol is not None and ptc_cfl is not None:  # the line search stalled: the corrector pseudo-transient
+                sol = dataclasses.replace(corrector, globalization="pseudo-transient", cfl_initial=ptc_cfl,
+                                          max_steps=3 * corrector_steps).solve(prob, zp)
+                if sol.converged:
+                    break
             record["rejected"].append(dict(from_mach=float(z1[-1]), ds=ds,
                                            message="predictor not admissible" if sol is None else sol.message))
             if progress:
