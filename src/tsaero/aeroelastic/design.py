@@ -58,6 +58,11 @@ def thickness_stations(wall: np.ndarray, stations) -> tuple[np.ndarray, np.ndarr
     return iu, il
 
 
+def _extrapolate(q_prev: AeroelasticState, q: AeroelasticState) -> AeroelasticState:
+    """The secant predictor 2q − q_prev of the next equal substep (every field, the flow included)."""
+    return AeroelasticState(*(2 * b - a for a, b in zip(q_prev, q)))
+
+
 class LCODesign:
     """The LCO point of `system` as a function of the design x = (FFD displacements, Δα in deg)."""
 
@@ -119,32 +124,87 @@ class LCODesign:
         J = np.asarray(self._geo_jac(jnp.asarray(self.check(x))))
         return dict(area=J[0], thickness=J[1:])
 
-    def solve(self, x, start: AeroelasticState, reuse_preconditioner: bool = True,
-              direct_steps: int = 12) -> tuple[AeroelasticState, dict]:
-        """The converged coupled state of design x from `start` (the previous design's state): a coupled Newton
-        solve of at most `direct_steps` steps, and if that fails, the warm start of §3.2 on the new grid — a
-        flow-only solve with the start's motion, then the coupled solve. With ``reuse_preconditioner`` the first
-        Newton step uses the previous solve's flow block (a nearby design's)."""
-        nodes0 = self.problem.nodes0 = self.nodes0(x)
+    def solve(self, x, start: AeroelasticState, reuse_preconditioner: bool = True, direct_steps: int = 12,
+              start_x=None, substeps=(2, 4), ptc_steps: int = 60, ptc_cfl: float = 10.0
+              ) -> tuple[AeroelasticState, dict]:
+        """The converged coupled state of design x from `start` (the converged state of design `start_x`, the
+        previous design), by the first of these that converges:
+
+        1. the coupled Newton solve with line search (eq. 3.3), at most `direct_steps` steps;
+        2. the same solve pseudo-transient — a diagonal A/Δt on the flow rows at a CFL number from `ptc_cfl`
+           growing as the residual falls (`CoupledProblem.time_scale`), at most `ptc_steps` steps;
+        3. with `start_x`: continuation in the design — the straight line from start_x to x in k equal substeps
+           (k from `substeps` in turn), each a pseudo-transient solve from the previous substep's state
+           extrapolated along the line (a secant predictor in the design), the intermediate ones converged
+           loosely;
+        4. the warm start of §3.2 on the new grid — a flow-only solve with the start's motion, then 1.
+
+        With ``reuse_preconditioner`` the first Newton step uses the previous solve's flow block (a nearby
+        design's).
+
+        Why 2 and 3: at a transonic LCO point (Isogai, M = 0.85, α = 3.77°, 1°, coarse) a move of 0.001 c per FFD
+        point and −0.1° left the line-search Newton at θ = 0.1 for step after step (‖R‖ 2.4e-3 → 8.7e-4 in 12
+        steps), and 4 then stalled at ‖R‖ = 4.2e-4 even with a direction solved to 1e-4 (161 s); even an eighth of
+        the move needed 12 damped steps. The pseudo-transient solve converged the whole move in 17 steps (22 s):
+        the diagonal keeps the early steps inside the region where the linearization holds."""
+        x = self.check(x)
         if reuse_preconditioner:
             self.problem.seed_flow_block = self.problem.last_flow_block
         t0 = time.perf_counter()
-        sol = dataclasses.replace(self.solver, max_steps=direct_steps).solve(self.problem, start)
-        steps, method = sol.stats["steps"], "coupled"
+        sol, method = self._direct(x, start, direct_steps), "coupled"
+        steps = sol.stats["steps"]
+        tried = []
         if not sol.converged:
+            sol = self._direct(x, start, ptc_steps, ptc_cfl=ptc_cfl)
+            steps, method = steps + sol.stats["steps"], method + ", then pseudo-transient"
+        if not sol.converged and start_x is not None:
+            x_prev = self.check(start_x)
+            for k in substeps:
+                ok, q, q_last, n_steps = True, start, None, 0
+                for j in range(1, k + 1):
+                    xj = x_prev + (j / k) * (x - x_prev)
+                    q0 = q if q_last is None else _extrapolate(q_last, q)
+                    if not self.problem.admissible(np.asarray(self.problem.fl.flatten(q0))):
+                        q0 = q  # the predictor left the physical states (a negative pressure): plain warm start
+                    try:  # the intermediate designs only carry the state along: converged loosely
+                        sj = self._direct(xj, q0, ptc_steps, None if j == k else 1e-6, ptc_cfl=ptc_cfl)
+                    except DesignFailure:  # a folded intermediate grid: x itself is checked below
+                        ok = False
+                        break
+                    n_steps += sj.stats["steps"]
+                    if not sj.converged:
+                        ok = False
+                        break
+                    q_last, q = q, sj.value
+                steps += n_steps
+                tried.append(dict(substeps=k, converged=ok, newton_steps=n_steps))
+                if ok:
+                    sol, method = sj, method + f", then continuation in the design ({k} substeps)"
+                    break
+        if not sol.converged:
+            nodes0 = self.problem.nodes0 = self.nodes0(x)
             fs = solve_flow(self.system.flow, self.system.motion(start), q0=start.flow,
                             solver=NewtonKrylov(rtol=1e-6), nodes0=nodes0)
             if np.isfinite(fs.history[-1]["residual"]):
                 start = start._replace(flow=jnp.asarray(fs.value))
             sol = self.solver.solve(self.problem, start)
-            steps, method = steps + sol.stats["steps"], "coupled, then flow-only + coupled"
+            steps, method = steps + sol.stats["steps"], method + ", then flow-only + coupled"
         self.analyses += 1
         info = dict(converged=sol.converged, message=sol.message, newton_steps=steps, method=method,
-                    gmres_total=sol.stats["gmres_total"], wall_time_s=time.perf_counter() - t0,
+                    gmres_total=sol.stats["gmres_total"], wall_time_s=time.perf_counter() - t0, substeps=tried,
                     history=[{k: h[k] for k in ("step", "residual", "gmres", "vf")} for h in sol.history])
         if not sol.converged:
             raise DesignFailure(f"coupled solve of the design did not converge: {sol.message}", sol.history)
         return sol.value, info
+
+    def _direct(self, x, start, max_steps, rtol=None, ptc_cfl=None):
+        """At most `max_steps` coupled Newton steps on the grid of design x from `start` (the grid checked), to
+        the solver's tolerance or `rtol`; pseudo-transient from CFL `ptc_cfl` if given, else with line search."""
+        self.problem.nodes0 = self.nodes0(x)
+        kw = dict(max_steps=max_steps, **({} if rtol is None else dict(rtol=rtol)))
+        if ptc_cfl is not None:
+            kw.update(globalization="pseudo-transient", cfl_initial=ptc_cfl)
+        return dataclasses.replace(self.solver, **kw).solve(self.problem, start)
 
     def functions(self, x, q: AeroelasticState) -> dict:
         """V_f, mean C_l, mean C_d (eq. 7.1) of the converged state q of design x, and its geometry."""
