@@ -44,6 +44,9 @@ from . import plots
 from .result import Result, compare, progress_printer
 from .wing import _level_chain, prolong_cells3d, station_cp, wing_fields
 
+# The round-off floor of the wing's coupled ‖R‖ (5.7e-13 measured on the tiny grid, n = 5; the airfoil's is
+# 5e-14): a warm-started LCO point's rtol·‖R₀‖ can lie below it
+WING_ATOL = 2e-12
 CP_STATIONS = (0.2, 0.5, 0.8, 0.95)  # span fractions η = y/b of the C_p plots per instance (Figs. 6.21–6.23)
 
 
@@ -148,7 +151,7 @@ def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "t
         if progress is not None:
             cb = lambda h: progress(f"  Newton {h['step']:2d}  residual {h['residual']:.3e}  V_f {h.get('vf', 0):.5f}  "  # noqa: E731
                                     f"ω/ω_α {h.get('omega_ratio', 0):.5f}  GMRES {h['gmres']}  t {h['time']:.0f} s")
-        sol = CoupledNewtonKrylov(rtol=rtol, max_steps=max_steps, callback=cb).solve(sysl, s)
+        sol = CoupledNewtonKrylov(rtol=rtol, atol=WING_ATOL, max_steps=max_steps, callback=cb).solve(sysl, s)
         stages.append(dict(level=lvl, converged=sol.converged, message=sol.message, newton_steps=len(sol.history) - 1,
                            gmres_total=sol.stats.get("gmres_total"), flow_only_steps=len(fo.history) - 1,
                            vf=float(sol.value.vf), omega_ratio=float(sol.value.omega_ratio),
@@ -306,7 +309,7 @@ def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.
             break
         cb = None if progress is None else (lambda h: progress(f"  Newton {h['step']:2d}  residual "  # noqa: E731
                                                                f"{h['residual']:.3e}  V_f {h.get('vf', 0):.5f}"))
-        sol = CoupledNewtonKrylov(rtol=rtol, max_steps=max_steps, callback=cb).solve(sys_a, s._replace(
+        sol = CoupledNewtonKrylov(rtol=rtol, atol=WING_ATOL, max_steps=max_steps, callback=cb).solve(sys_a, s._replace(
             flow=jnp.asarray(fo.value)))
         points.append(dict(amplitude=a, converged=sol.converged, vf=float(sol.value.vf),
                            omega_ratio=float(sol.value.omega_ratio), newton_steps=len(sol.history) - 1,
