@@ -164,9 +164,7 @@ register_problem_pytree(WingAeroelasticSystem,
 
 def first_mode_motion(n: int, r: int, amplitude: float, phase: float = 0.0) -> np.ndarray:
     """η̄ (r, n): η̄₁ⁿ = ε sin(φᵢ + θ₀) on the first mode, the others at rest (the start of a flutter point)."""
-    eta = np.zeros((r, n))
-    eta[0] = amplitude * np.sin(instance_times(n, 1.0) + phase)
-    return eta
+    return harmonic_modal_motion(n, amplitude, np.eye(r)[0], phase)
 
 
 def initial_wing_state(system: WingAeroelasticSystem, vf: float, omega_ratio: float, eta_b=None,
