@@ -179,6 +179,10 @@ def test_forced_march_from_time_spectral_start_has_no_startup_transient(tiny_for
     # From the steady start the first period's max Cl overshoots (coarse mesh: 0.1241 vs 0.1056); from the periodic
     # TS2 history it is already within 1.5 % of TS2 (measured 0.6 %: the N = 32 step and TS2 truncation).
     assert abs(first - ts["max_cl"]) / ts["max_cl"] < 0.015, (first, ts["max_cl"])
+    # The start's own maxima are the `forced` analysis's (the same TS2 solve), and the TS-vs-TA percentage is theirs.
+    assert abs(ta["start_max_cl"] - ts["max_cl"]) < 1e-7 * ts["max_cl"], (ta["start_max_cl"], ts["max_cl"])
+    assert abs(ta["start_max_cm"] - ts["max_cm"]) < 1e-7 * abs(ts["max_cm"])
+    assert np.isclose(ta["start_vs_ta_pct"]["max_cl"], 100 * (ta["start_max_cl"] / ta["max_cl"] - 1))
 
 
 def test_periodic_start_interpolates_a_harmonic_state_exactly():

@@ -133,6 +133,16 @@ def solve_forced(case, mesh: str, harmonics: int, gcl: bool = False, rtol: float
     return sol, flow, motion
 
 
+def periodic_loads(flow, q, motion, samples: int = 361):
+    """(Cl, Cd, Cm) at the n instances and on `samples` points of one period of their trigonometric interpolant
+    (eq. 2.38): the maxima of a time-spectral solution are those of the periodic signal the instances represent.
+    Returns (loads (n, 3), t_fine, loads_fine (samples, 3))."""
+    omega_flow = float(motion.omega_flow)
+    loads = np.asarray(flow_loads(flow, q, motion))  # one compiled call: op by op it took 6.8 s (CT6 coarse)
+    t_fine = np.linspace(0, 2 * np.pi / omega_flow, samples)
+    return loads, t_fine, trigonometric_interpolation(loads, omega_flow, t_fine)
+
+
 def forced_case(case, alpha_amplitude_deg: float | None = None):
     """The forced-motion case, with its pitch amplitude α₁ replaced where given."""
     case = resolve_case(case, "forcing")
@@ -165,9 +175,8 @@ def forced(case="ct6", mesh: str = "coarse", harmonics: int = 1, alpha_amplitude
     n, f, am = flow.n, case.forcing, case.alpha_mean_deg
     omega_flow = float(motion.omega_flow)
     q = jnp.asarray(sol.value)
-    loads = np.asarray(flow_loads(flow, q, motion))  # one compiled call: op by op it took 6.8 s (CT6 coarse)
-    t_inst, t_fine = instance_times(n, omega_flow), np.linspace(0, 2 * np.pi / omega_flow, 361)
-    loads_fine = trigonometric_interpolation(loads, omega_flow, t_fine)
+    loads, t_fine, loads_fine = periodic_loads(flow, q, motion)
+    t_inst = instance_times(n, omega_flow)
     alpha_fine = am + f.alpha_amplitude_deg * np.sin(omega_flow * t_fine)
     summary = dict(
         analysis="forced", case=case.name, airfoil=case.airfoil, mach=flow.cond.mach,

@@ -18,7 +18,7 @@ from ..timeaccurate.coupled import AeroelasticMarcher, analyse_response
 from ..timeaccurate.dualtime import DualTimeStepper, step_solver
 from ..timespectral import spectral_derivative_matrix, trigonometric_interpolation
 from . import plots
-from .flow import forced_case, forced_reference, solve_forced, steady_start
+from .flow import forced_case, forced_reference, periodic_loads, solve_forced, steady_start
 from .result import Result, compare, resolve_case
 
 
@@ -65,11 +65,14 @@ def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int
     a1, w = np.radians(f.alpha_amplitude_deg), f.omega_flow(definition.mach)
     dt = 2 * np.pi / w / N
     stepper = DualTimeStepper(flow, dt, solver=step_solver(step_rtol), reuse_preconditioner=reuse_preconditioner)
+    start_maxima = None
     if start == "steady":
         st0 = steady_start(definition)
         stepper.start(st0.value[0], 0.0, 0.0)
     else:
-        st0, _, _ = solve_forced(case, mesh, start_harmonics, gcl=gcl, model=model, reynolds=reynolds)
+        st0, ts_flow, ts_motion = solve_forced(case, mesh, start_harmonics, gcl=gcl, model=model, reynolds=reynolds)
+        _, _, ts_fine = periodic_loads(ts_flow, jnp.asarray(st0.value), ts_motion)
+        start_maxima = dict(max_cl=float(ts_fine[:, 0].max()), max_cm=float(ts_fine[:, 2].max()))
         q_prev = trigonometric_interpolation(np.asarray(st0.value), w, [-dt])[0]
         stepper.start(st0.value[0], 0.0, 0.0, previous=(q_prev, a1 * np.sin(-w * dt), 0.0))
     t_start_march = time.perf_counter()
@@ -107,6 +110,11 @@ def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int
         start_wall_time_s=t_start_march - t_start, wall_time_s=time.perf_counter() - t_start,
         wall_time_per_period_s=stepper.stats["wall_time"] / max(len(recs) / N, 1e-300))
     summary.update(model=model, reynolds=definition.reynolds if definition.viscous else None)
+    if start_maxima is not None:
+        # The start is itself a result: TS(h) against this march on the same grid, the Table 6.4 comparison.
+        summary.update(start_max_cl=start_maxima["max_cl"], start_max_cm=start_maxima["max_cm"],
+                       start_vs_ta_pct=dict(max_cl=100 * (start_maxima["max_cl"] / summary["max_cl"] - 1),
+                                            max_cm=100 * (start_maxima["max_cm"] / summary["max_cm"] - 1)))
     summary.update(comparison=forced_reference(case, mesh, "TA", summary, model), reference=case.reference)
     if out is not None:
         with ResultsFolder(out) as rf:
