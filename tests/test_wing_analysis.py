@@ -133,6 +133,9 @@ def test_cli_steady_wing_tiny_end_to_end(tmp_path):
     assert np.isclose((sec["cl"] * sec["chord"] * sec["dy"]).sum() / pf.area, s["CL"], rtol=1e-10)
     cp = np.genfromtxt(out / "cp_stations.csv", delimiter=",", names=True, dtype=None, encoding=None)
     assert sorted(set(np.round(cp["station_eta"], 2))) == [0.2, 0.44, 0.65, 0.8, 0.9, 0.96, 0.99]
+    # the loads monitored at each Newton step: the last is the converged state's
+    hist = np.genfromtxt(out / "residual_history.csv", delimiter=",", names=True)
+    assert np.isclose(hist["CL"][-1], s["CL"], rtol=1e-12) and np.isclose(s["CL_history"][-1], s["CL"], rtol=1e-12)
     assert len(cp) == 7 * g.ni and set(cp["surface"]) == {"upper", "lower"}
     inboard = cp["station_eta"] <= 0.9  # local chord fractions (at 0.96 and 0.99 the tiny grid's layers reach the cap)
     assert cp["x_over_c"][inboard].min() > -0.01 and cp["x_over_c"][inboard].max() < 1.01

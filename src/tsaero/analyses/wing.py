@@ -131,12 +131,16 @@ def solve_wing_levels(definition: WingProblemDefinition, n: int, motion_of, star
         flow = definition.at(mesh=lvl).time_spectral(n)
         motion = motion_of(flow)
         system = FlowSystem(flow, motion, seed_batch=seed_batch, local_solver=precond, local_options=options)
+        # The loads at every Newton step (instance means) go into the history: whether C_L has settled is what a
+        # user reads off a solve that stalls short of its tolerance.
+        mean_loads = jax.jit(lambda u, flow=flow, motion=motion: flow.loads(u.reshape(flow.shape), motion).mean(axis=0))
+        system.monitor = lambda u, r, f=mean_loads: dict(zip(("CL", "CD", "CM"), (float(v) for v in f(jnp.asarray(u)))))
         cb = None
         if progress is not None:
             progress(f"level {lvl} ({flow.grid.ni}×{flow.grid.nj}×{flow.grid.nk} cells, n = {n})")
             cb = lambda h: progress(f"  step {h['step']:3d}  residual {h['residual']:.3e}  CFL {h['cfl']:.1e}  "  # noqa: E731
                                     f"GMRES {h['gmres']} (linear {h['linear_residual']:.1e})  "
-                                    f"λ {h['step_length']:.2g}  t {h['time']:.0f} s")
+                                    f"λ {h['step_length']:.2g}  C_L {h['CL']:.5f}  t {h['time']:.0f} s")
         solver = NewtonKrylov(rtol=rtol if lvl == definition.mesh else coarse_rtol, max_steps=max_steps, callback=cb,
                               cfl_initial=5.0 if q is None else refined_cfl)
         sol = solve_flow(flow, motion, q0=None if q is None else prolong_cells3d(q), solver=solver, system=system)
@@ -189,7 +193,8 @@ def steady_wing(wing: str = "onera-m6", mach: float = 0.8395, alpha_deg: float =
                                   moment_reference=list(definition.moment_ref), semi_span=pf.semi_span),
                    preconditioner=dict(name=precond, **options), converged=sol.converged, message=sol.message,
                    orders_of_reduction=float(np.log10(h[0]["residual"] / h[-1]["residual"])),
-                   residual_history=[e["residual"] for e in h], stages=stages, comparison=comparison,
+                   residual_history=[e["residual"] for e in h], CL_history=[e["CL"] for e in h],
+                   stages=stages, comparison=comparison,
                    published=ref, wall_time_s=time.perf_counter() - t0)
     if out is not None:
         ys = flow.span_stations()
@@ -203,8 +208,8 @@ def steady_wing(wing: str = "onera-m6", mach: float = 0.8395, alpha_deg: float =
                    [(k, ys[k], ys[k] / pf.semi_span, dy[k], chords[k], cl_sec[k], bool(ys[k] <= pf.semi_span))
                     for k in range(len(ys))])
             rf.csv("cp_stations.csv", ["station_eta", "x_over_c", "z_over_c", "surface", "cp"], rows)
-            rf.csv("residual_history.csv", ["step", "residual", "cfl", "gmres_iterations"],
-                   [(e["step"], e["residual"], e["cfl"], e["gmres"]) for e in h])
+            rf.csv("residual_history.csv", ["step", "residual", "cfl", "gmres_iterations", "CL", "CD", "CM"],
+                   [(e["step"], e["residual"], e["cfl"], e["gmres"], e["CL"], e["CD"], e["CM"]) for e in h])
             rf.csv("wall_cp.csv", ["i", "k", "x", "y", "z", "cp"], _wall_rows(flow, cp))
             write_vts(rf.path("flow.vts"), *wing_fields(flow, q, motion))
             exp = experimental_cp() if definition.wing == "onera-m6" else {}
@@ -285,8 +290,8 @@ def forced_wing(wing: str = "agard445.6", mach: float = 0.954, alpha_deg: float 
             rf.csv("sectional_loads.csv", ["instance", "k", "y", "eta", "cl"],
                    [(t, k, ys[k], ys[k] / flow.grid.wing.planform.semi_span, cl_sec[t, k]) for t in range(n)
                     for k in range(len(ys))])
-            rf.csv("residual_history.csv", ["step", "residual", "cfl", "gmres_iterations"],
-                   [(e["step"], e["residual"], e["cfl"], e["gmres"]) for e in h])
+            rf.csv("residual_history.csv", ["step", "residual", "cfl", "gmres_iterations", "CL", "CD", "CM"],
+                   [(e["step"], e["residual"], e["cfl"], e["gmres"], e["CL"], e["CD"], e["CM"]) for e in h])
             nodes = np.asarray(flow.nodes(motion))[:, :, 0]
             rf.csv("wall_cp.csv", ["instance", "i", "k", "x", "y", "z", "cp"],
                    [(t, i, k, *nodes[t, i, k], cp[t, i, k]) for t in range(n) for i in range(cp.shape[1])
