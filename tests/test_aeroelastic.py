@@ -227,6 +227,24 @@ def test_newton_converges_quadratically_on_tiny_mesh():
     assert float(sol.value.vf) > 0 and float(sol.value.omega_ratio) > 0
 
 
+def test_failed_line_search_point_is_solved_again_pseudo_transiently():
+    """`solve_point`: a coupled solve that stops short with the line search (here: 2 steps allowed) is rerun from
+    the same start pseudo-transiently and reaches the line-search solve's answer; ptc_cfl=None leaves it failed."""
+    from tsaero.aeroelastic.sweeps import solve_point
+
+    system = tiny_system(0.7, 3, np.radians(0.5), order=ORDER)
+    q0 = initial_state(system, 1.45, 1.38, plunge_ratio=-0.6 + 0.2j)
+    ref, _ = solve_point(system, q0, CoupledNewtonKrylov(rtol=1e-10, max_steps=25), ptc_cfl=None)
+    short = CoupledNewtonKrylov(rtol=1e-10, max_steps=2)
+    failed, stats = solve_point(system, q0, short, ptc_cfl=None)
+    assert not failed.converged and stats["globalization"] == "line-search" and stats["line_search_attempt"] is None
+    sol, stats = solve_point(system, q0, short)
+    assert sol.converged, sol.message
+    assert stats["globalization"].startswith("pseudo-transient") and stats["line_search_attempt"]["steps"] == 2
+    assert float(sol.value.vf) == pytest.approx(float(ref.value.vf), rel=1e-8)
+    assert float(sol.value.omega_ratio) == pytest.approx(float(ref.value.omega_ratio), rel=1e-8)
+
+
 def test_continuation_helpers_keep_the_harmonic():
     from tsaero.aeroelastic.sweeps import resample_instances, rescale_amplitude
 

@@ -14,6 +14,7 @@ A non-converged point is recorded with converged = false and the sweep goes on f
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -42,9 +43,19 @@ def flow_only(system: AeroelasticSystem, q: AeroelasticState, rtol: float = 1e-6
     return sol
 
 
+# A coupled solve whose line search fails is run again from the same start pseudo-transiently (a CFL-scaled
+# diagonal on the flow rows, `CoupledProblem.time_scale`) from this CFL number, for at most PTC_STEPS steps. Why:
+# Isogai RANS, coarse, M = 0.86 from the tiny point: the line search crept at θ ≈ 0.01 for 40 steps (‖R‖ 8.4e-3
+# → 8.3e-3) while V_f drifted; the same fallback rescued design moves (`aeroelastic.design.LCODesign.solve`).
+PTC_CFL, PTC_STEPS = 10.0, 60
+
+
 def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: CoupledNewtonKrylov | None = None,
-                flow_rtol: float = 1e-6, problem: CoupledProblem | None = None, progress=None):
-    """Flow-only solve from q0's motion, then the coupled solve. Returns (Solution, stats dict)."""
+                flow_rtol: float = 1e-6, problem: CoupledProblem | None = None, progress=None,
+                ptc_cfl: float | None = PTC_CFL):
+    """Flow-only solve from q0's motion, then the coupled solve; if that fails with the line search, the coupled
+    solve again from the same state pseudo-transient from CFL ``ptc_cfl`` (None: not). Returns (Solution, stats
+    dict); the stats say which globalization gave the answer and keep the failed attempt's message."""
     solver = solver or CoupledNewtonKrylov()
     t0 = time.perf_counter()
     fs = flow_only(system, q0, flow_rtol, progress)
@@ -52,8 +63,17 @@ def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: Coupled
     q = q0._replace(flow=jnp.asarray(fs.value)) if fs.converged or np.isfinite(fs.history[-1]["residual"]) else q0
     problem = problem or solver.problem(system)
     sol = solver.solve(problem, q)
+    globalization, failed = solver.globalization, None
+    if not sol.converged and ptc_cfl is not None and solver.globalization == "line-search":
+        failed = dict(message=sol.message, steps=sol.stats["steps"], residual=sol.history[-1]["residual"],
+                      wall_time_s=sol.stats["wall_time"])
+        if progress:
+            progress(f"  coupled solve with line search {sol.message}; again pseudo-transient from CFL {ptc_cfl:g}")
+        sol = dataclasses.replace(solver, globalization="pseudo-transient", cfl_initial=ptc_cfl,
+                                  max_steps=PTC_STEPS).solve(problem, q)
+        globalization = "pseudo-transient (after the line search failed)"
     sol.stats.update(flow_only_time=t_flow, flow_only_converged=fs.converged, flow_only_steps=len(fs.history) - 1,
-                     total_time=time.perf_counter() - t0)
+                     total_time=time.perf_counter() - t0, globalization=globalization, line_search_attempt=failed)
     return sol, sol.stats
 
 
@@ -111,6 +131,8 @@ def point_record(system: AeroelasticSystem, sol: Solution, extra=None) -> dict:
         orders=float(np.log10(sol.history[0]["residual"] / sol.history[-1]["residual"])),
         wall_time_s=float(sol.stats.get("total_time", sol.stats["wall_time"])),
         newton_time_s=float(sol.stats["wall_time"]), flow_only_time_s=float(sol.stats.get("flow_only_time", 0.0)),
+        globalization=sol.stats.get("globalization", "line-search"),
+        line_search_attempt=sol.stats.get("line_search_attempt"),
         cl=loads[:, 0].tolist(), cm=loads[:, 2].tolist(), alpha_deg=np.degrees(np.asarray(s.alpha)).tolist(),
         plunge_b=np.asarray(s.plunge_b).tolist(),
         history=[dict(h) for h in sol.history],
