@@ -44,9 +44,10 @@ def flow_only(system: AeroelasticSystem, q: AeroelasticState, rtol: float = 1e-6
 
 
 # A coupled solve whose line search fails is run again from the same start pseudo-transiently (a CFL-scaled
-# diagonal on the flow rows, `CoupledProblem.time_scale`) from this CFL number, for at most PTC_STEPS steps. Why:
-# Isogai RANS, coarse, M = 0.86 from the tiny point: the line search crept at θ ≈ 0.01 for 40 steps (‖R‖ 8.4e-3
-# → 8.3e-3) while V_f drifted; the same fallback rescued design moves (`aeroelastic.design.LCODesign.solve`).
+# diagonal on the flow rows, `CoupledProblem.time_scale`) from this CFL number, for at most PTC_STEPS steps: the
+# fallback that converged a design move whose line search crept at θ = 0.1 (`aeroelastic.design.LCODesign.solve`,
+# 17 steps). It is not a cure for every failure: Isogai RANS, coarse, M = 0.86 from the tiny point (line search
+# at θ ≈ 0.01 for 40 steps, ‖R‖ 8.4e-3 → 8.0e-3) stayed unconverged pseudo-transiently too (‖R‖ 4.6e-2 after 60).
 PTC_CFL, PTC_STEPS = 10.0, 60
 
 
