@@ -115,6 +115,13 @@ def _level_chain(start_level: str | None, level: str):
     return L[L.index(start): L.index(level) + 1]
 
 
+# One compilation per grid level and instance count (the flow problem is a pytree argument, not a closure).
+_mean_loads = jax.jit(lambda flow, u, motion: flow.loads(u.reshape(flow.shape), motion).mean(axis=0))
+
+_steady_post = jax.jit(lambda flow, q, motion: (flow.loads(q, motion)[0], flow.sectional_cl(q, motion)[0],
+                                                flow.wall_cp(q, motion)[0]))
+
+
 def solve_wing_levels(definition: WingProblemDefinition, n: int, motion_of, start_level: str | None, rtol: float,
                       coarse_rtol: float, refined_cfl: float, max_steps: int, precond: str,
                       precond_options: dict | None, seed_batch: int, progress):
@@ -133,8 +140,8 @@ def solve_wing_levels(definition: WingProblemDefinition, n: int, motion_of, star
         system = FlowSystem(flow, motion, seed_batch=seed_batch, local_solver=precond, local_options=options)
         # The loads at every Newton step (instance means) go into the history: whether C_L has settled is what a
         # user reads off a solve that stalls short of its tolerance.
-        mean_loads = jax.jit(lambda u, flow=flow, motion=motion: flow.loads(u.reshape(flow.shape), motion).mean(axis=0))
-        system.monitor = lambda u, r, f=mean_loads: dict(zip(("CL", "CD", "CM"), (float(v) for v in f(jnp.asarray(u)))))
+        system.monitor = lambda u, r, flow=flow, motion=motion: dict(zip(
+            ("CL", "CD", "CM"), (float(v) for v in _mean_loads(flow, jnp.asarray(u), motion))))
         cb = None
         if progress is not None:
             progress(f"level {lvl} ({flow.grid.ni}×{flow.grid.nj}×{flow.grid.nk} cells, n = {n})")
@@ -174,8 +181,7 @@ def steady_wing(wing: str = "onera-m6", mach: float = 0.8395, alpha_deg: float =
         definition, 1, lambda flow: steady_wing_motion(flow.grid), start_level, rtol, coarse_rtol, refined_cfl,
         max_steps, precond, precond_options, seed_batch, progress)
     q = jnp.asarray(sol.value)
-    post = jax.jit(lambda q: (flow.loads(q, motion)[0], flow.sectional_cl(q, motion)[0], flow.wall_cp(q, motion)[0]))
-    loads, cl_sec, cp = (np.asarray(a) for a in post(q))
+    loads, cl_sec, cp = (np.asarray(a) for a in _steady_post(flow, q, motion))
     cl, cd, cm = (float(v) for v in loads)
     h = sol.history
     pf = flow.grid.wing.planform
