@@ -48,9 +48,11 @@ def main():
     summaries = {m: curves_of(m, args.mesh, amplitudes, harmonics, out) for m in MODELS}
     rows = []
     for H in harmonics:
-        by_amp = {m: {r["amplitude_deg"]: r for r in summaries[m]["curves"].get(str(H), [])} for m in MODELS}
+        # amplitudes as keys to 1e-6°: a range's points carry float round-off (0.7500000000000001)
+        by_amp = {m: {round(r["amplitude_deg"], 6): r for r in summaries[m]["curves"].get(str(H), [])}
+                  for m in MODELS}
         for a in amplitudes:
-            e, v = by_amp["euler"].get(a), by_amp["rans"].get(a)
+            e, v = by_amp["euler"].get(round(a, 6)), by_amp["rans"].get(round(a, 6))
             row = dict(harmonics=H, amplitude_deg=a)
             for m, r in (("euler", e), ("rans", v)):
                 ok = r is not None and r["converged"]
