@@ -120,6 +120,16 @@ _mean_loads = jax.jit(lambda flow, u, motion: flow.loads(u.reshape(flow.shape), 
 
 _steady_post = jax.jit(lambda flow, q, motion: (flow.loads(q, motion)[0], flow.sectional_cl(q, motion)[0],
                                                 flow.wall_cp(q, motion)[0]))
+_forced_post = jax.jit(lambda flow, q, motion, shapes, q_ref: (
+    flow.loads(q, motion), flow.sectional_cl(q, motion), flow.wall_cp(q, motion),
+    flow.generalized_forces(q, motion, shapes) / q_ref))
+
+RESIDUAL_HISTORY_COLUMNS = ["step", "residual", "cfl", "gmres_iterations", "CL", "CD", "CM"]
+
+
+def _residual_history_rows(history):
+    """The rows of residual_history.csv (RESIDUAL_HISTORY_COLUMNS) from a level loop's Newton history."""
+    return [(e["step"], e["residual"], e["cfl"], e["gmres"], e["CL"], e["CD"], e["CM"]) for e in history]
 
 
 def solve_wing_levels(definition: WingProblemDefinition, n: int, motion_of, start_level: str | None, rtol: float,
@@ -214,8 +224,7 @@ def steady_wing(wing: str = "onera-m6", mach: float = 0.8395, alpha_deg: float =
                    [(k, ys[k], ys[k] / pf.semi_span, dy[k], chords[k], cl_sec[k], bool(ys[k] <= pf.semi_span))
                     for k in range(len(ys))])
             rf.csv("cp_stations.csv", ["station_eta", "x_over_c", "z_over_c", "surface", "cp"], rows)
-            rf.csv("residual_history.csv", ["step", "residual", "cfl", "gmres_iterations", "CL", "CD", "CM"],
-                   [(e["step"], e["residual"], e["cfl"], e["gmres"], e["CL"], e["CD"], e["CM"]) for e in h])
+            rf.csv("residual_history.csv", RESIDUAL_HISTORY_COLUMNS, _residual_history_rows(h))
             rf.csv("wall_cp.csv", ["i", "k", "x", "y", "z", "cp"], _wall_rows(flow, cp))
             write_vts(rf.path("flow.vts"), *wing_fields(flow, q, motion))
             exp = experimental_cp() if definition.wing == "onera-m6" else {}
@@ -265,9 +274,7 @@ def forced_wing(wing: str = "agard445.6", mach: float = 0.954, alpha_deg: float 
     q = jnp.asarray(sol.value)
     shapes = jnp.asarray(surface_modes(structure, flow.grid.wing.planform, np.asarray(flow.grid.nodes)))
     q_ref = 0.5 * mach**2 * flow.grid.wing.planform.area
-    post = jax.jit(lambda q, mo: (flow.loads(q, mo), flow.sectional_cl(q, mo), flow.wall_cp(q, mo),
-                                  flow.generalized_forces(q, mo, shapes) / q_ref))
-    loads, cl_sec, cp, gaf = (np.asarray(a) for a in post(q, motion))
+    loads, cl_sec, cp, gaf = (np.asarray(a) for a in _forced_post(flow, q, motion, shapes, q_ref))
     eta = amplitude * np.sin(instance_times(n, 1.0))
     gaf_per_eta = first_harmonic(gaf, n) / first_harmonic(eta, n)
     h = sol.history
@@ -296,8 +303,7 @@ def forced_wing(wing: str = "agard445.6", mach: float = 0.954, alpha_deg: float 
             rf.csv("sectional_loads.csv", ["instance", "k", "y", "eta", "cl"],
                    [(t, k, ys[k], ys[k] / flow.grid.wing.planform.semi_span, cl_sec[t, k]) for t in range(n)
                     for k in range(len(ys))])
-            rf.csv("residual_history.csv", ["step", "residual", "cfl", "gmres_iterations", "CL", "CD", "CM"],
-                   [(e["step"], e["residual"], e["cfl"], e["gmres"], e["CL"], e["CD"], e["CM"]) for e in h])
+            rf.csv("residual_history.csv", RESIDUAL_HISTORY_COLUMNS, _residual_history_rows(h))
             nodes = np.asarray(flow.nodes(motion))[:, :, 0]
             rf.csv("wall_cp.csv", ["instance", "i", "k", "x", "y", "z", "cp"],
                    [(t, i, k, *nodes[t, i, k], cp[t, i, k]) for t in range(n) for i in range(cp.shape[1])
