@@ -185,6 +185,29 @@ def test_forced_march_from_time_spectral_start_has_no_startup_transient(tiny_for
     assert np.isclose(ta["start_vs_ta_pct"]["max_cl"], 100 * (ta["start_max_cl"] / ta["max_cl"] - 1))
 
 
+def test_resumed_march_continues_the_checkpointed_one_exactly(tmp_path):
+    from tsaero import forced_time_accurate as run_forced_time_accurate
+
+    # A fresh factorization every step (reuse 1), so the resumed run does the same arithmetic as the straight one.
+    kw = dict(reuse_preconditioner=1)
+    straight = run_forced_time_accurate(CT6, "tiny", 8, 2, **kw)
+    out = tmp_path / "ta"
+    first = run_forced_time_accurate(CT6, "tiny", 8, 1, out=out, **kw)
+    assert first["steps"] == 8 and (tmp_path / "ta.checkpoint" / "march.npz").exists()
+    resumed = run_forced_time_accurate(CT6, "tiny", 8, 2, out=out, resume=True, **kw)
+    assert resumed["resumed_from_step"] == 8 and resumed["steps"] == 16 and resumed["converged"]
+    a = np.array([r["loads"] for r in straight.history])
+    b = np.array([r["loads"] for r in resumed.history])
+    assert np.abs(a - b).max() < 1e-12, np.abs(a - b).max()
+    assert resumed["per_period"] == straight["per_period"]
+    assert resumed["factorizations"] == straight["factorizations"]
+    # A checkpoint of another march is refused, naming what differs; resume needs a folder.
+    with pytest.raises(ValueError, match="steps_per_period=8"):
+        run_forced_time_accurate(CT6, "tiny", 16, 2, out=out, resume=True, **kw)
+    with pytest.raises(ValueError, match="resume: needs out"):
+        run_forced_time_accurate(CT6, "tiny", 8, 2, resume=True)
+
+
 def test_periodic_start_interpolates_a_harmonic_state_exactly():
     from tsaero.aeroelastic.system import AeroelasticState
     from tsaero.analyses.timeaccurate import periodic_start
@@ -255,6 +278,7 @@ def test_cli_wiring_and_bad_input(tmp_path):
     assert main(["simulate", "--mach", "0.8", "--mesh", "tiny", "--out", str(tmp_path / "s")]) == 2  # no V_f
     assert main(["simulate", "--mach", "0.8", "--mesh", "tiny", "--start-from", str(tmp_path / "none.npz"),
                  "--out", str(tmp_path / "s")]) == 2
+    assert main(["forced", "--resume", "--mesh", "tiny", "--out", str(tmp_path / "f")]) == 2  # TS: nothing to resume
     assert not (tmp_path / "f").exists() and not (tmp_path / "s").exists()
 
 

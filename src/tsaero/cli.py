@@ -133,6 +133,9 @@ def _steady(a, api):
 
 
 def _forced(a, api):
+    if a.resume and not a.time_accurate:
+        raise ValueError("--resume: continues a time-accurate march (--time-accurate); a time-spectral solve has "
+                         "nothing to resume")
     if a.wing is not None:
         _section_only(a)
         if a.time_accurate:
@@ -150,7 +153,7 @@ def _forced(a, api):
         a.out = a.out if a.out != "results/forced" else "results/forced_ta"
         return api.forced_time_accurate(a.case, a.mesh, a.steps_per_period, a.periods, a.alpha1, a.gcl, a.step_rtol,
                                         start=a.ta_start, start_harmonics=a.harmonics, out=a.out, progress=True,
-                                        model=a.model, reynolds=a.reynolds)
+                                        model=a.model, reynolds=a.reynolds, resume=a.resume)
     return api.forced(a.case, a.mesh, a.harmonics, a.alpha1, a.gcl, a.rtol, out=a.out, progress=True,
                       model=a.model, reynolds=a.reynolds)
 
@@ -284,6 +287,8 @@ def build_parser() -> argparse.ArgumentParser:
         ("--ta-start", dict(default="steady", choices=("steady", "time-spectral"),
                             help="time-accurate: start from the steady flow at α_m (BDF1 first step) or from the "
                                  "periodic time-spectral solution (--harmonics) on the same mesh (BDF2 history)")),
+        ("--resume", dict(action="store_true", help="time-accurate: continue the march from <out>.checkpoint/ "
+                                                    "(also to more --periods)")),
         ("--wing", dict(default=None, help="agard445.6: forced oscillation of the wing in one structural mode")),
         ("--mach", dict(type=float, default=None, help="wing: free-stream Mach number (default 0.954)")),
         ("--alpha", dict(type=float, default=None, help="wing: mean angle of attack (deg, default 0)")),

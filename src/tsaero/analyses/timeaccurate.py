@@ -2,6 +2,7 @@
 marching the problem the time-spectral analyses solve (built from the same `ProblemDefinition`)."""
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -13,36 +14,76 @@ from ..aeroelastic.motion import magnitude_phase
 from ..aeroelastic.sweeps import load_state
 from ..aeroelastic.system import AeroelasticState
 from ..io import ResultsFolder
+from ..io.results import atomic_file, jsonable
 from ..problem import ProblemDefinition
 from ..timeaccurate.coupled import AeroelasticMarcher, analyse_response
-from ..timeaccurate.dualtime import DualTimeStepper, step_solver
+from ..timeaccurate.dualtime import DualTimeStepper, StepRecord, step_solver
 from ..timespectral import spectral_derivative_matrix, trigonometric_interpolation
 from . import plots
 from .flow import forced_case, forced_reference, periodic_loads, solve_forced, steady_start
 from .result import Result, compare, resolve_case
 
 
-def _march(n_steps, label, progress, step):
-    """Run `step(k)` (returning a status text) for k = 1 … n_steps under a rich progress bar if `progress`; Ctrl-C
-    ends the march early (the results so far are kept). Returns whether it was interrupted."""
+def _march(n_steps, label, progress, step, done: int = 0):
+    """Run `step(k)` (returning a status text) for k = done + 1 … n_steps under a rich progress bar if `progress`;
+    Ctrl-C ends the march early (the results so far are kept). Returns whether it was interrupted."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                   TextColumn("{task.fields[info]}"), console=Console(stderr=True), disable=not progress) as bar:
-        task = bar.add_task(label, total=n_steps, info="")
+        task = bar.add_task(label, total=n_steps, completed=done, info="")
         try:
-            for k in range(1, n_steps + 1):
+            for k in range(done + 1, n_steps + 1):
                 bar.update(task, advance=1, info=step(k))
         except KeyboardInterrupt:
             return True
     return False
 
 
+MARCH_CHECKPOINT = "march.npz"
+_RECORD_FIELDS = ("t", "alpha", "plunge_c", "loads", "converged", "newton", "residual0", "residual", "order")
+_STAT_FIELDS = ("factorizations", "t_factor", "newton", "steps", "wall_time", "retries")
+
+
+def save_march(path, key: dict, stepper: DualTimeStepper, extra: dict):
+    """The march so far — the BDF history (two flows and positions), time, every step's record, the stepper's
+    counters, the run's defining parameters `key` and the start's results `extra` — as one .npz, atomically."""
+    recs = stepper.records
+    arrays = {f"rec_{f}": np.array([getattr(r, f) for r in recs]) for f in _RECORD_FIELDS}
+    if not recs:
+        arrays["rec_loads"] = np.zeros((0, 3))
+    with atomic_file(path, "wb") as f:
+        np.savez(f, key=json.dumps(key, sort_keys=True), extra=json.dumps(jsonable(extra)),
+                 stats=json.dumps({k: stepper.stats.get(k, 0) for k in _STAT_FIELDS}),
+                 q_hist=np.stack([np.asarray(q) for q in stepper.q_hist]), a_hist=np.array(stepper.a_hist),
+                 h_hist=np.array(stepper.h_hist), t=np.array(stepper.t), **arrays)
+
+
+def load_march(path, key: dict, stepper: DualTimeStepper) -> dict:
+    """Put a march saved by `save_march` back into `stepper` (history, time, records, counters); return its
+    `extra`. A checkpoint written for other parameters is refused, naming them (``periods`` may grow)."""
+    d = np.load(path)
+    saved = json.loads(str(d["key"]))
+    differ = sorted(k for k in set(saved) | set(key) if saved.get(k) != key.get(k))
+    if differ:
+        raise ValueError(f"resume: {path} was written for " + ", ".join(f"{k}={saved.get(k)!r}" for k in differ)
+                         + "; this run asks " + ", ".join(f"{k}={key.get(k)!r}" for k in differ))
+    stepper.q_hist = [jnp.asarray(q) for q in d["q_hist"]]
+    stepper.a_hist, stepper.h_hist = [float(a) for a in d["a_hist"]], [float(h) for h in d["h_hist"]]
+    stepper.t = float(d["t"])
+    cols = [d[f"rec_{f}"] for f in _RECORD_FIELDS]
+    stepper.records = [StepRecord(float(t), float(a), float(h), np.asarray(L), bool(c), int(nw), float(r0), float(r),
+                                  int(o)) for t, a, h, L, c, nw, r0, r, o in zip(*cols, strict=True)]
+    stepper.stats.update(json.loads(str(d["stats"])))
+    return json.loads(str(d["extra"]))
+
+
 def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int = 64, periods: int = 6,
                          alpha_amplitude_deg: float | None = None, gcl: bool = False, step_rtol: float = 1e-6,
                          reuse_preconditioner: int = 8, start: str = "steady", start_harmonics: int = 3, out=None,
-                         progress=False, model: str = "euler", reynolds: float | None = None) -> Result:
+                         progress=False, model: str = "euler", reynolds: float | None = None,
+                         resume: bool = False) -> Result:
     """Forced pitching, time accurate: α = α_m + α₁ sin(ωt) by BDF2 from one of two starts.
 
     ``start="steady"``: the steady flow at α_m, released at t = 0 (first step BDF1) — the thesis's procedure,
@@ -53,11 +94,16 @@ def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int
 
     ``model`` "rans" / "laminar" at ``reynolds`` (default: the case's): the BDF2 step of `TimeAccurateRansFlow`
     on the RANS O-grid (the Table 6.4 reference), compared with Table 6.4's TA column.
+
+    With ``out`` the march is checkpointed in ``<out>.checkpoint/march.npz`` every N/8 steps; ``resume``
+    continues from there (the start is not recomputed), also to more ``periods`` than the first run asked.
     """
     case = forced_case(case, alpha_amplitude_deg)
     checks.one_of(start, ("steady", "time-spectral"), "start")
     N = checks.integer(steps_per_period, "steps_per_period", 4)
     checks.integer(periods, "periods", 1)
+    if resume and out is None:
+        raise ValueError("resume: needs out (the march is checkpointed in <out>.checkpoint/)")
     t_start = time.perf_counter()
     definition = ProblemDefinition.from_case(case, mesh=mesh, gcl=gcl, model=model, reynolds=reynolds)
     flow = definition.time_accurate()
@@ -65,24 +111,46 @@ def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int
     a1, w = np.radians(f.alpha_amplitude_deg), f.omega_flow(definition.mach)
     dt = 2 * np.pi / w / N
     stepper = DualTimeStepper(flow, dt, solver=step_solver(step_rtol), reuse_preconditioner=reuse_preconditioner)
-    start_maxima = None
-    if start == "steady":
-        st0 = steady_start(definition)
-        stepper.start(st0.value[0], 0.0, 0.0)
+    key = dict(case=case.name, alpha_amplitude_deg=f.alpha_amplitude_deg, mesh=mesh, steps_per_period=N, gcl=gcl,
+               step_rtol=step_rtol, reuse_preconditioner=reuse_preconditioner, start=start,
+               start_harmonics=start_harmonics if start == "time-spectral" else None, model=model,
+               reynolds=definition.reynolds if definition.viscous else None)
+    ck = None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / MARCH_CHECKPOINT
+    if resume and ck.exists():
+        extra = load_march(ck, key, stepper)
     else:
-        st0, ts_flow, ts_motion = solve_forced(case, mesh, start_harmonics, gcl=gcl, model=model, reynolds=reynolds)
-        _, _, ts_fine = periodic_loads(ts_flow, jnp.asarray(st0.value), ts_motion)
-        start_maxima = dict(max_cl=float(ts_fine[:, 0].max()), max_cm=float(ts_fine[:, 2].max()))
-        q_prev = trigonometric_interpolation(np.asarray(st0.value), w, [-dt])[0]
-        stepper.start(st0.value[0], 0.0, 0.0, previous=(q_prev, a1 * np.sin(-w * dt), 0.0))
-    t_start_march = time.perf_counter()
-    loads0 = stepper.loads(stepper.q, 0.0, 0.0)
+        extra = dict(start_maxima=None)
+        if start == "steady":
+            st0 = steady_start(definition)
+            stepper.start(st0.value[0], 0.0, 0.0)
+        else:
+            st0, ts_flow, ts_motion = solve_forced(case, mesh, start_harmonics, gcl=gcl, model=model,
+                                                   reynolds=reynolds)
+            _, _, ts_fine = periodic_loads(ts_flow, jnp.asarray(st0.value), ts_motion)
+            extra["start_maxima"] = dict(max_cl=float(ts_fine[:, 0].max()), max_cm=float(ts_fine[:, 2].max()))
+            q_prev = trigonometric_interpolation(np.asarray(st0.value), w, [-dt])[0]
+            stepper.start(st0.value[0], 0.0, 0.0, previous=(q_prev, a1 * np.sin(-w * dt), 0.0))
+        extra.update(start_converged=bool(st0.converged), start_wall_time_s=time.perf_counter() - t_start,
+                     loads0=stepper.loads(stepper.q, 0.0, 0.0))
+    resumed_from = len(stepper.records)
+    start_maxima, loads0 = extra["start_maxima"], np.asarray(extra["loads0"])
+
+    def checkpoint():
+        if ck is not None:
+            ck.parent.mkdir(parents=True, exist_ok=True)
+            save_march(ck, key, stepper, extra)
+
+    every = max(1, N // 8)
+    checkpoint()
 
     def step(k):
         rec = stepper.step(a1 * np.sin(w * k * dt))
+        if k % every == 0:
+            checkpoint()
         return f"Cl {rec.loads[0]:+.4f} Newton {rec.newton}"
 
-    interrupted = _march(N * periods, f"{case.name} {mesh} N={N}", progress, step)
+    interrupted = _march(N * periods, f"{case.name} {mesh} N={N}", progress, step, done=min(resumed_from, N * periods))
+    checkpoint()
     recs = stepper.records
     t = np.array([0.0] + [r.t for r in recs])
     alpha = case.alpha_mean_deg + np.degrees(np.array([0.0] + [r.alpha for r in recs]))
@@ -106,8 +174,10 @@ def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int
         steps_converged=int(sum(r.converged for r in recs)), steps=len(recs), interrupted=interrupted,
         newton_per_step=float(np.mean([r.newton for r in recs])) if recs else None,
         factorizations=stepper.stats["factorizations"], start=start,
-        start_harmonics=start_harmonics if start == "time-spectral" else None, start_converged=st0.converged,
-        start_wall_time_s=t_start_march - t_start, wall_time_s=time.perf_counter() - t_start,
+        start_harmonics=start_harmonics if start == "time-spectral" else None,
+        start_converged=extra["start_converged"], start_wall_time_s=extra["start_wall_time_s"],
+        wall_time_s=time.perf_counter() - t_start, resumed_from_step=resumed_from if resume else None,
+        checkpoint=None if ck is None else str(ck),
         wall_time_per_period_s=stepper.stats["wall_time"] / max(len(recs) / N, 1e-300))
     summary.update(model=model, reynolds=definition.reynolds if definition.viscous else None)
     if start_maxima is not None:
