@@ -172,3 +172,25 @@ def test_generalized_forces_of_rigid_modes_are_the_loads(grid):
                 My / (qS * pf.mean_aerodynamic_chord)]
     np.testing.assert_allclose(np.asarray(loads), expected, rtol=1e-12)
     assert float(loads[0]) > 0.05
+
+
+def test_wing_limiter_epsilon_reaches_the_residual_and_is_checked(grid):
+    from tsaero.flow.euler import _van_albada
+    from tsaero.flow.euler3d import WING_LIMITER_EPS
+
+    # van Albada's ε: one-sided differences far below √ε give the central slope, far above it the limited one
+    # (a = 2b: 1.2 b), and opposite signs of equal size give zero whatever ε.
+    b = 1e-3
+    assert abs(float(_van_albada(2e-2 * b, 1e-2 * b, 1e-6)) - 1.5e-2 * b) < 1e-4 * b
+    assert abs(float(_van_albada(2 * b, b, 1e-10)) - 1.2 * b) < 1e-4 * b
+    assert float(_van_albada(b, -b, 1e-6)) == 0.0
+    cond = WingFlowConditions(0.8, 0.03)
+    assert cond.limiter_eps == WING_LIMITER_EPS and cond.limiter_eps > 1e-8  # the airfoil's ε stalled the M6 medium
+    flow = TimeSpectralWingFlow(grid, cond, n=1)
+    q = perturbed(flow, 3)
+    motion = steady_wing_motion(grid)
+    sharp = TimeSpectralWingFlow(grid, WingFlowConditions(0.8, 0.03, limiter_eps=1e-12), n=1)
+    dR = np.abs(np.asarray(flow.residual(q, motion)) - np.asarray(sharp.residual(q, motion))).max()
+    assert dR > 1e-6, dR
+    with pytest.raises(ValueError, match="limiter_eps"):
+        WingFlowConditions(0.8, limiter_eps=0.0)

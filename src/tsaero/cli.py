@@ -125,7 +125,8 @@ def _steady(a, api):
         out = a.out if a.out != "results/steady" else f"results/steady_{a.wing}"
         a.out = out
         return api.steady_wing(a.wing, a.mach, a.alpha, a.mesh or "coarse", rtol=a.rtol, precond=a.precond,
-                               start_level=a.start_level, max_steps=a.max_steps, out=out, progress=True)
+                               start_level=a.start_level, max_steps=a.max_steps, seed_batch=a.seed_batch, out=out,
+                               progress=True)
     if a.model != "euler" and a.wing is None and a.reynolds is None:
         raise ValueError(f"--reynolds: the {a.model} model needs a Reynolds number per chord")
     return api.steady(a.airfoil, a.mach, a.alpha, a.mesh or "medium", farfield=a.farfield, rtol=a.rtol, out=a.out,
@@ -269,6 +270,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                    "(spanwise planes + 3 sweeps, default) | lu (global sparse LU) | ilu")),
         ("--start-level", dict(default=None, help=f"wing: converge on this coarser level first ({WING_MESHES})")),
         ("--max-steps", dict(type=int, default=80, help="wing: Newton steps at most per level")),
+        ("--seed-batch", dict(type=int, default=8, help="wing: colour seeds per vmapped jvp of the preconditioner's "
+                                                        "Jacobian build (fewer: less memory, slower)")),
         ("--model", dict(default="euler", choices=["euler", "rans", "laminar"],
                          help="airfoil: Euler (default), RANS with Spalart-Allmaras (SA-neg) or laminar "
                               "Navier-Stokes, on the blunt-trailing-edge RANS O-grids of Table 6.2")),

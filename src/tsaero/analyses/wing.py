@@ -140,6 +140,7 @@ def solve_wing_levels(definition: WingProblemDefinition, n: int, motion_of, star
     ``refined_cfl``; ``motion_of(flow)`` gives each level's `WingMotion`. A level that does not converge ends the
     sequence (its solution is what comes back, flagged). Returns (solution, flow, motion, stages, options)."""
     checks.number(rtol, "rtol", 0.0, 1.0)
+    checks.integer(seed_batch, "seed_batch", 1)
     checks.one_of(precond, LOCAL_SOLVERS, "precond")
     options = dict(DEFAULT_PRECONDITIONER[1]) if precond == "schwarz" and precond_options is None else \
         dict(precond_options or {})

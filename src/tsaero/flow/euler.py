@@ -86,8 +86,8 @@ def gcl_area_rate(geom: FaceGeometry):
     return jnp.roll(geom.ni_vg, -1, axis=0) - geom.ni_vg + geom.nj_vg[:, 1:] - geom.nj_vg[:, :-1]
 
 
-def _van_albada(a, b):
-    return (a * (b * b + LIMITER_EPS) + b * (a * a + LIMITER_EPS)) / (a * a + b * b + 2.0 * LIMITER_EPS)
+def _van_albada(a, b, eps=LIMITER_EPS):
+    return (a * (b * b + eps) + b * (a * a + eps)) / (a * a + b * b + 2.0 * eps)
 
 
 def _abs_entropy_fixed(lam, delta):
@@ -212,14 +212,15 @@ def farfield_state(W_in, normal, vgn, cond: FlowConditions, W_ref=None):
     return (rho_b, *(ut[m] + (un_b + vg) * n[m] for m in range(d)), p_b)
 
 
-def _slopes(W, axis):
-    """van Albada-limited slopes of each primitive along `axis` from padded arrays (one ghost each side)."""
+def _slopes(W, axis, eps=LIMITER_EPS):
+    """van Albada-limited slopes of each primitive along `axis` from padded arrays (one ghost each side); `eps`
+    smooths the limiter where the one-sided differences are below about √eps."""
     dm = jnp.diff(W, axis=axis)
     n = W.shape[axis]
     # Static slices, not gathers: their transposes are pads, which keeps the vjp cheap to compile (3-D above all).
     left = jax.lax.slice_in_dim(dm, 0, n - 2, axis=axis)
     right = jax.lax.slice_in_dim(dm, 1, n - 1, axis=axis)
-    return _van_albada(left, right)
+    return _van_albada(left, right, eps)
 
 
 def wall_pressure(W, geom: FaceGeometry):

@@ -35,6 +35,14 @@ from ..pytree import is_concrete, register_problem_pytree
 from .euler import _slopes, farfield_state, roe_flux
 from .gas import GAMMA, dot, primitive
 
+# The wing's van Albada ε (the airfoil's is `tsaero.flow.euler.LIMITER_EPS` = 1e-8). With 1e-8 the ONERA M6
+# medium solve stalled at ‖R‖ ≈ 1.5e-6 (4.4 orders), the residual in ten wall cells at a weak lower-surface
+# compression near the tip where the primitive differences change sign at 1e-3–1e-2: there the limited residual
+# is so curved that Newton's step (0.8 % of the state in the patch's own dense Newton) overshoots. ε = 1e-6
+# (√ε = 1e-3, the size of those differences) smooths it; shocks, with jumps ≫ 1e-3, stay limited. Measured in
+# benchmarks/README.md (M6 medium).
+WING_LIMITER_EPS = 1e-6
+
 
 @dataclass(frozen=True)
 class WingFlowConditions:
@@ -46,10 +54,12 @@ class WingFlowConditions:
     gamma: float = GAMMA
     order: int = 2  # 1: piecewise constant; 2: MUSCL / van Albada
     entropy_fix: float = 0.05  # Harten's δ as a fraction of the Roe-averaged sound speed
+    limiter_eps: float = WING_LIMITER_EPS  # van Albada's ε (on primitive differences)
 
     def __post_init__(self):
         if is_concrete(self.mach):
             checks.number(self.mach, "mach", 0.0, 5.0)
+        checks.number(self.limiter_eps, "limiter_eps", 0.0, 1.0)
         if is_concrete(self.alpha_inf):
             checks.number(self.alpha_inf, "alpha_inf", -0.5, 0.5, open_low=False, open_high=False)
         if self.order not in (1, 2):
@@ -162,11 +172,11 @@ def spatial_residual3d(q, geom: FaceGeometry3D, cond: WingFlowConditions, interf
 
     if cond.order == 2:
         Wp = jnp.concatenate([W[:, -1:], W, W[:, :1]], axis=1)  # i periodic
-        si = _slopes(Wp, axis=1)
+        si = _slopes(Wp, axis=1, eps=cond.limiter_eps)
         ghost = jnp.where(iface, W_across, 2.0 * W[:, :, 0] - W[:, :, 1])  # across the slit, or extrapolated
-        sj = _slopes(jnp.concatenate([ghost[:, :, None], W, Wb[:, :, None]], axis=2), axis=2)
+        sj = _slopes(jnp.concatenate([ghost[:, :, None], W, Wb[:, :, None]], axis=2), axis=2, eps=cond.limiter_eps)
         Wp = jnp.concatenate([symmetry_state(W[..., 0], S_sym, vg_sym)[..., None], W, Wbk[..., None]], axis=3)
-        sk = _slopes(Wp, axis=3)
+        sk = _slopes(Wp, axis=3, eps=cond.limiter_eps)
         # the reconstruction at each cell's + and − face along each direction
         Wi_p, Wi_m = W + 0.5 * si, W - 0.5 * si
         Wj_p, Wj_m = W + 0.5 * sj, W - 0.5 * sj

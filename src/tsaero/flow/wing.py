@@ -86,7 +86,8 @@ class TimeSpectralWingFlow:
     def conditions(self, order: int | None = None) -> WingFlowConditions:
         if order is None or order == self.cond.order:
             return self.cond
-        return WingFlowConditions(self.cond.mach, self.cond.alpha_inf, self.cond.gamma, order, self.cond.entropy_fix)
+        return WingFlowConditions(self.cond.mach, self.cond.alpha_inf, self.cond.gamma, order, self.cond.entropy_fix,
+                                  self.cond.limiter_eps)
 
     def nodes(self, motion: WingMotion, nodes0=None):
         """Nodes (n, ni, nj+1, nk+1, 3) of every instance."""
