@@ -116,7 +116,10 @@ def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int
                start_harmonics=start_harmonics if start == "time-spectral" else None, model=model,
                reynolds=definition.reynolds if definition.viscous else None)
     ck = None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / MARCH_CHECKPOINT
-    if resume and ck.exists():
+    if ck is not None:
+        ck.parent.mkdir(parents=True, exist_ok=True)
+    resuming = resume and ck.exists()
+    if resuming:
         extra = load_march(ck, key, stepper)
     else:
         extra = dict(start_maxima=None)
@@ -137,11 +140,11 @@ def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int
 
     def checkpoint():
         if ck is not None:
-            ck.parent.mkdir(parents=True, exist_ok=True)
             save_march(ck, key, stepper, extra)
 
     every = max(1, N // 8)
-    checkpoint()
+    if not resuming:
+        checkpoint()  # the start alone is worth keeping: on medium RANS it is a quarter of an hour
 
     def step(k):
         rec = stepper.step(a1 * np.sin(w * k * dt))
@@ -150,7 +153,8 @@ def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int
         return f"Cl {rec.loads[0]:+.4f} Newton {rec.newton}"
 
     interrupted = _march(N * periods, f"{case.name} {mesh} N={N}", progress, step, done=min(resumed_from, N * periods))
-    checkpoint()
+    if len(stepper.records) % every:  # the steps since the last periodic save
+        checkpoint()
     recs = stepper.records
     t = np.array([0.0] + [r.t for r in recs])
     alpha = case.alpha_mean_deg + np.degrees(np.array([0.0] + [r.alpha for r in recs]))

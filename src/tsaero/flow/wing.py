@@ -11,7 +11,7 @@ and the Newton–Krylov driver serve both unchanged.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import jax
@@ -86,8 +86,7 @@ class TimeSpectralWingFlow:
     def conditions(self, order: int | None = None) -> WingFlowConditions:
         if order is None or order == self.cond.order:
             return self.cond
-        return WingFlowConditions(self.cond.mach, self.cond.alpha_inf, self.cond.gamma, order, self.cond.entropy_fix,
-                                  self.cond.limiter_eps)
+        return replace(self.cond, order=order)  # every other field (ε, entropy fix, traced Mach) carried over
 
     def nodes(self, motion: WingMotion, nodes0=None):
         """Nodes (n, ni, nj+1, nk+1, 3) of every instance."""
