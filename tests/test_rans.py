@@ -270,3 +270,27 @@ def test_cli_rans_without_reynolds_names_the_option(tmp_path, capsys):
     assert main(["steady", "--mach", "0.5", "--model", "rans", "--mesh", "tiny", "--out", str(out)]) == 2
     assert "--reynolds" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_sa_upwinding_is_c1_at_zero_mass_flux():
+    """The SA convection's |ṁ| is Harten's parabola within δ of ṁ = 0 (the residual C¹ there, as the Roe flux's
+    entropy fix keeps the mean flow's): equal to plain upwinding for |ṁ| ≥ δ, its derivative in ṁ continuous
+    through 0 and at ±δ; δ = sa_upwind_fix·|n|, off at 0 (the default); a negative value is refused."""
+    from tsaero.flow.rans import _upwind, _upwind_delta
+
+    left, right, delta = 3.0, 1000.0, 1e-5
+    m = jnp.array([-2e-5, -1e-5, 1e-5, 3e-5])
+    np.testing.assert_allclose(_upwind(m, left, right, delta), _upwind(m, left, right), rtol=1e-13)
+    d = jax.vmap(jax.grad(lambda x: _upwind(x, left, right, delta)))
+    eps = 1e-12
+    for x0 in (0.0, delta, -delta):
+        lo, hi = d(jnp.array([x0 - eps, x0 + eps]))
+        assert abs(float(hi - lo)) < 1e-3 * abs(right - left)
+    plain = jax.grad(lambda x: _upwind(x, left, right))
+    assert abs(float(plain(eps) - plain(-eps))) == pytest.approx(right - left)  # the kink it removes
+    normal = jnp.array([[3e-3], [4e-3]])
+    on = RansConditions(0.5, reynolds=1e6, sa_upwind_fix=1e-3)
+    assert float(_upwind_delta(normal, on)[0]) == pytest.approx(1e-3 * 5e-3)
+    assert _upwind_delta(normal, RansConditions(0.5, reynolds=1e6)) is None
+    with pytest.raises(ValueError, match="sa_upwind_fix"):
+        RansConditions(0.5, reynolds=1e6, sa_upwind_fix=-1e-3)

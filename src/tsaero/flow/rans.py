@@ -39,6 +39,7 @@ from .bdf import TimeAccurateFlow, bdf_derivative, bdf_time_term
 from .euler import (
     FaceGeometry,
     FlowConditions,
+    _abs_entropy_fixed,
     _slopes,
     face_geometry,
     farfield_state,
@@ -78,10 +79,18 @@ class RansConditions(FlowConditions):
     prandtl: float = PRANDTL
     prandtl_turbulent: float = PRANDTL_TURBULENT
     sutherland_over_tinf: float = SUTHERLAND_KELVIN / REFERENCE_TEMPERATURE_KELVIN
+    # The SA convection's |ṁ| within δ = sa_upwind_fix·|n| (ρ∞a∞ times the face length) of ṁ = 0: Harten's
+    # parabola, as the Roe flux's entropy fix, so the residual is C¹ there; 0 (the default): the plain |ṁ|, every
+    # result as before. With the plain |ṁ| the Isogai coarse arclength past M = 0.856 stalled at M = 0.8569,
+    # V_f = 1.71 (‖R‖ 2.7e-4, all in ν̃, in cell pairs across j-faces at the boundary-layer edge near the trailing
+    # edge where ṁ ≈ 1e-7…1e-12 and ν̃/ν∞ jumps by ~1000); with 1e-3 that corrector converged in 11 steps, the
+    # continuation stalled again at M = 0.8574, and the M = 0.84 point moved from V_f 0.60122 to 0.60134.
+    sa_upwind_fix: float = 0.0
 
     def __post_init__(self):
         super().__post_init__()
         checks.one_of(self.turbulence, TURBULENCE_MODELS, "turbulence")
+        checks.number(self.sa_upwind_fix, "sa_upwind_fix", 0.0, 1.0, open_low=False)
         if is_concrete(self.reynolds):
             checks.positive(self.reynolds, "reynolds")
         if self.vortex_correction:
@@ -232,9 +241,18 @@ def outflow_state(W_in, cond: FlowConditions):
     return jnp.stack([W_in[0], W_in[1], W_in[2], jnp.full_like(W_in[3], 1.0 / cond.gamma)])
 
 
-def _upwind(mass_flux, left, right):
-    """First-order upwind transport of a scalar by the face mass flux (positive along the face normal)."""
-    return 0.5 * mass_flux * (left + right) - 0.5 * jnp.abs(mass_flux) * (right - left)
+def _upwind(mass_flux, left, right, delta=None):
+    """First-order upwind transport of a scalar by the face mass flux (positive along the face normal); with
+    ``delta`` (per face) |ṁ| is Harten's C¹ parabola within δ of 0 (`tsaero.flow.euler._abs_entropy_fixed`)."""
+    a = jnp.abs(mass_flux) if delta is None else _abs_entropy_fixed(mass_flux, delta)
+    return 0.5 * mass_flux * (left + right) - 0.5 * a * (right - left)
+
+
+def _upwind_delta(normal, cond: RansConditions):
+    """δ of the SA upwinding on faces with length-weighted normal (2, ...), None when off."""
+    if not cond.sa_upwind_fix:
+        return None
+    return cond.sa_upwind_fix * jnp.sqrt(normal[0] ** 2 + normal[1] ** 2)
 
 
 def _boundary_values(W, nt, geom: FaceGeometry, wall_vel, cond, bnd: Boundaries, Wb_i, Wb, Fi, Fj):
@@ -337,8 +355,8 @@ def rans_spatial_residual(q, geom: RansGeometry, cond: RansConditions, bnd: Boun
         nt_ri = jnp.concatenate([nt, hi_i[4][None]], axis=0)
     nt_lj = jnp.concatenate([lo_j[4][:, None], nt], axis=1)
     nt_rj = jnp.concatenate([nt, hi_j[4][:, None]], axis=1)
-    Ci = _upwind(Fi[0], nt_li, nt_ri)
-    Cj = _upwind(Fj[0], nt_lj, nt_rj)
+    Ci = _upwind(Fi[0], nt_li, nt_ri, _upwind_delta(fg.ni_normal, cond))
+    Cj = _upwind(Fj[0], nt_lj, nt_rj, _upwind_delta(fg.nj_normal, cond))
 
     def sa_diffusion(f, mu_r, grad, normal):
         coef = mu_inf * sa.diffusion_coefficient_ratio(f[3][0], f[4][0], mu_r) / sa.SIGMA
