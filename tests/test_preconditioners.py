@@ -1,10 +1,17 @@
 """The flow-block solvers of tsaero.solvers.jacobian on small random systems: exactness of the circulant–Kronecker
-solve, the per-instance corrections converging to the exact inverse, exact transposes, single precision."""
+solve, the per-instance corrections converging to the exact inverse, exact transposes, single precision, and the
+threaded factorizations/solves giving the serial ones' answers."""
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from tsaero.solvers.jacobian import circulant_kronecker_solver, corrected_circulant_solver, sparse_lu
+from tsaero.solvers import jacobian
+from tsaero.solvers.jacobian import (
+    block_diagonal_solver,
+    circulant_kronecker_solver,
+    corrected_circulant_solver,
+    sparse_lu,
+)
 from tsaero.timespectral import spectral_derivative_matrix
 
 N, M = 5, 40
@@ -67,3 +74,26 @@ def test_single_precision_factor_solves_to_float32_accuracy(problem):
         assert np.linalg.norm(A @ x - v) / np.linalg.norm(v) < tol
     with pytest.raises(ValueError, match="precision"):
         sparse_lu(A, precision="half")
+
+
+@pytest.mark.parametrize("kind", ["circulant", "block-diagonal"])
+def test_threaded_solver_matches_the_serial_one(problem, monkeypatch, kind):
+    """The frequencies (blocks) factorized and solved in two threads give the one-thread answer, both ways."""
+    rng, C, mass = problem
+    mats = _blocks(rng, 0.5)
+    v = rng.standard_normal(N * M)
+    monkeypatch.setattr(jacobian, "THREADED_MIN_UNKNOWNS", 1)  # these 40-unknown blocks would run serially
+    out = {}
+    for threads in ("1", "2"):
+        monkeypatch.setenv("TSAERO_SOLVER_THREADS", threads)
+        solve = (circulant_kronecker_solver(mats[0], mass, C[:, 0]) if kind == "circulant"
+                 else block_diagonal_solver(mats))
+        out[threads] = (solve(v), solve(v, "T"))
+    for a, b in zip(out["1"], out["2"]):
+        assert np.array_equal(a, b)
+    x = out["2"][0]
+    P = _full([mats[0]] * N, mass, C) if kind == "circulant" else sp.block_diag(mats).toarray()
+    assert np.linalg.norm(P @ x - v) < 1e-12 * np.linalg.norm(v)
+    monkeypatch.setenv("TSAERO_SOLVER_THREADS", "0")
+    with pytest.raises(ValueError, match="TSAERO_SOLVER_THREADS"):
+        block_diagonal_solver(mats)

@@ -26,7 +26,7 @@ jax.config.update("jax_enable_x64", True)
 _CACHE = os.environ.get("TSAERO_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "tsaero", "jax"))
 if _CACHE != "0":
     jax.config.update("jax_compilation_cache_dir", _CACHE)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 __version__ = "0.1.0"
 _API = ("steady", "steady_wing", "forced", "forced_wing", "forced_time_accurate", "simulate", "flutter",

@@ -12,7 +12,9 @@ for each instance, and the instance-local residual never couples them.
 from __future__ import annotations
 
 import inspect
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -277,7 +279,11 @@ class SparseLU:
 
     @property
     def fill_nnz(self) -> int:
-        return int(self.lu.L.nnz + self.lu.U.nnz)
+        """Stored entries of the factors, as SuperLU keeps them (its supernodal count: L's supernodes with their
+        dense diagonal blocks, so ≈ 10 % above nnz(L) + nnz(U)). Read in O(1): forming ``lu.L`` and ``lu.U`` to
+        count them copied both factors and cost as much as the factorization itself (10.2 s of a 67 s CT6 TS1
+        medium solve, cProfile)."""
+        return int(self.lu.nnz)
 
     def solve(self, v, trans="N"):
         dtype = np.result_type(v.dtype, np.float64)
@@ -302,12 +308,50 @@ def _lu_solve(lu: SparseLU, perm, v, trans="N"):
     return out
 
 
+# The independent sparse systems of one preconditioner (the frequencies of the circulant solver, the blocks of the
+# block-diagonal one) are factorized and solved in threads: SuperLU releases the GIL in both. Measured on this
+# 2-core machine: one real and one complex 40 000-unknown system, 20 solves each, 0.75 s in turn vs 0.57 s in two
+# threads; two factorizations 0.58 s vs 0.38 s. TSAERO_SOLVER_THREADS caps the threads (a Dask worker sets 1).
+_POOL: list = []
+
+
+def solver_threads() -> int:
+    """Threads for a preconditioner's independent factorizations and solves: TSAERO_SOLVER_THREADS, else the
+    cores this process may run on."""
+    value = os.environ.get("TSAERO_SOLVER_THREADS")
+    if value is None:
+        return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if not value.isdigit() or int(value) < 1:
+        raise ValueError(f"TSAERO_SOLVER_THREADS: must be a positive integer, got {value!r}")
+    return int(value)
+
+
+# Below this many unknowns per system a thread hand-off costs more than the solve it overlaps. Above the second
+# bound the factorizations run one at a time: concurrent ones hold their SuperLU workspaces at once (CT6 TS1
+# medium, 49 152 unknowns: peak RSS 1.6 → 2.7 GB), which a 3-D grid's factors cannot afford.
+THREADED_MIN_UNKNOWNS = 4096
+THREADED_MAX_FACTOR_UNKNOWNS = 250_000
+
+
+def map_independent(fn, items, unknowns: int, factorizations: bool = False) -> list:
+    """[fn(x) for x in items], in threads when there are several items of ``unknowns`` ≥ THREADED_MIN_UNKNOWNS
+    each (for ``factorizations``, at most THREADED_MAX_FACTOR_UNKNOWNS) and more than one thread is allowed."""
+    items = list(items)
+    large = factorizations and unknowns > THREADED_MAX_FACTOR_UNKNOWNS
+    threads = min(len(items), solver_threads()) if unknowns >= THREADED_MIN_UNKNOWNS and not large else 1
+    if threads <= 1:
+        return [fn(x) for x in items]
+    if not _POOL or _POOL[0][0] < threads:
+        _POOL[:] = [(threads, ThreadPoolExecutor(max_workers=threads, thread_name_prefix="tsaero-lu"))]
+    return list(_POOL[0][1].map(fn, items))
+
+
 def block_diagonal_solver(mats, perm=None, timings=None, precision: str = "double", factor=None):
     """v ↦ blockdiag(A_0 … A_{n−1})⁻¹ v on flat vectors, one sparse LU per block (in `precision`: `SparseLU`), or
     one ``factor`` of each block (`lu_factorization`, `schwarz_factorization`, `ilu_factorization`)."""
     factor = factor or lu_factorization(perm, precision)
     t0 = time.perf_counter()
-    facs = [factor(A) for A in mats]
+    facs = map_independent(factor, mats, mats[0].shape[0], factorizations=True)
     if timings is not None:
         timings.update(factor_s=time.perf_counter() - t0,
                        fill=sum(f[1] for f in facs) / sum(A.nnz for A in mats))
@@ -316,7 +360,7 @@ def block_diagonal_solver(mats, perm=None, timings=None, precision: str = "doubl
     def solve(v, trans="N"):
         """P⁻¹v, or P⁻ᵀv with trans="T" (the adjoint's preconditioner)."""
         v = np.asarray(v).reshape(n, m)
-        return np.concatenate([facs[k][0](v[k], trans) for k in range(n)])
+        return np.concatenate(map_independent(lambda k: facs[k][0](v[k], trans), range(n), m))
 
     return solve
 
@@ -337,11 +381,9 @@ def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=Non
     lam = np.fft.fft(np.asarray(circulant_column))
     n_half = n // 2 + 1
     factor = factor or lu_factorization(perm, precision)
-    facs, real = [], []
-    for k in range(n_half):
-        is_real = abs(lam[k].imag) <= 1e-12 * max(1.0, abs(lam).max())
-        facs.append(factor(J + sp.diags((lam[k].real if is_real else lam[k]) * mass)))
-        real.append(is_real)
+    real = [abs(lam[k].imag) <= 1e-12 * max(1.0, abs(lam).max()) for k in range(n_half)]
+    facs = map_independent(lambda k: factor(J + sp.diags((lam[k].real if real[k] else lam[k]) * mass)),
+                           range(n_half), m, factorizations=True)
     if timings is not None:
         timings.update(factor_s=time.perf_counter() - t0,
                        fill=sum(f[1] for f in facs) / (J.nnz * n_half))
@@ -349,12 +391,16 @@ def circulant_kronecker_solver(J, mass, circulant_column, perm=None, timings=Non
     def solve(v, trans="N"):
         vh = np.fft.fft(np.asarray(v).reshape(n, m), axis=0)
         out = np.empty((n, m), dtype=complex)
-        for k in range(n_half):
+
+        def one(k):
             # k = 0 (and the Nyquist term of even n): a real matrix and, for real v, real data
             t = trans if real[k] or trans == "N" else "H"
-            out[k] = facs[k][0](np.ascontiguousarray(vh[k].real) if real[k] else vh[k], t)
+            return facs[k][0](np.ascontiguousarray(vh[k].real) if real[k] else vh[k], t)
+
+        for k, xk in enumerate(map_independent(one, range(n_half), m)):
+            out[k] = xk
             if 0 < k < n - k:
-                out[n - k] = np.conj(out[k])
+                out[n - k] = np.conj(xk)
         return np.fft.ifft(out, axis=0).real.reshape(-1)
 
     return solve
@@ -471,7 +517,7 @@ def schwarz_factorization(cells: tuple, nvar: int, axis: int = -1, width: int = 
         for idx, _ in parts:
             lus.append(spla.splu(A[idx][:, idx].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
                                  options=dict(SymmetricMode=True)))
-        nnz = sum(lu.L.nnz + lu.U.nnz for lu in lus)
+        nnz = sum(lu.nnz for lu in lus)  # see SparseLU.fill_nnz
         At = {"T": A.T.tocsr(), "H": A.conj().T.tocsr()}
 
         def once(v, trans):
@@ -507,6 +553,6 @@ def ilu_factorization(perm=None, drop_tol: float = 1e-4, fill_factor: float = 10
         B = A.tocsc() if perm is None else A[perm][:, perm].tocsc()
         ilu = spla.spilu(B, drop_tol=drop_tol, fill_factor=fill_factor, permc_spec="NATURAL",
                          diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
-        return (lambda v, trans="N": _lu_solve(ilu, perm, v, trans)), ilu.L.nnz + ilu.U.nnz
+        return (lambda v, trans="N": _lu_solve(ilu, perm, v, trans)), ilu.nnz
 
     return factor
