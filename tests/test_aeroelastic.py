@@ -245,6 +245,31 @@ def test_failed_line_search_point_is_solved_again_pseudo_transiently():
     assert float(sol.value.omega_ratio) == pytest.approx(float(ref.value.omega_ratio), rel=1e-8)
 
 
+def test_amplitude_step_without_the_flow_only_solve(monkeypatch):
+    """`solve_point(flow_first=False)` (the LCO curve's continued points): the coupled solve straight from the
+    neighbour's rescaled state reaches the flow-only-first answer with no flow-only step; when it fails (here: one
+    step allowed) the flow-only-first sequence runs and the failed attempt is recorded."""
+    from tsaero.aeroelastic import sweeps
+    from tsaero.aeroelastic.sweeps import rescale_amplitude, solve_point
+
+    solver = CoupledNewtonKrylov(rtol=1e-10, max_steps=25)
+    small = tiny_system(0.7, 3, np.radians(0.5), order=ORDER)
+    base, _ = solve_point(small, initial_state(small, 1.45, 1.38, plunge_ratio=-0.6 + 0.2j), solver)
+    assert base.converged, base.message
+    system = small.at(amplitude=np.radians(0.7))
+    q0 = rescale_amplitude(base.value, 0.7 / 0.5)
+    ref, ref_stats = solve_point(system, q0, solver)
+    sol, stats = solve_point(system, q0, solver, flow_first=False)
+    assert ref.converged and sol.converged, (ref.message, sol.message)
+    assert ref_stats["flow_only_steps"] > 0 and stats["flow_only_steps"] == 0
+    assert float(sol.value.vf) == pytest.approx(float(ref.value.vf), rel=1e-8)
+    assert float(sol.value.omega_ratio) == pytest.approx(float(ref.value.omega_ratio), rel=1e-8)
+    monkeypatch.setattr(sweeps, "DIRECT_MAX_STEPS", 1)
+    back, stats = solve_point(system, q0, solver, flow_first=False)
+    assert back.converged and stats["direct_attempt"]["steps"] == 1 and stats["flow_only_steps"] > 0
+    assert float(back.value.vf) == pytest.approx(float(ref.value.vf), rel=1e-8)
+
+
 def test_continuation_helpers_keep_the_harmonic():
     from tsaero.aeroelastic.sweeps import resample_instances, rescale_amplitude
 

@@ -49,18 +49,39 @@ def flow_only(system: AeroelasticSystem, q: AeroelasticState, rtol: float = 1e-6
 # 17 steps). It is not a cure for every failure: Isogai RANS, coarse, M = 0.86 from the tiny point (line search
 # at θ ≈ 0.01 for 40 steps, ‖R‖ 8.4e-3 → 8.0e-3) stayed unconverged pseudo-transiently too (‖R‖ 4.6e-2 after 60).
 PTC_CFL, PTC_STEPS = 10.0, 60
+# A coupled solve straight from the neighbour (`solve_point(flow_first=False)`) that needs more steps than this is
+# abandoned for the flow-only solve first.
+DIRECT_MAX_STEPS = 20
 
 
 def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: CoupledNewtonKrylov | None = None,
                 flow_rtol: float = 1e-6, problem: CoupledProblem | None = None, progress=None,
-                ptc_cfl: float | None = PTC_CFL):
+                ptc_cfl: float | None = PTC_CFL, flow_first: bool = True):
     """Flow-only solve from q0's motion, then the coupled solve; if that fails with the line search, the coupled
     solve again from the same state pseudo-transient from CFL ``ptc_cfl`` (None: not). Returns (Solution, stats
-    dict); the stats say which globalization gave the answer and keep the failed attempt's message."""
+    dict); the stats say which globalization gave the answer and keep the failed attempt's message.
+
+    ``flow_first=False``: the coupled solve straight from q0, and only if it fails the sequence above — for a
+    neighbour whose flow already fits the new motion (a small amplitude step: Thomas LCO, medium, 0.40° → 0.55°,
+    11 coupled steps in 27 s against 17 flow-only + 4 coupled steps in 55 s, the same V_f to 8 digits)."""
     solver = solver or CoupledNewtonKrylov()
     t0 = time.perf_counter()
+    direct_failed = None
+    if not flow_first:
+        problem = problem or solver.problem(system)
+        sol = dataclasses.replace(solver, max_steps=min(solver.max_steps, DIRECT_MAX_STEPS)).solve(problem, q0)
+        if sol.converged:
+            sol.stats.update(flow_only_time=0.0, flow_only_converged=None, flow_only_steps=0,
+                             total_time=time.perf_counter() - t0, line_search_attempt=None,
+                             globalization=f"{solver.globalization} (no flow-only solve)")
+            return sol, sol.stats
+        direct_failed = dict(message=sol.message, steps=sol.stats["steps"], residual=sol.history[-1]["residual"],
+                             wall_time_s=sol.stats["wall_time"])
+        if progress:
+            progress(f"  coupled solve straight from the neighbour {sol.message}; again with the flow-only solve first")
+    t1 = time.perf_counter()
     fs = flow_only(system, q0, flow_rtol, progress)
-    t_flow = time.perf_counter() - t0
+    t_flow = time.perf_counter() - t1
     q = q0._replace(flow=jnp.asarray(fs.value)) if fs.converged or np.isfinite(fs.history[-1]["residual"]) else q0
     problem = problem or solver.problem(system)
     sol = solver.solve(problem, q)
@@ -74,7 +95,8 @@ def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: Coupled
                                   max_steps=PTC_STEPS).solve(problem, q)
         globalization = "pseudo-transient (after the line search failed)"
     sol.stats.update(flow_only_time=t_flow, flow_only_converged=fs.converged, flow_only_steps=len(fs.history) - 1,
-                     total_time=time.perf_counter() - t0, globalization=globalization, line_search_attempt=failed)
+                     total_time=time.perf_counter() - t0, globalization=globalization, line_search_attempt=failed,
+                     direct_attempt=direct_failed)
     return sol, sol.stats
 
 
@@ -206,9 +228,10 @@ class Checkpoint:
 
 
 def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress,
-               rescue=None):
+               rescue=None, flow_first_next: bool = True):
     """Generic continuation: for each key build the system, start from the last converged state, solve, record.
-    ``rescue(records, system)`` (optional) is tried on a point whose solve failed: a (Solution, info) or None."""
+    ``rescue(records, system)`` (optional) is tried on a point whose solve failed: a (Solution, info) or None.
+    ``flow_first_next=False``: a continued point tries the coupled solve before the flow-only one (`solve_point`)."""
     records, last_q, last_sys = [], None, None
     solved_times = []
     for idx, key in enumerate(keys):
@@ -231,7 +254,8 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
         if progress:
             progress(f"[{key}] M = {system.mach:.3f}, |α₁| = {np.degrees(system.amplitude):.3f}°, n = {system.n}: "
                      f"start V_f = {float(q0.vf):.4f}, ω/ω_α = {float(q0.omega_ratio):.4f} ({info['method']})")
-        sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, progress=progress)
+        sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, progress=progress,
+                             flow_first=flow_first_next or last_q is None)
         if not sol.converged and rescue is not None:
             rescued, more = rescue(records, system)
             if more is not None:
@@ -313,7 +337,9 @@ def check_warm_start(name, field: str = "warm_start"):
 
 def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint_dir=None, vf=None, omega_ratio=None,
               start_state=None, flow_rtol=1e-6, progress=None):
-    """V_f and ω̄ of `system` along |α₁| at its Mach number, by continuation in amplitude (§6.1.2)."""
+    """V_f and ω̄ of `system` along |α₁| at its Mach number, by continuation in amplitude (§6.1.2). A continued
+    point goes straight to the coupled solve from the neighbour's rescaled state (the flow-only solve only if that
+    fails): the neighbour's flow already fits a small amplitude step."""
     amps = [float(a) for a in amplitudes_deg]
     if any(a <= 0 for a in amps):
         raise ValueError(f"amplitude_deg: amplitudes must be > 0, got {amps}")
@@ -330,7 +356,8 @@ def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint
         return rescale_amplitude(q, new.amplitude / old.amplitude), {}
 
     return _run_sweep([f"{a:.4f}" for a in amps], lambda key: system.at(amplitude=np.radians(float(key))), first,
-                      nxt, solver, Checkpoint(checkpoint_dir) if checkpoint_dir else None, flow_rtol, progress)
+                      nxt, solver, Checkpoint(checkpoint_dir) if checkpoint_dir else None, flow_rtol, progress,
+                      flow_first_next=False)
 
 
 def prolong_state(q: AeroelasticState) -> AeroelasticState:
