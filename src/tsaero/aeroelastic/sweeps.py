@@ -50,8 +50,9 @@ def flow_only(system: AeroelasticSystem, q: AeroelasticState, rtol: float = 1e-6
 # at θ ≈ 0.01 for 40 steps, ‖R‖ 8.4e-3 → 8.0e-3) stayed unconverged pseudo-transiently too (‖R‖ 4.6e-2 after 60).
 PTC_CFL, PTC_STEPS = 10.0, 60
 # A coupled solve straight from the neighbour (`solve_point(flow_first=False)`) that needs more steps than this is
-# abandoned for the flow-only solve first.
-DIRECT_MAX_STEPS = 20
+# abandoned for the flow-only solve first. 20 was too few: on the Thomas medium curve at 1.0° the line search
+# crept (θ ≈ 0.2–0.4 for 12 steps) and stood at 4.7e-7 after 20, and the fallback took 135 s more.
+DIRECT_MAX_STEPS = 30
 
 
 def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: CoupledNewtonKrylov | None = None,
