@@ -28,24 +28,34 @@ from tsaero.problem import ProblemDefinition
 from tsaero.solvers.krylov import fgmres
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser()
+def state_arguments(ap):
+    """The command-line fields naming a saved coupled state and the system it belongs to."""
     ap.add_argument("--state", required=True)
     ap.add_argument("--case", default="isogai")
     ap.add_argument("--mesh", default="medium")
     ap.add_argument("--mach", type=float, default=0.83)
     ap.add_argument("--amplitude-deg", type=float, default=0.5)
-    ap.add_argument("--variants", default="double:0,single:0,double:1,double:2")
-    ap.add_argument("--applies", type=int, default=20)
-    ap.add_argument("--rtol", type=float, default=1e-3)
-    ap.add_argument("--out", default="benchmarks/out/precond_precision")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def system_at_state(args):
+    """(coupled system, flat state vector, instance count) of the saved state."""
     case = get_case(args.case, "section")
     q = load_state(args.state)
     n = int(q.alpha.shape[0])
     system = build_system(case.section, ProblemDefinition.from_case(case, args.mach, args.mesh), n,
                           np.radians(args.amplitude_deg))
-    x = np.asarray(CoupledProblem(system).fl.flatten(q))
+    return system, np.asarray(CoupledProblem(system).fl.flatten(q)), n
+
+
+def main(argv=None):
+    ap = state_arguments(argparse.ArgumentParser())
+    ap.add_argument("--variants", default="double:0,single:0,double:1,double:2")
+    ap.add_argument("--applies", type=int, default=20)
+    ap.add_argument("--rtol", type=float, default=1e-3)
+    ap.add_argument("--out", default="benchmarks/out/precond_precision")
+    args = ap.parse_args(argv)
+    system, x, n = system_at_state(args)
     variants = [(p, int(c)) for p, c in (v.split(":") for v in args.variants.split(","))]
     # warm-up (discarded): compiles the coloured Jacobian, the residual and the jvp before anything is timed
     warm = CoupledProblem(system)

@@ -18,34 +18,21 @@ from pathlib import Path
 import numpy as np
 
 import tsaero  # noqa: F401
+from precond_precision import state_arguments, system_at_state
 from tsaero.aeroelastic.newton import CoupledProblem
-from tsaero.aeroelastic.sweeps import load_state
-from tsaero.aeroelastic.system import build_system
-from tsaero.cases import get_case
 from tsaero.io.results import jsonable
-from tsaero.problem import ProblemDefinition
 from tsaero.solvers.krylov import fgmres
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--state", required=True)
-    ap.add_argument("--case", default="isogai")
-    ap.add_argument("--mesh", default="medium")
-    ap.add_argument("--mach", type=float, default=0.83)
-    ap.add_argument("--amplitude-deg", type=float, default=0.5)
+    ap = state_arguments(argparse.ArgumentParser())
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--applies", type=int, default=10)
     ap.add_argument("--out", default="benchmarks/out/precond_threads")
     args = ap.parse_args(argv)
-    case = get_case(args.case, "section")
-    q = load_state(args.state)
-    n = int(q.alpha.shape[0])
-    system = build_system(case.section, ProblemDefinition.from_case(case, args.mach, args.mesh), n,
-                          np.radians(args.amplitude_deg))
+    system, x, n = system_at_state(args)
     problem = CoupledProblem(system)
-    x = np.asarray(problem.fl.flatten(q))
     r, J = problem.residual(x), problem.linearize(x)
     fgmres(J, -r, problem.preconditioner(x), rtol=0.5, maxiter=2)  # compiles everything before the clock runs
     v = np.random.default_rng(0).standard_normal(x.size)
