@@ -280,9 +280,9 @@ class SparseLU:
     @property
     def fill_nnz(self) -> int:
         """Stored entries of the factors, as SuperLU keeps them (its supernodal count: L's supernodes with their
-        dense diagonal blocks, above nnz(L) + nnz(U): by 10 % on a 3 600-unknown test matrix). Read in O(1): forming ``lu.L`` and ``lu.U`` to
-        count them copied both factors and cost as much as the factorization itself (10.2 s of a 67 s CT6 TS1
-        medium solve, cProfile)."""
+        dense diagonal blocks, above nnz(L) + nnz(U): by 10 % on a 3 600-unknown test matrix). Read in O(1):
+        forming ``lu.L`` and ``lu.U`` to count them copied both factors and cost as much as the factorization
+        itself (10.2 s of a 78 s CT6 TS1 medium run, cProfile)."""
         return int(self.lu.nnz)
 
     def solve(self, v, trans="N"):
