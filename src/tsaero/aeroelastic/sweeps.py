@@ -55,6 +55,12 @@ PTC_CFL, PTC_STEPS = 10.0, 60
 DIRECT_MAX_STEPS = 30
 
 
+def _failed_attempt(sol) -> dict:
+    """What `solve_point` keeps of a solve it gave up on before trying another way."""
+    return dict(message=sol.message, steps=sol.stats["steps"], residual=sol.history[-1]["residual"],
+                wall_time_s=sol.stats["wall_time"])
+
+
 def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: CoupledNewtonKrylov | None = None,
                 flow_rtol: float = 1e-6, problem: CoupledProblem | None = None, progress=None,
                 ptc_cfl: float | None = PTC_CFL, flow_first: bool = True):
@@ -66,30 +72,27 @@ def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: Coupled
     neighbour whose flow already fits the new motion (a small amplitude step: Thomas LCO, medium, 0.40° → 0.55°,
     11 coupled steps in 27 s against 17 flow-only + 4 coupled steps in 55 s, the same V_f to 8 digits)."""
     solver = solver or CoupledNewtonKrylov()
+    problem = problem or solver.problem(system)
     t0 = time.perf_counter()
     direct_failed = None
     if not flow_first:
-        problem = problem or solver.problem(system)
         sol = dataclasses.replace(solver, max_steps=min(solver.max_steps, DIRECT_MAX_STEPS)).solve(problem, q0)
         if sol.converged:
             sol.stats.update(flow_only_time=0.0, flow_only_converged=None, flow_only_steps=0,
                              total_time=time.perf_counter() - t0, line_search_attempt=None,
                              globalization=f"{solver.globalization} (no flow-only solve)")
             return sol, sol.stats
-        direct_failed = dict(message=sol.message, steps=sol.stats["steps"], residual=sol.history[-1]["residual"],
-                             wall_time_s=sol.stats["wall_time"])
+        direct_failed = _failed_attempt(sol)
         if progress:
             progress(f"  coupled solve straight from the neighbour {sol.message}; again with the flow-only solve first")
     t1 = time.perf_counter()
     fs = flow_only(system, q0, flow_rtol, progress)
     t_flow = time.perf_counter() - t1
     q = q0._replace(flow=jnp.asarray(fs.value)) if fs.converged or np.isfinite(fs.history[-1]["residual"]) else q0
-    problem = problem or solver.problem(system)
     sol = solver.solve(problem, q)
     globalization, failed = solver.globalization, None
     if not sol.converged and ptc_cfl is not None and solver.globalization == "line-search":
-        failed = dict(message=sol.message, steps=sol.stats["steps"], residual=sol.history[-1]["residual"],
-                      wall_time_s=sol.stats["wall_time"])
+        failed = _failed_attempt(sol)
         if progress:
             progress(f"  coupled solve with line search {sol.message}; again pseudo-transient from CFL {ptc_cfl:g}")
         sol = dataclasses.replace(solver, globalization="pseudo-transient", cfl_initial=ptc_cfl,
