@@ -97,3 +97,59 @@ def test_threaded_solver_matches_the_serial_one(problem, monkeypatch, kind):
     monkeypatch.setenv("TSAERO_SOLVER_THREADS", "0")
     with pytest.raises(ValueError, match="TSAERO_SOLVER_THREADS"):
         block_diagonal_solver(mats)
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096
+
+
+def test_threaded_factorizations_are_released_in_their_thread(monkeypatch):
+    """SciPy's SuperLU frees a factor's memory only in the thread that allocated it: factors made in the solver
+    threads and dropped in the main thread leaked (75 MB per preconditioner build on the coarse Thomas grid). A
+    factor made in a slot is released by that slot's thread, and 20 threaded builds of a 2-D Laplacian's LU
+    (~16 MB of factors each) leave the resident memory where one build left it."""
+    import gc
+    import threading
+
+    monkeypatch.setenv("TSAERO_SOLVER_THREADS", "2")
+    monkeypatch.setattr(jacobian, "THREADED_MIN_UNKNOWNS", 1)
+    made, released = {}, {}
+
+    class Probe:
+        def __init__(self, k):
+            self.k = k
+            made[k] = threading.current_thread().name
+
+        def __del__(self):
+            released[self.k] = threading.current_thread().name
+
+    out = jacobian.map_independent(lambda k: jacobian.thread_owned(Probe(k)), range(4), 10)
+    assert [o.k for o in out] == [0, 1, 2, 3]
+    del out
+    gc.collect()
+    for slot in jacobian._slots(2):  # each slot's queue runs in order: the releases came before this no-op
+        slot.submit(lambda: None).result()
+    assert released == made and all(name.startswith("tsaero-lu") for name in made.values()), (made, released)
+    assert jacobian.thread_owned("on the main thread") == "on the main thread"
+
+    if not hasattr(__import__("os"), "sched_getaffinity"):
+        return
+    n = 120
+    lap1 = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
+    A = (sp.kron(sp.eye(n), lap1) + sp.kron(lap1, sp.eye(n)) + 0.1 * sp.eye(n * n)).tocsc()
+
+    def build():
+        solve = block_diagonal_solver([A, A])
+        solve(np.ones(2 * n * n))
+        del solve
+        gc.collect()
+        for slot in jacobian._slots(2):
+            slot.submit(lambda: None).result()
+
+    build()
+    factor_bytes = 12 * sparse_lu(A).fill_nnz  # 8-byte values and 4-byte indices
+    base = _rss_bytes()
+    for _ in range(20):
+        build()
+    assert _rss_bytes() - base < 5 * factor_bytes, (_rss_bytes() - base, factor_bytes)

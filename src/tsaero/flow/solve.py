@@ -56,13 +56,27 @@ class FlowSystem:
         self.local_solver, self.local_options = local_solver, dict(local_options or {})
         self.time_coupling = time_coupling
         self.precision = check_precision(precision)  # of the preconditioner's LU factors (`SparseLU`)
-        self.flow, self.motion, self.nodes0 = flow, motion, flow.nodes0
+        self._flow, self._flow_ref = flow, None
+        self.motion, self.nodes0 = motion, flow.nodes0
         self.shape = flow.shape
         self.ordering = ordering
         self.max_relative_change = float(max_relative_change)
         if colouring is None:  # the 8-colour lattice where it applies (3-D, ni % 8 == 0): exact, 3.4× fewer seeds
             colouring = "lattice" if len(self.shape) == 5 and self.shape[2] % 8 == 0 else "product"
         self.jacobian = StructuredJacobian(_local_residual, self.shape, seed_batch, colouring)
+
+    @property
+    def flow(self) -> TimeSpectralFlow:
+        flow = self._flow if self._flow_ref is None else self._flow_ref()
+        if flow is None:
+            raise RuntimeError("FlowSystem: its flow problem no longer exists")
+        return flow
+
+    def hold_weakly(self) -> FlowSystem:
+        """Keep only a weak reference to the flow problem (the per-problem cache of `flow_system`: a strong one
+        from the cached value would keep its weak key alive, one FlowSystem per sweep point for ever)."""
+        self._flow_ref, self._flow = weakref.ref(self.flow), None
+        return self
 
     def _q(self, u):
         return jnp.asarray(u).reshape(self.shape)
@@ -177,9 +191,10 @@ def flow_system(flow: TimeSpectralFlow) -> FlowSystem:
     if flow not in _SYSTEMS:
         if len(flow.shape) == 5 and np.prod(flow.shape[2:]) > TINY_WING_CELLS:
             name, options = WING_LOCAL_SOLVER
-            _SYSTEMS[flow] = FlowSystem(flow, None, seed_batch=8, local_solver=name, local_options=options)
+            _SYSTEMS[flow] = FlowSystem(flow, None, seed_batch=8, local_solver=name,
+                                        local_options=options).hold_weakly()
         else:
-            _SYSTEMS[flow] = FlowSystem(flow, None)
+            _SYSTEMS[flow] = FlowSystem(flow, None).hold_weakly()
     return _SYSTEMS[flow]
 
 

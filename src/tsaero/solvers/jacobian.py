@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import inspect
 import os
+import threading
 import time
+import weakref
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
@@ -275,7 +277,7 @@ class SparseLU:
         self.single = check_precision(precision) == "single"
         if self.single:
             A = A.astype(np.complex64 if np.iscomplexobj(A.data) else np.float32)
-        self.lu = spla.splu(A.tocsc(), permc_spec=permc_spec, **options)
+        self.lu = thread_owned(spla.splu(A.tocsc(), permc_spec=permc_spec, **options))
 
     @property
     def fill_nnz(self) -> int:
@@ -312,7 +314,53 @@ def _lu_solve(lu: SparseLU, perm, v, trans="N"):
 # block-diagonal one) are factorized and solved in threads: SuperLU releases the GIL in both. Measured on this
 # 2-core machine: one real and one complex 40 000-unknown system, 20 solves each, 0.75 s in turn vs 0.57 s in two
 # threads; two factorizations 0.58 s vs 0.38 s. TSAERO_SOLVER_THREADS caps the threads (a Dask worker sets 1).
-_POOL: list = []
+#
+# SciPy's SuperLU books its allocations in a per-thread table and frees a pointer only if the freeing thread's
+# table holds it: a factorization made in a worker thread and dropped in the main thread was never freed (75 MB
+# per preconditioner build on the coarse Thomas grid; a 21-point medium LCO curve reached 23 GB and was killed).
+# So each worker is a one-thread pool of its own ("slot"), and a factor made there (`thread_owned`) is released
+# there when its owner is collected.
+_SLOTS: list = []
+_HOME = threading.local()
+
+
+def _enter_slot(k: int):
+    _HOME.slot = k
+
+
+def _slots(threads: int) -> list:
+    while len(_SLOTS) < threads:
+        k = len(_SLOTS)
+        _SLOTS.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"tsaero-lu{k}", initializer=_enter_slot,
+                                         initargs=(k,)))
+    return _SLOTS[:threads]
+
+
+class _ThreadOwned:
+    """A SuperLU object made in a solver thread, released in that thread (see above); attributes pass through."""
+
+    __slots__ = ("_box", "__weakref__")
+
+    def __init__(self, obj, slot: int):
+        self._box = [obj]  # the only reference: emptied by the slot's thread when this wrapper is collected
+        weakref.finalize(self, _release, slot, self._box).atexit = False
+
+    def __getattr__(self, name):
+        return getattr(self._box[0], name)
+
+
+def _release(slot: int, box: list):
+    try:
+        _SLOTS[slot].submit(box.clear)
+    except RuntimeError:  # the pool is shut down (interpreter exit): nothing left to leak into
+        box.clear()
+
+
+def thread_owned(obj):
+    """``obj`` (a SuperLU factorization) as it is on the main thread; made in a solver slot, a wrapper that has
+    the slot's thread release it."""
+    slot = getattr(_HOME, "slot", None)
+    return obj if slot is None else _ThreadOwned(obj, slot)
 
 
 def solver_threads() -> int:
@@ -339,11 +387,11 @@ def map_independent(fn, items, unknowns: int, factorizations: bool = False) -> l
     items = list(items)
     large = factorizations and unknowns > THREADED_MAX_FACTOR_UNKNOWNS
     threads = min(len(items), solver_threads()) if unknowns >= THREADED_MIN_UNKNOWNS and not large else 1
-    if threads <= 1:
+    if threads <= 1 or getattr(_HOME, "slot", None) is not None:  # (inside a slot: a slot waiting on itself)
         return [fn(x) for x in items]
-    if not _POOL or _POOL[0][0] < threads:
-        _POOL[:] = [(threads, ThreadPoolExecutor(max_workers=threads, thread_name_prefix="tsaero-lu"))]
-    return list(_POOL[0][1].map(fn, items))
+    slots = _slots(threads)
+    futures = [slots[k % threads].submit(fn, x) for k, x in enumerate(items)]
+    return [f.result() for f in futures]
 
 
 def block_diagonal_solver(mats, perm=None, timings=None, precision: str = "double", factor=None):
@@ -515,8 +563,8 @@ def schwarz_factorization(cells: tuple, nvar: int, axis: int = -1, width: int = 
         A = A.tocsr()
         lus = []
         for idx, _ in parts:
-            lus.append(spla.splu(A[idx][:, idx].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
-                                 options=dict(SymmetricMode=True)))
+            lus.append(thread_owned(spla.splu(A[idx][:, idx].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                                              options=dict(SymmetricMode=True))))
         nnz = sum(lu.nnz for lu in lus)  # see SparseLU.fill_nnz
         At = {"T": A.T.tocsr(), "H": A.conj().T.tocsr()}
 
@@ -551,8 +599,8 @@ def ilu_factorization(perm=None, drop_tol: float = 1e-4, fill_factor: float = 10
 
     def factor(A):
         B = A.tocsc() if perm is None else A[perm][:, perm].tocsc()
-        ilu = spla.spilu(B, drop_tol=drop_tol, fill_factor=fill_factor, permc_spec="NATURAL",
-                         diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
+        ilu = thread_owned(spla.spilu(B, drop_tol=drop_tol, fill_factor=fill_factor, permc_spec="NATURAL",
+                                      diag_pivot_thresh=0.0, options=dict(SymmetricMode=True)))
         return (lambda v, trans="N": _lu_solve(ilu, perm, v, trans)), ilu.nnz
 
     return factor
