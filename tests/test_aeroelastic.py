@@ -270,6 +270,40 @@ def test_amplitude_step_without_the_flow_only_solve(monkeypatch):
     assert float(back.value.vf) == pytest.approx(float(ref.value.vf), rel=1e-8)
 
 
+def test_secant_predictor_starts_closer_than_the_rescaled_neighbour():
+    """`amplitude_predictor`: through two converged points (0.5°, 0.7°) the secant start of 0.9° has a residual
+    several times smaller than the last point rescaled, the coupled solve from it takes no more steps and reaches
+    the same V_f; the start has the new |α₁| exactly, and with one point the secant falls back to the rescale."""
+    from tsaero.aeroelastic.sweeps import amplitude_predictor, solve_point
+
+    solver = CoupledNewtonKrylov(rtol=1e-10, max_steps=25)
+    path = []
+    q = initial_state(tiny_system(0.7, 3, np.radians(0.5), order=ORDER), 1.45, 1.38, plunge_ratio=-0.6 + 0.2j)
+    for deg in (0.5, 0.7):
+        system = tiny_system(0.7, 3, np.radians(deg), order=ORDER)
+        if path:
+            q = amplitude_predictor(path, system.amplitude, "rescale")[0]
+        sol, _ = solve_point(system, q, solver)
+        assert sol.converged, sol.message
+        path.append((system, sol.value))
+    target = path[-1][0].at(amplitude=np.radians(0.9))
+    problem = solver.problem(target)
+    starts = {k: amplitude_predictor(path, target.amplitude, k) for k in ("secant", "rescale")}
+    assert starts["secant"][1]["method"].startswith("secant") and starts["rescale"][1] == {}
+    res = {k: np.linalg.norm(problem.residual(problem.fl.flatten(q0))) for k, (q0, _) in starts.items()}
+    assert res["secant"] < 0.3 * res["rescale"], res
+    sols = {k: solve_point(target, q0, solver, flow_first=False)[0] for k, (q0, _) in starts.items()}
+    assert all(s.converged for s in sols.values())
+    assert len(sols["secant"].history) <= len(sols["rescale"].history)
+    assert float(sols["secant"].value.vf) == pytest.approx(float(sols["rescale"].value.vf), rel=1e-8)
+    q0 = starts["secant"][0]
+    assert float(magnitude_phase(q0.alpha)[0]) == pytest.approx(target.amplitude, rel=1e-12)
+    one = amplitude_predictor(path[-1:], target.amplitude, "secant")[0]
+    np.testing.assert_array_equal(np.asarray(one.flow), np.asarray(starts["rescale"][0].flow))
+    with pytest.raises(ValueError, match="predictor"):
+        amplitude_predictor(path, target.amplitude, "quadratic")
+
+
 def test_continuation_helpers_keep_the_harmonic():
     from tsaero.aeroelastic.sweeps import resample_instances, rescale_amplitude
 

@@ -214,7 +214,7 @@ def _lco(a, api):
         raise ValueError("--amplitude-deg: an LCO curve of a section needs its pitch magnitudes, e.g. 0.1:2.0:0.1")
     return api.lco(a.case, a.mach, parse_range(a.amplitude_deg, "amplitude_deg"),
                    _int_list("1" if a.harmonics is None else a.harmonics, "harmonics"), a.mesh, a.precond, out=a.out,
-                   progress=True, workers=a.workers, scheduler=a.scheduler, **_coupled_kw(a))
+                   progress=True, workers=a.workers, scheduler=a.scheduler, predictor=a.predictor, **_coupled_kw(a))
 
 
 def _adjoint(a, api):
@@ -338,6 +338,8 @@ def build_parser() -> argparse.ArgumentParser:
         ("--amplitude-deg", dict(default=None, help="start:stop:step (deg, > 0), e.g. 0.1:2.0:0.1 (a section)")),
         ("--harmonics", dict(default=None, help="comma list of harmonic counts H (n = 2H+1), e.g. 1,2,3 (default 1; "
                                                 "a wing: one count, default 2)")), _MESH,
+        ("--predictor", dict(default="secant", help="start of each continued point: secant (extrapolated through the "
+                                                    "last two points) or rescale (the last point's motion rescaled)")),
         *_COUPLED, *_WING, *_cluster("harmonic counts' curves"), _OUT("lco"))
     add("adjoint", _adjoint, "coupled-adjoint gradients of V_f, mean C_l, mean C_d w.r.t. FFD shape variables and "
         "the angle of attack at an LCO point, with a finite-difference check (Tables 7.1–7.2)", _CASE("thomas-lco"),

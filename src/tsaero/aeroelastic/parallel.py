@@ -142,17 +142,19 @@ def parallel_flutter_boundary(system: AeroelasticSystem, machs, solver, checkpoi
     return [r for seg in results for r in seg]
 
 
-def _lco_harmonic(system: AeroelasticSystem, amplitudes_deg, solver, checkpoint_dir, vf, omega_ratio, log_path):
+def _lco_harmonic(system: AeroelasticSystem, amplitudes_deg, solver, checkpoint_dir, vf, omega_ratio, log_path,
+                  predictor="secant"):
     """One harmonic count's LCO curve, run on a worker (a cold start: no lower-H solution to start from)."""
     from .sweeps import lco_curve
 
     progress = log_appender(log_path)
     return _host_states(lco_curve(system, amplitudes_deg, solver=_worker_solver(solver, progress),
-                                  checkpoint_dir=checkpoint_dir, vf=vf, omega_ratio=omega_ratio, progress=progress))
+                                  checkpoint_dir=checkpoint_dir, vf=vf, omega_ratio=omega_ratio, progress=progress,
+                                  predictor=predictor))
 
 
 def parallel_lco(systems: dict, amplitudes_deg, solver, checkpoint_root, workers: int | None = None,
-                 scheduler: str | None = None, vf=None, omega_ratio=None, progress=None):
+                 scheduler: str | None = None, vf=None, omega_ratio=None, progress=None, predictor: str = "secant"):
     """The LCO curves of several harmonic counts at once, one per task ({H: system} → {H: records}); each curve
     cold-starts (the serial run starts H + 1 from H's first point instead) and checkpoints in ``<root>/H<h>/``."""
     if checkpoint_root is None:
@@ -161,7 +163,7 @@ def parallel_lco(systems: dict, amplitudes_deg, solver, checkpoint_root, workers
     solver = _portable(solver)
     Hs = sorted(systems)
     tasks = [(_lco_harmonic, (systems[H], list(amplitudes_deg), solver, root / f"H{H}", vf, omega_ratio,
-                              root / f"H{H}.log")) for H in Hs]
+                              root / f"H{H}.log", predictor)) for H in Hs]
     results = run_on_cluster(lambda n_workers: tasks, root, len(Hs) * len(amplitudes_deg), workers, scheduler,
                              progress)
     return dict(zip(Hs, results))

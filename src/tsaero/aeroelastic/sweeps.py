@@ -234,9 +234,11 @@ class Checkpoint:
 def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress,
                rescue=None, flow_first_next: bool = True):
     """Generic continuation: for each key build the system, start from the last converged state, solve, record.
-    ``rescue(records, system)`` (optional) is tried on a point whose solve failed: a (Solution, info) or None.
-    ``flow_first_next=False``: a continued point tries the coupled solve before the flow-only one (`solve_point`)."""
-    records, last_q, last_sys = [], None, None
+    ``next_start(path, system)`` gets the last two converged points, [(system, state), …] in sweep order (a
+    predictor may use more than the last; older ones are dropped with their flow problems). ``rescue(records, system)`` (optional) is tried on a point whose solve
+    failed: a (Solution, info) or None. ``flow_first_next=False``: a continued point tries the coupled solve before
+    the flow-only one (`solve_point`)."""
+    records, last_q, last_sys, path = [], None, None, []
     solved_times = []
     for idx, key in enumerate(keys):
         system = make_system(key)
@@ -248,11 +250,12 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
                     progress(f"[{key}] already done: V_f = {rec['vf']:.4f}, ω/ω_α = {rec['omega_ratio']:.4f} (resumed)")
                 records.append(dict(rec, state=q))
                 last_q, last_sys = q, system
+                path = [*path[-1:], (system, q)]
                 continue
         if last_q is None:
             q0, info = first_start(system)
         else:
-            q0, info = next_start(last_q, last_sys, system)
+            q0, info = next_start(path, system)
             info = dict(info, method=f"continued from {last_sys.mach:.3f}/{np.degrees(last_sys.amplitude):.3f}°"
                         + (f", {info['method']}" if "method" in info else ""))
         if progress:
@@ -278,6 +281,7 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
         records.append(dict(rec, key=key, state=sol.value if sol.converged else None))
         if sol.converged:
             last_q, last_sys = sol.value, system
+            path = [*path[-1:], (system, sol.value)]
     return records
 
 
@@ -296,9 +300,9 @@ def flutter_boundary(system: AeroelasticSystem, machs, solver=None, checkpoint_d
         raise ValueError(f"mach: the Mach numbers of a flutter boundary must increase, got {machs}")
     solver = solver or CoupledNewtonKrylov()
     if warm_start == "two-level":
-        nxt = lambda q, old, new: two_level_warm_start(q, new, solver, flow_rtol, progress)  # noqa: E731
+        nxt = lambda path, new: two_level_warm_start(path[-1][1], new, solver, flow_rtol, progress)  # noqa: E731
     else:
-        nxt = lambda q, old, new: (q, {})  # noqa: E731
+        nxt = lambda path, new: (path[-1][1], {})  # noqa: E731
     return _run_sweep([f"{m:.4f}" for m in machs], lambda key: system.at(mach=float(key)),
                       lambda s: first_start(s, vf, omega_ratio, solver, progress), nxt, solver,
                       Checkpoint(checkpoint_dir) if checkpoint_dir else None, flow_rtol, progress,
@@ -339,14 +343,43 @@ def check_warm_start(name, field: str = "warm_start"):
         raise ValueError(f"{field}: must be one of {', '.join(WARM_STARTS)}, got {name!r}")
 
 
+PREDICTORS = ("secant", "rescale")
+
+
+def amplitude_predictor(path, amplitude: float, kind: str = "secant"):
+    """The start of the next point of an amplitude continuation from the converged points ``path`` =
+    [(system, state), …]: "rescale" scales the last state's motion to the new |α₁| (`rescale_amplitude`); "secant"
+    extrapolates every unknown (V_f, ω̄, uⁿ, ζⁿ) linearly in |α₁| through the last two points — an error of
+    O(Δ|α₁|²) instead of O(Δ|α₁|), the flow's shock motion included — and then rescales the motion to the exact
+    |α₁|. With one point (or two of different grids/instance counts) "secant" is "rescale". Returns (state, info)."""
+    check_predictor(kind)
+    s1, q1 = path[-1]
+    if kind == "secant" and len(path) >= 2:
+        s0, q0 = path[-2]
+        same = all(np.shape(a) == np.shape(b) for a, b in zip(q0, q1))
+        if same and s0.amplitude != s1.amplitude:
+            t = (amplitude - s1.amplitude) / (s1.amplitude - s0.amplitude)
+            q = AeroelasticState(*(jnp.asarray(b) + t * (jnp.asarray(b) - jnp.asarray(a)) for a, b in zip(q0, q1)))
+            mag = float(magnitude_phase(q.alpha)[0])
+            return rescale_amplitude(q, amplitude / mag), dict(
+                method=f"secant through {np.degrees(s0.amplitude):.3f}° and {np.degrees(s1.amplitude):.3f}°")
+    return rescale_amplitude(q1, amplitude / s1.amplitude), {}
+
+
+def check_predictor(name, field: str = "predictor"):
+    if name not in PREDICTORS:
+        raise ValueError(f"{field}: must be one of {', '.join(PREDICTORS)}, got {name!r}")
+
+
 def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint_dir=None, vf=None, omega_ratio=None,
-              start_state=None, flow_rtol=1e-6, progress=None):
+              start_state=None, flow_rtol=1e-6, progress=None, predictor: str = "secant"):
     """V_f and ω̄ of `system` along |α₁| at its Mach number, by continuation in amplitude (§6.1.2). A continued
-    point goes straight to the coupled solve from the neighbour's rescaled state (the flow-only solve only if that
-    fails): the neighbour's flow already fits a small amplitude step."""
+    point goes straight to the coupled solve from the `amplitude_predictor` start (the flow-only solve only if that
+    fails): the neighbours' flow already fits a small amplitude step."""
     amps = [float(a) for a in amplitudes_deg]
     if any(a <= 0 for a in amps):
         raise ValueError(f"amplitude_deg: amplitudes must be > 0, got {amps}")
+    check_predictor(predictor)
     solver = solver or CoupledNewtonKrylov()
 
     def first(s):
@@ -356,8 +389,8 @@ def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint
             return rescale_amplitude(q, s.amplitude / mag), dict(method="from a lower-harmonic solution")
         return first_start(s, vf, omega_ratio, solver, progress)
 
-    def nxt(q, old, new):
-        return rescale_amplitude(q, new.amplitude / old.amplitude), {}
+    def nxt(path, new):
+        return amplitude_predictor(path, new.amplitude, predictor)
 
     return _run_sweep([f"{a:.4f}" for a in amps], lambda key: system.at(amplitude=np.radians(float(key))), first,
                       nxt, solver, Checkpoint(checkpoint_dir) if checkpoint_dir else None, flow_rtol, progress,

@@ -11,6 +11,7 @@ import numpy as np
 from .. import checks
 from ..aeroelastic.newton import CoupledNewtonKrylov
 from ..aeroelastic.sweeps import (
+    check_predictor,
     check_warm_start,
     first_start,
     lco_curve,
@@ -241,9 +242,10 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
         max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0,
         flow_precision: str = "double", flow_corrections: int = 0, out=None,
         progress=None, workers: int | None = None, scheduler: str | None = None, model: str = "euler",
-        reynolds: float | None = None) -> Result:
+        reynolds: float | None = None, predictor: str = "secant") -> Result:
     """LCO curves |α₁|–V_f by continuation in amplitude (§6.1.2), one per harmonic count H (n = 2H + 1); a higher
-    H starts from the first converged point of the lower one. Checkpoints in ``<out>.checkpoint/H<h>/``. With
+    H starts from the first converged point of the lower one; ``predictor``: the start of each continued point
+    (`tsaero.aeroelastic.sweeps.amplitude_predictor`). Checkpoints in ``<out>.checkpoint/H<h>/``. With
     ``workers`` / ``scheduler`` (a Dask cluster, `tsaero.aeroelastic.parallel`) the harmonic counts run at once,
     each from its own cold start."""
     progress = progress_printer(progress, None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / "progress.log")
@@ -251,6 +253,7 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
     amps = [checks.positive(float(a), "amplitude_deg") for a in amplitudes_deg]
     Hs = sorted(checks.integer(h, "harmonics", 1) for h in harmonics)
     _start_checks(vf, omega_ratio)
+    check_predictor(predictor)
     solver = coupled_solver(precond, rtol, max_steps, refresh_every, diagonal_correction, progress, flow_precision,
                             flow_corrections, model)
     t0 = time.perf_counter()
@@ -261,20 +264,21 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
         systems = {H: _system(case, mach, mesh, 2 * H + 1, amps[0], model, reynolds) for H in Hs}
         root = Path(str(out).rstrip("/") + ".checkpoint") if out is not None else None
         curves = parallel_lco(systems, amps, solver, root, workers=workers, scheduler=scheduler, vf=vf,
-                              omega_ratio=omega_ratio, progress=progress)
+                              omega_ratio=omega_ratio, progress=progress, predictor=predictor)
         system = systems[Hs[-1]]
     else:
         for H in Hs:
             system = _system(case, mach, mesh, 2 * H + 1, amps[0], model, reynolds)
             ck = Path(str(out).rstrip("/") + f".checkpoint/H{H}") if out is not None else None
             recs = lco_curve(system, amps, solver=solver, checkpoint_dir=ck, vf=vf, omega_ratio=omega_ratio,
-                             start_state=start, progress=progress)
+                             start_state=start, progress=progress, predictor=predictor)
             curves[H] = recs
             first_ok = next((r for r in recs if r["converged"]), None)
             if first_ok is not None:
                 start = first_ok["state"]
     summary = dict(analysis="lco", case=case.name, mesh=mesh, grid=[system.flow.grid.ni, system.flow.grid.nj],
-                   mach=system.mach, amplitudes_deg=amps, harmonics=Hs, precond=precond, **_model_fields(system),
+                   mach=system.mach, amplitudes_deg=amps, harmonics=Hs, precond=precond, predictor=predictor,
+                   **_model_fields(system),
                    workers=workers,
                    scheduler=scheduler, converged=all(r["converged"] for rs in curves.values() for r in rs),
                    curves={str(H): [{k: v for k, v in r.items() if k not in ("history", "state")} for r in rs]
