@@ -247,8 +247,9 @@ def test_failed_line_search_point_is_solved_again_pseudo_transiently():
 
 def test_amplitude_step_without_the_flow_only_solve(monkeypatch):
     """`solve_point(flow_first=False)` (the LCO curve's continued points): the coupled solve straight from the
-    neighbour's rescaled state reaches the flow-only-first answer with no flow-only step; when it fails (here: one
-    step allowed) the flow-only-first sequence runs and the failed attempt is recorded."""
+    neighbour's rescaled state reaches the flow-only-first answer with no flow-only step, with the line search or
+    pseudo-transiently (``direct_cfl``); when it fails (here: one step allowed) the flow-only-first sequence runs
+    and the failed attempt is recorded."""
     from tsaero.aeroelastic import sweeps
     from tsaero.aeroelastic.sweeps import rescale_amplitude, solve_point
 
@@ -264,6 +265,11 @@ def test_amplitude_step_without_the_flow_only_solve(monkeypatch):
     assert ref_stats["flow_only_steps"] > 0 and stats["flow_only_steps"] == 0
     assert float(sol.value.vf) == pytest.approx(float(ref.value.vf), rel=1e-8)
     assert float(sol.value.omega_ratio) == pytest.approx(float(ref.value.omega_ratio), rel=1e-8)
+    ptc, stats = solve_point(system, q0, solver, flow_first=False, direct_cfl=100.0)
+    assert ptc.converged and stats["flow_only_steps"] == 0, ptc.message
+    assert stats["globalization"] == "pseudo-transient from CFL 100 (no flow-only solve)"
+    assert all(h["cfl"] is not None for h in ptc.history)
+    assert float(ptc.value.vf) == pytest.approx(float(ref.value.vf), rel=1e-8)
     monkeypatch.setattr(sweeps, "DIRECT_MAX_STEPS", 1)
     back, stats = solve_point(system, q0, solver, flow_first=False)
     assert back.converged and stats["direct_attempt"]["steps"] == 1 and stats["flow_only_steps"] > 0

@@ -53,6 +53,12 @@ PTC_CFL, PTC_STEPS = 10.0, 60
 # abandoned for the flow-only solve first. 20 was too few: on the Thomas medium curve at 1.0° the line search
 # crept (θ ≈ 0.2–0.4 for 12 steps) and stood at 4.7e-7 after 20, and the fallback took 135 s more.
 DIRECT_MAX_STEPS = 30
+# The LCO curve's direct attempt is pseudo-transient from this CFL number: past |α₁| ≈ 1° (Thomas, medium) the
+# secant start's error sits at the shocks, which must move a cell or two, and a line search there crept at θ = 0.1
+# for 8 steps. 1.15° → 1.30° from the secant start: line search 20 steps (493 GMRES), CFL 30 10 (245), CFL 100 11
+# (250), CFL 300 14 (269), CFL 1000 15 (301), the same V_f to 10 digits; 0.40° → 0.55°: 10 steps line search, 9 at
+# CFL 100 (benchmarks/README.md "Thomas LCO on the medium grid").
+LCO_DIRECT_CFL = 100.0
 
 
 def _failed_attempt(sol) -> dict:
@@ -63,24 +69,29 @@ def _failed_attempt(sol) -> dict:
 
 def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: CoupledNewtonKrylov | None = None,
                 flow_rtol: float = 1e-6, problem: CoupledProblem | None = None, progress=None,
-                ptc_cfl: float | None = PTC_CFL, flow_first: bool = True):
+                ptc_cfl: float | None = PTC_CFL, flow_first: bool = True, direct_cfl: float | None = None):
     """Flow-only solve from q0's motion, then the coupled solve; if that fails with the line search, the coupled
     solve again from the same state pseudo-transient from CFL ``ptc_cfl`` (None: not). Returns (Solution, stats
     dict); the stats say which globalization gave the answer and keep the failed attempt's message.
 
     ``flow_first=False``: the coupled solve straight from q0, and only if it fails the sequence above — for a
     neighbour whose flow already fits the new motion (a small amplitude step: Thomas LCO, medium, 0.40° → 0.55°,
-    11 coupled steps in 27 s against 17 flow-only + 4 coupled steps in 55 s, the same V_f to 8 digits)."""
+    11 coupled steps in 27 s against 17 flow-only + 4 coupled steps in 55 s, the same V_f to 8 digits); that
+    direct attempt is pseudo-transient from CFL ``direct_cfl`` where given, else the solver's globalization."""
     solver = solver or CoupledNewtonKrylov()
     problem = problem or solver.problem(system)
     t0 = time.perf_counter()
     direct_failed = None
     if not flow_first:
-        sol = dataclasses.replace(solver, max_steps=min(solver.max_steps, DIRECT_MAX_STEPS)).solve(problem, q0)
+        direct = dataclasses.replace(solver, max_steps=min(solver.max_steps, DIRECT_MAX_STEPS))
+        if direct_cfl is not None:
+            direct = dataclasses.replace(direct, globalization="pseudo-transient", cfl_initial=direct_cfl)
+        sol = direct.solve(problem, q0)
         if sol.converged:
+            how = direct.globalization + ("" if direct_cfl is None else f" from CFL {direct_cfl:g}")
             sol.stats.update(flow_only_time=0.0, flow_only_converged=None, flow_only_steps=0,
                              total_time=time.perf_counter() - t0, line_search_attempt=None,
-                             globalization=f"{solver.globalization} (no flow-only solve)")
+                             globalization=f"{how} (no flow-only solve)")
             return sol, sol.stats
         direct_failed = _failed_attempt(sol)
         if progress:
@@ -232,12 +243,13 @@ class Checkpoint:
 
 
 def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress,
-               rescue=None, flow_first_next: bool = True):
+               rescue=None, flow_first_next: bool = True, direct_cfl: float | None = None):
     """Generic continuation: for each key build the system, start from the last converged state, solve, record.
     ``next_start(path, system)`` gets the last two converged points, [(system, state), …] in sweep order (a
-    predictor may use more than the last; older ones are dropped with their flow problems). ``rescue(records, system)`` (optional) is tried on a point whose solve
-    failed: a (Solution, info) or None. ``flow_first_next=False``: a continued point tries the coupled solve before
-    the flow-only one (`solve_point`)."""
+    predictor may use more than the last; older ones are dropped with their flow problems).
+    ``rescue(records, system)`` (optional) is tried on a point whose solve failed: a (Solution, info) or None.
+    ``flow_first_next=False``: a continued point tries the coupled solve before the flow-only one, pseudo-transient
+    from ``direct_cfl`` where given (`solve_point`)."""
     records, last_q, last_sys, path = [], None, None, []
     solved_times = []
     for idx, key in enumerate(keys):
@@ -262,7 +274,7 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
             progress(f"[{key}] M = {system.mach:.3f}, |α₁| = {np.degrees(system.amplitude):.3f}°, n = {system.n}: "
                      f"start V_f = {float(q0.vf):.4f}, ω/ω_α = {float(q0.omega_ratio):.4f} ({info['method']})")
         sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, progress=progress,
-                             flow_first=flow_first_next or last_q is None)
+                             flow_first=flow_first_next or last_q is None, direct_cfl=direct_cfl)
         if not sol.converged and rescue is not None:
             rescued, more = rescue(records, system)
             if more is not None:
@@ -372,10 +384,12 @@ def check_predictor(name, field: str = "predictor"):
 
 
 def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint_dir=None, vf=None, omega_ratio=None,
-              start_state=None, flow_rtol=1e-6, progress=None, predictor: str = "secant"):
+              start_state=None, flow_rtol=1e-6, progress=None, predictor: str = "secant",
+              direct_cfl: float | None = LCO_DIRECT_CFL):
     """V_f and ω̄ of `system` along |α₁| at its Mach number, by continuation in amplitude (§6.1.2). A continued
-    point goes straight to the coupled solve from the `amplitude_predictor` start (the flow-only solve only if that
-    fails): the neighbours' flow already fits a small amplitude step."""
+    point goes straight to the coupled solve from the `amplitude_predictor` start, pseudo-transient from CFL
+    ``direct_cfl`` (None: the solver's line search; the flow-only solve first only if that fails): the
+    neighbours' flow already fits a small amplitude step."""
     amps = [float(a) for a in amplitudes_deg]
     if any(a <= 0 for a in amps):
         raise ValueError(f"amplitude_deg: amplitudes must be > 0, got {amps}")
@@ -394,7 +408,7 @@ def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint
 
     return _run_sweep([f"{a:.4f}" for a in amps], lambda key: system.at(amplitude=np.radians(float(key))), first,
                       nxt, solver, Checkpoint(checkpoint_dir) if checkpoint_dir else None, flow_rtol, progress,
-                      flow_first_next=False)
+                      flow_first_next=False, direct_cfl=direct_cfl)
 
 
 def prolong_state(q: AeroelasticState) -> AeroelasticState:
