@@ -84,8 +84,9 @@ _COUPLED = (
     ("--flow-refresh", dict(type=int, default=10, help="rebuild the flow preconditioner block every k Newton steps "
                                                        "(and when GMRES needs > 30)")),
     ("--flow-precision", dict(default="double", help="precision of the flow block's LU factors: double | single")),
-    ("--flow-corrections", dict(type=int, default=0, help="per-instance Jacobian corrections of the flow block "
-                                                         "(stationary steps, ≥ 0; for large amplitudes)")),
+    ("--flow-corrections", dict(type=int, default=None, help="per-instance Jacobian corrections of the flow block "
+                                                            "(stationary steps, ≥ 0; for large amplitudes; default 1 "
+                                                            "for lco, 0 otherwise)")),
 )
 _WARM = ("--warm-start", dict(default="two-level", help="how a point starts from its neighbour (§3.2): 'single' = "
                               "flow-only + coupled solve on this grid; 'two-level' = the same on the next coarser "
@@ -108,10 +109,12 @@ _WING = (
 
 
 def _coupled_kw(a) -> dict:
-    return dict(vf=a.vf, omega_ratio=a.omega_ratio, rtol=1e-10 if a.rtol is None else a.rtol, max_steps=a.max_steps,
-                refresh_every=a.flow_refresh,
-                diagonal_correction=a.diag_corr, flow_precision=a.flow_precision, flow_corrections=a.flow_corrections,
-                model=a.model, reynolds=a.reynolds)
+    kw = dict(vf=a.vf, omega_ratio=a.omega_ratio, rtol=1e-10 if a.rtol is None else a.rtol, max_steps=a.max_steps,
+              refresh_every=a.flow_refresh, diagonal_correction=a.diag_corr, flow_precision=a.flow_precision,
+              model=a.model, reynolds=a.reynolds)
+    if a.flow_corrections is not None:  # else the analysis's own default
+        kw["flow_corrections"] = a.flow_corrections
+    return kw
 
 
 def _section_only(a):

@@ -237,10 +237,17 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
     return Result(summary, recs)
 
 
+# An LCO curve's flow block is the instance-mean Jacobian corrected by one stationary step with each instance's
+# own (`corrected_circulant_solver`). Thomas, medium, H = 1, from the secant start, pseudo-transient from CFL 100:
+# at 3.10° → 3.25° 14 steps / 895 GMRES / 122.6 s without, 10 / 367 / 79.0 s with; at 0.40° → 0.55° 9 / 153 /
+# 25.5 s against 8 / 119 / 25.4 s (benchmarks/README.md "Thomas LCO on the medium grid").
+LCO_FLOW_CORRECTIONS = 1
+
+
 def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), harmonics=(1,), mesh: str = "coarse",
         precond: str = "direct", vf: float | None = None, omega_ratio: float | None = None, rtol: float = 1e-10,
         max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0,
-        flow_precision: str = "double", flow_corrections: int = 0, out=None,
+        flow_precision: str = "double", flow_corrections: int = LCO_FLOW_CORRECTIONS, out=None,
         progress=None, workers: int | None = None, scheduler: str | None = None, model: str = "euler",
         reynolds: float | None = None, predictor: str = "secant") -> Result:
     """LCO curves |α₁|–V_f by continuation in amplitude (§6.1.2), one per harmonic count H (n = 2H + 1); a higher
