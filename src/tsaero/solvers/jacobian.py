@@ -375,8 +375,9 @@ def solver_threads() -> int:
 
 
 # Below this many unknowns per system a thread hand-off costs more than the solve it overlaps. Above the second
-# bound the factorizations run one at a time: concurrent ones hold their SuperLU workspaces at once (CT6 TS1
-# medium, 49 152 unknowns: peak RSS 1.6 → 2.7 GB), which a 3-D grid's factors cannot afford.
+# bound the factorizations run one at a time: concurrent ones hold their SuperLU workspaces at once, which a 3-D
+# grid's factors cannot afford (not measured since: the CT6 TS1 medium rise 1.6 → 2.7 GB once put down to this was
+# the leak `thread_owned` fixes; with threads it now peaks at 1.64 GB).
 THREADED_MIN_UNKNOWNS = 4096
 THREADED_MAX_FACTOR_UNKNOWNS = 250_000
 
