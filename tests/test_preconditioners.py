@@ -1,6 +1,8 @@
 """The flow-block solvers of tsaero.solvers.jacobian on small random systems: exactness of the circulant–Kronecker
 solve, the per-instance corrections converging to the exact inverse, exact transposes, single precision, and the
 threaded factorizations/solves giving the serial ones' answers."""
+import os
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -133,8 +135,8 @@ def test_threaded_factorizations_are_released_in_their_thread(monkeypatch):
     assert released == made and all(name.startswith("tsaero-lu") for name in made.values()), (made, released)
     assert jacobian.thread_owned("on the main thread") == "on the main thread"
 
-    if not hasattr(__import__("os"), "sched_getaffinity"):
-        return
+    if not os.path.exists("/proc/self/statm"):  # the resident-memory half reads Linux's /proc
+        pytest.skip("no /proc/self/statm: the release in the creating thread was checked, the RSS bound not")
     n = 120
     lap1 = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
     A = (sp.kron(sp.eye(n), lap1) + sp.kron(lap1, sp.eye(n)) + 0.1 * sp.eye(n * n)).tocsc()

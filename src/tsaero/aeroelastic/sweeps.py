@@ -22,6 +22,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from .. import checks
 from ..flow.solve import prolong_cells, restrict_cells, solve_flow
 from ..io.results import atomic_file, jsonable
 from ..mesh import MESH_LEVELS, coarser_level
@@ -57,7 +58,7 @@ DIRECT_MAX_STEPS = 30
 # secant start's error sits at the shocks, which must move a cell or two, and a line search there crept at θ = 0.1
 # for 8 steps. 1.15° → 1.30° from the secant start: line search 20 steps (493 GMRES), CFL 30 10 (245), CFL 100 11
 # (250), CFL 300 14 (269), CFL 1000 15 (301), the same V_f to 10 digits; 0.40° → 0.55°: 10 steps line search, 9 at
-# CFL 100 (benchmarks/README.md "Thomas LCO on the medium grid").
+# CFL 100 (benchmarks/README.md "The 21-point medium curve, second pass").
 LCO_DIRECT_CFL = 100.0
 
 
@@ -250,7 +251,7 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
     ``rescue(records, system)`` (optional) is tried on a point whose solve failed: a (Solution, info) or None.
     ``flow_first_next=False``: a continued point tries the coupled solve before the flow-only one, pseudo-transient
     from ``direct_cfl`` where given (`solve_point`)."""
-    records, last_q, last_sys, path = [], None, None, []
+    records, path = [], []
     solved_times = []
     for idx, key in enumerate(keys):
         system = make_system(key)
@@ -261,20 +262,20 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
                 if progress:
                     progress(f"[{key}] already done: V_f = {rec['vf']:.4f}, ω/ω_α = {rec['omega_ratio']:.4f} (resumed)")
                 records.append(dict(rec, state=q))
-                last_q, last_sys = q, system
                 path = [*path[-1:], (system, q)]
                 continue
-        if last_q is None:
+        if not path:
             q0, info = first_start(system)
         else:
             q0, info = next_start(path, system)
+            last_sys = path[-1][0]
             info = dict(info, method=f"continued from {last_sys.mach:.3f}/{np.degrees(last_sys.amplitude):.3f}°"
                         + (f", {info['method']}" if "method" in info else ""))
         if progress:
             progress(f"[{key}] M = {system.mach:.3f}, |α₁| = {np.degrees(system.amplitude):.3f}°, n = {system.n}: "
                      f"start V_f = {float(q0.vf):.4f}, ω/ω_α = {float(q0.omega_ratio):.4f} ({info['method']})")
         sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, progress=progress,
-                             flow_first=flow_first_next or last_q is None, direct_cfl=direct_cfl)
+                             flow_first=flow_first_next or not path, direct_cfl=direct_cfl)
         if not sol.converged and rescue is not None:
             rescued, more = rescue(records, system)
             if more is not None:
@@ -292,7 +293,6 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
             checkpoint.write(key, rec, sol.value)
         records.append(dict(rec, key=key, state=sol.value if sol.converged else None))
         if sol.converged:
-            last_q, last_sys = sol.value, system
             path = [*path[-1:], (system, sol.value)]
     return records
 
@@ -351,8 +351,7 @@ WARM_STARTS = ("single", "two-level", "arclength")
 
 
 def check_warm_start(name, field: str = "warm_start"):
-    if name not in WARM_STARTS:
-        raise ValueError(f"{field}: must be one of {', '.join(WARM_STARTS)}, got {name!r}")
+    return checks.one_of(name, WARM_STARTS, field)
 
 
 PREDICTORS = ("secant", "rescale")
@@ -360,27 +359,23 @@ PREDICTORS = ("secant", "rescale")
 
 def amplitude_predictor(path, amplitude: float, kind: str = "secant"):
     """The start of the next point of an amplitude continuation from the converged points ``path`` =
-    [(system, state), …]: "rescale" scales the last state's motion to the new |α₁| (`rescale_amplitude`); "secant"
-    extrapolates every unknown (V_f, ω̄, uⁿ, ζⁿ) linearly in |α₁| through the last two points — an error of
-    O(Δ|α₁|²) instead of O(Δ|α₁|), the flow's shock motion included — and then rescales the motion to the exact
-    |α₁|. With one point (or two of different grids/instance counts) "secant" is "rescale". Returns (state, info)."""
-    check_predictor(kind)
+    [(system, state), …] of one grid and instance count: "rescale" scales the last state's motion to the new |α₁|
+    (`rescale_amplitude`); "secant" extrapolates every unknown (V_f, ω̄, uⁿ, ζⁿ) linearly in |α₁| through the last
+    two points and then rescales the motion to the exact |α₁| — an error of O(Δ|α₁|²) instead of O(Δ|α₁|) where
+    the state is smooth in |α₁|, but not at the shocks, whose cell values jump as they move (Thomas, medium, 0.55°
+    from 0.25°/0.40°: start residual 2.0e-3 against 4.1e-3, nearly all of it in the two shock bands). With one
+    point (or two at the same |α₁|) "secant" is "rescale". Returns (state, info)."""
+    checks.one_of(kind, PREDICTORS, "predictor")
     s1, q1 = path[-1]
     if kind == "secant" and len(path) >= 2:
         s0, q0 = path[-2]
-        same = all(np.shape(a) == np.shape(b) for a, b in zip(q0, q1))
-        if same and s0.amplitude != s1.amplitude:
+        if s0.amplitude != s1.amplitude:
             t = (amplitude - s1.amplitude) / (s1.amplitude - s0.amplitude)
             q = AeroelasticState(*(jnp.asarray(b) + t * (jnp.asarray(b) - jnp.asarray(a)) for a, b in zip(q0, q1)))
             mag = float(magnitude_phase(q.alpha)[0])
             return rescale_amplitude(q, amplitude / mag), dict(
                 method=f"secant through {np.degrees(s0.amplitude):.3f}° and {np.degrees(s1.amplitude):.3f}°")
     return rescale_amplitude(q1, amplitude / s1.amplitude), {}
-
-
-def check_predictor(name, field: str = "predictor"):
-    if name not in PREDICTORS:
-        raise ValueError(f"{field}: must be one of {', '.join(PREDICTORS)}, got {name!r}")
 
 
 def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint_dir=None, vf=None, omega_ratio=None,
@@ -393,7 +388,7 @@ def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint
     amps = [float(a) for a in amplitudes_deg]
     if any(a <= 0 for a in amps):
         raise ValueError(f"amplitude_deg: amplitudes must be > 0, got {amps}")
-    check_predictor(predictor)
+    checks.one_of(predictor, PREDICTORS, "predictor")
     solver = solver or CoupledNewtonKrylov()
 
     def first(s):

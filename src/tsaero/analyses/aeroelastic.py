@@ -11,7 +11,7 @@ import numpy as np
 from .. import checks
 from ..aeroelastic.newton import CoupledNewtonKrylov
 from ..aeroelastic.sweeps import (
-    check_predictor,
+    PREDICTORS,
     check_warm_start,
     first_start,
     lco_curve,
@@ -240,7 +240,7 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
 # An LCO curve's flow block is the instance-mean Jacobian corrected by one stationary step with each instance's
 # own (`corrected_circulant_solver`). Thomas, medium, H = 1, from the secant start, pseudo-transient from CFL 100:
 # at 3.10° → 3.25° 14 steps / 895 GMRES / 122.6 s without, 10 / 367 / 79.0 s with; at 0.40° → 0.55° 9 / 153 /
-# 25.5 s against 8 / 119 / 25.4 s (benchmarks/README.md "Thomas LCO on the medium grid").
+# 25.5 s against 8 / 119 / 25.4 s (benchmarks/README.md "The 21-point medium curve, second pass").
 LCO_FLOW_CORRECTIONS = 1
 
 
@@ -260,7 +260,7 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
     amps = [checks.positive(float(a), "amplitude_deg") for a in amplitudes_deg]
     Hs = sorted(checks.integer(h, "harmonics", 1) for h in harmonics)
     _start_checks(vf, omega_ratio)
-    check_predictor(predictor)
+    checks.one_of(predictor, PREDICTORS, "predictor")
     solver = coupled_solver(precond, rtol, max_steps, refresh_every, diagonal_correction, progress, flow_precision,
                             flow_corrections, model)
     t0 = time.perf_counter()
@@ -285,9 +285,8 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
                 start = first_ok["state"]
     summary = dict(analysis="lco", case=case.name, mesh=mesh, grid=[system.flow.grid.ni, system.flow.grid.nj],
                    mach=system.mach, amplitudes_deg=amps, harmonics=Hs, precond=precond, predictor=predictor,
-                   **_model_fields(system),
-                   workers=workers,
-                   scheduler=scheduler, converged=all(r["converged"] for rs in curves.values() for r in rs),
+                   **_model_fields(system), workers=workers, scheduler=scheduler,
+                   converged=all(r["converged"] for rs in curves.values() for r in rs),
                    curves={str(H): [{k: v for k, v in r.items() if k not in ("history", "state")} for r in rs]
                            for H, rs in curves.items()},
                    comparison=[], reference=case.reference, wall_time_s=time.perf_counter() - t0)
