@@ -57,13 +57,14 @@ def fgmres(matvec, b, precond=None, rtol=1e-3, atol=0.0, restart=30, maxiter=200
             Z[k] = precond(V[k])
             w = matvec(Z[k])
             total += 1
-            for i in range(k + 1):  # modified Gram–Schmidt, twice for robustness at tight tolerances
-                H[i, k] = V[i] @ w
-                w -= H[i, k] * V[i]
-            for i in range(k + 1):
-                c = V[i] @ w
-                H[i, k] += c
-                w -= c * V[i]
+            # Classical Gram–Schmidt applied twice (CGS2: as orthogonal as modified Gram–Schmidt twice, "twice is
+            # enough"), as two matrix-vector products over the basis instead of 2(k+1) vector operations
+            basis = V[: k + 1]
+            h = basis @ w
+            w -= h @ basis
+            c = basis @ w
+            w -= c @ basis
+            H[: k + 1, k] = h + c
             H[k + 1, k] = np.linalg.norm(w)
             breakdown = H[k + 1, k] == 0.0
             if not breakdown:
