@@ -324,3 +324,29 @@ def test_continuation_helpers_keep_the_harmonic():
     np.testing.assert_allclose(np.asarray(q5.flow)[:, 0, 0, 0], 1 + 0.1 * np.sin(phi5), atol=1e-14)
     q2 = rescale_amplitude(q5, 3.0)
     assert float(magnitude_phase(q2.alpha)[0]) == pytest.approx(3 * eps, rel=1e-12)
+
+
+def test_full_flow_block_reaches_the_same_lco_and_is_carried_along_the_curve(monkeypatch):
+    """The coupled solve with the "full" flow block (each instance's own first-order Jacobian, one LU) reaches the
+    spectral block's V_f along a three-point `lco_curve`, and its points after the first start from the previous
+    point's block instead of factorizing their own (one block per point would be three factorizations)."""
+    import dataclasses
+
+    from tsaero.aeroelastic import sweeps
+    from tsaero.flow import solve as flow_solve
+
+    spectral = CoupledNewtonKrylov(rtol=1e-10, max_steps=25)
+    system = tiny_system(0.7, 3, np.radians(0.5), order=ORDER)
+    base, _ = sweeps.solve_point(system, initial_state(system, 1.45, 1.38, plunge_ratio=-0.6 + 0.2j), spectral)
+    assert base.converged, base.message
+    builds = []
+    whole_lu = flow_solve.time_spectral_lu_solver
+    monkeypatch.setattr(flow_solve, "time_spectral_lu_solver", lambda *a, **k: builds.append(1) or whole_lu(*a, **k))
+    full = dataclasses.replace(spectral, flow_time_coupling="full", refresh_every=20, refresh_krylov_iterations=60)
+    curves = {name: sweeps.lco_curve(system, [0.5, 0.7, 0.9], solver=s, start_state=base.value)
+              for name, s in (("spectral", spectral), ("full", full))}
+    assert all(r["converged"] for recs in curves.values() for r in recs)
+    for a, b in zip(curves["spectral"], curves["full"]):
+        assert b["vf"] == pytest.approx(a["vf"], rel=1e-8)
+        assert b["omega_ratio"] == pytest.approx(a["omega_ratio"], rel=1e-8)
+    assert len(builds) == 1, builds

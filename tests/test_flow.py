@@ -11,6 +11,7 @@ from tsaero.flow.solve import FlowSystem, solve_flow
 from tsaero.mesh import make_ogrid
 from tsaero.solvers.jacobian import StructuredJacobian, nested_dissection_order
 from tsaero.solvers.newton import NewtonKrylov
+from tsaero.timespectral import apply_instances
 
 
 @pytest.fixture(scope="module")
@@ -147,6 +148,36 @@ def test_time_spectral_solve_converges_ten_orders(tiny, coupling):
     loads = np.asarray(flow.loads(jnp.asarray(sol.value), motion))
     # A symmetric section pitching about zero mean: the lift follows the motion with equal and opposite peaks.
     assert loads[:, 0].max() > 0 > loads[:, 0].min()
+
+
+def test_full_time_coupling_inverts_the_first_order_time_spectral_jacobian(tiny):
+    """FlowSystem's "full" flow block is the inverse of the whole first-order time-spectral Jacobian — the
+    instance-local first-order residual plus V·D q (eq. 2.29) — at a pitch large enough that the instances differ,
+    where the "spectral" block (their mean) is off; its transpose is the exact transpose; bad settings are named."""
+    flow = TimeSpectralFlow(tiny, FlowConditions(0.8), n=3)
+    motion = sinusoidal_pitch(3, 0.3, np.radians(3.0))
+    q = perturbed_state(flow, seed=2)
+
+    def first_order_ts(x):
+        _, geom, D = flow.geometry(motion)
+        return flow.local_residual(x, motion) + geom.area[:, None] * apply_instances(D, x)
+
+    v = jax.random.normal(jax.random.PRNGKey(3), q.shape)
+    w = np.asarray(jax.random.normal(jax.random.PRNGKey(4), q.shape)).reshape(-1)
+    Jv = np.asarray(jax.jvp(first_order_ts, (q,), (v,))[1]).reshape(-1)
+    v = np.asarray(v).reshape(-1)
+    system = FlowSystem(flow, motion)
+    u = np.asarray(q).reshape(-1)
+    full = system.preconditioner(u, None, time_coupling="full")
+    assert np.linalg.norm(full(Jv) - v) < 1e-9 * np.linalg.norm(v)
+    JTw = np.asarray(jax.vjp(first_order_ts, q)[1](jnp.asarray(w.reshape(q.shape)))[0]).reshape(-1)
+    assert np.linalg.norm(full(JTw, "T") - w) < 1e-9 * np.linalg.norm(w)
+    spectral = system.preconditioner(u, None)
+    assert np.linalg.norm(spectral(Jv) - v) > 1e-3 * np.linalg.norm(v)
+    with pytest.raises(ValueError, match="time_coupling"):
+        system.preconditioner(u, None, time_coupling="exact")
+    with pytest.raises(ValueError, match="local_solver"):
+        FlowSystem(flow, motion, local_solver="ilu").preconditioner(u, None, time_coupling="full")
 
 
 def test_non_convergence_is_reported(tiny):

@@ -1,6 +1,6 @@
 """The flow-block solvers of tsaero.solvers.jacobian on small random systems: exactness of the circulant–Kronecker
-solve, the per-instance corrections converging to the exact inverse, exact transposes, single precision, and the
-threaded factorizations/solves giving the serial ones' answers."""
+solve, the per-instance corrections converging to the exact inverse, the whole-system LU, exact transposes, single
+precision, and the threaded factorizations/solves giving the serial ones' answers."""
 import os
 
 import numpy as np
@@ -13,6 +13,7 @@ from tsaero.solvers.jacobian import (
     circulant_kronecker_solver,
     corrected_circulant_solver,
     sparse_lu,
+    time_spectral_lu_solver,
 )
 from tsaero.timespectral import spectral_derivative_matrix
 
@@ -155,3 +156,25 @@ def test_threaded_factorizations_are_released_in_their_thread(monkeypatch):
     for _ in range(20):
         build()
     assert _rss_bytes() - base < 5 * factor_bytes, (_rss_bytes() - base, factor_bytes)
+
+
+@pytest.mark.parametrize("ordered", [False, True])
+def test_time_spectral_lu_is_the_exact_inverse_of_the_whole_system(problem, ordered):
+    """`time_spectral_lu_solver`: one LU of all instances solves P = blockdiag(A_k) + diag(V)(C ⊗ I) exactly with
+    each instance's own block and measure (where the mean-block solvers are approximate), transposed too; a
+    cell-major ordering (4 unknowns per cell, the cells shuffled) is extended over the instances, same answer."""
+    rng, C, mass = problem
+    mats = _blocks(rng, 0.5)
+    measure = np.stack([mass * (1.0 + 0.1 * k) for k in range(N)])  # a deforming grid: V differs per instance
+    P = (sp.block_diag(mats) + sp.diags(measure.reshape(-1)) @ sp.kron(sp.csr_matrix(C), sp.identity(M))).toarray()
+    nvar, cells = 4, M // 4
+    perm = (np.arange(nvar)[None, :] * cells + rng.permutation(cells)[:, None]).reshape(-1) if ordered else None
+    solve = time_spectral_lu_solver(mats, measure, C, nvar, perm)
+    v, w = rng.standard_normal(N * M), rng.standard_normal(N * M)
+    assert np.linalg.norm(P @ solve(v) - v) < 1e-12 * np.linalg.norm(v)
+    assert np.linalg.norm(P.T @ solve(v, "T") - v) < 1e-12 * np.linalg.norm(v)
+    mean = corrected_circulant_solver(mats, measure.mean(axis=0), C, corrections=0)
+    assert np.linalg.norm(P @ mean(v) - v) > 1e-3 * np.linalg.norm(v)
+    single = time_spectral_lu_solver(mats, measure, C, nvar, perm, precision="single")
+    err = np.linalg.norm(P @ single(w) - w) / np.linalg.norm(w)
+    assert 1e-9 < err < 1e-4  # float32 factors: a few digits, not sixteen

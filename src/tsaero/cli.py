@@ -81,9 +81,11 @@ _COUPLED = (
     ("--rtol", dict(type=float, default=None, help="coupled residual reduction to converge to (default 1e-10; "
                                                   "a wing: 1e-9)")),
     ("--max-steps", dict(type=int, default=40, help="Newton steps per point")),
-    ("--flow-refresh", dict(type=int, default=10, help="rebuild the flow preconditioner block every k Newton steps "
-                                                       "(and when GMRES needs > 30)")),
-    ("--flow-precision", dict(default="double", help="precision of the flow block's LU factors: double | single")),
+    ("--flow-refresh", dict(type=int, default=None, help="rebuild the flow preconditioner block every k Newton steps "
+                                                         "(and when GMRES needs > 30; default 10, lco with the full "
+                                                         "block 20 and > 60)")),
+    ("--flow-precision", dict(default=None, help="precision of the flow block's LU factors: double | single "
+                                                 "(default double; lco with the full block single)")),
     ("--flow-corrections", dict(type=int, default=None, help="per-instance Jacobian corrections of the flow block "
                                                             "(stationary steps, ≥ 0; for large amplitudes; default 1 "
                                                             "for lco, 0 otherwise)")),
@@ -110,8 +112,10 @@ _WING = (
 
 def _coupled_kw(a) -> dict:
     kw = dict(vf=a.vf, omega_ratio=a.omega_ratio, rtol=1e-10 if a.rtol is None else a.rtol, max_steps=a.max_steps,
-              refresh_every=a.flow_refresh, diagonal_correction=a.diag_corr, flow_precision=a.flow_precision,
-              model=a.model, reynolds=a.reynolds)
+              diagonal_correction=a.diag_corr, model=a.model, reynolds=a.reynolds)
+    for field, value in (("refresh_every", a.flow_refresh), ("flow_precision", a.flow_precision)):
+        if value is not None:  # else the analysis's own default
+            kw[field] = value
     if a.flow_corrections is not None:  # else the analysis's own default
         kw["flow_corrections"] = a.flow_corrections
     return kw
@@ -217,7 +221,8 @@ def _lco(a, api):
         raise ValueError("--amplitude-deg: an LCO curve of a section needs its pitch magnitudes, e.g. 0.1:2.0:0.1")
     return api.lco(a.case, a.mach, parse_range(a.amplitude_deg, "amplitude_deg"),
                    _int_list("1" if a.harmonics is None else a.harmonics, "harmonics"), a.mesh, a.precond, out=a.out,
-                   progress=True, workers=a.workers, scheduler=a.scheduler, predictor=a.predictor, **_coupled_kw(a))
+                   progress=True, workers=a.workers, scheduler=a.scheduler, predictor=a.predictor,
+                   flow_block=a.flow_block, **_coupled_kw(a))
 
 
 def _adjoint(a, api):
@@ -343,6 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                 "a wing: one count, default 2)")), _MESH,
         ("--predictor", dict(default="secant", help="start of each continued point: secant (extrapolated through the "
                                                     "last two points) or rescale (the last point's motion rescaled)")),
+        ("--flow-block", dict(default=None, help="the flow block of the preconditioner: full (each instance's own "
+                                                 "first-order Jacobian, one LU; default up to 3 instances) or "
+                                                 "spectral (their mean, with --flow-corrections; default above)")),
         *_COUPLED, *_WING, *_cluster("harmonic counts' curves"), _OUT("lco"))
     add("adjoint", _adjoint, "coupled-adjoint gradients of V_f, mean C_l, mean C_d w.r.t. FFD shape variables and "
         "the angle of attack at an LCO point, with a finite-difference check (Tables 7.1–7.2)", _CASE("thomas-lco"),

@@ -97,7 +97,8 @@ class ArclengthProblem:
 
     def _inner(self, m):
         inner = CoupledProblem(with_mach(self.system, float(m)), self.coupled.precond, self.coupled.correction,
-                               self.coupled.flow_cfl, self.coupled.flow_precision, self.coupled.flow_corrections)
+                               self.coupled.flow_cfl, self.coupled.flow_precision, self.coupled.flow_corrections,
+                               self.coupled.flow_time_coupling)
         inner.nodes0 = self.coupled.nodes0
         return inner
 

@@ -32,7 +32,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from .. import checks
-from ..flow.solve import flow_system, is_physical, mean_flow
+from ..flow.solve import check_time_coupling, flow_system, is_physical, mean_flow
 from ..solvers.jacobian import check_precision
 from ..solvers.newton import NewtonKrylov
 from ..solvers.solution import Solution
@@ -95,11 +95,13 @@ class CoupledProblem:
     the block preconditioner of eq. (3.8) (settings: `precond`, `correction` of eq. 3.14, `flow_cfl`)."""
 
     def __init__(self, system: AeroelasticSystem, precond: str = "direct", correction: float = 0.0,
-                 flow_cfl: float | None = None, flow_precision: str = "double", flow_corrections: int = 0):
+                 flow_cfl: float | None = None, flow_precision: str = "double", flow_corrections: int = 0,
+                 flow_time_coupling: str = "spectral"):
         checks.one_of(precond, PRECONDITIONERS, "precond")
         self.system, self.precond, self.correction, self.flow_cfl = system, precond, float(correction), flow_cfl
         self.flow_precision = check_precision(flow_precision, "flow_precision")
         self.flow_corrections = checks.integer(flow_corrections, "flow_corrections", 0)
+        self.flow_time_coupling = check_time_coupling(flow_time_coupling, "flow_time_coupling")
         self.fl = system.flattener()
         self.nodes0 = system.flow.nodes0
         self.last_flow_block = None  # the flow block of the latest preconditioner (the adjoint may reuse it)
@@ -148,10 +150,11 @@ class CoupledProblem:
         Ps = StructurePreconditioner(self.structure_block(x), self.precond, self.correction)
         if reuse is not None:
             Pf = reuse.flow_block
-        elif self.seed_flow_block is not None and shift is None:
+        elif self.seed_flow_block is not None:
             Pf, self.seed_flow_block = self.seed_flow_block, None
         else:
-            Pf = self.flow_preconditioner(x, None if shift is None else self.fl.split(shift)[1])
+            Pf = self.flow_preconditioner(x, None if shift is None or not self.preconditioner_shifted
+                                          else self.fl.split(shift)[1])
 
         def apply(v):
             vs, vf = self.fl.split(v)
@@ -159,6 +162,14 @@ class CoupledProblem:
 
         apply.flow_block = self.last_flow_block = Pf
         return apply
+
+    @property
+    def preconditioner_shifted(self) -> bool:
+        """Whether the flow block takes the pseudo-time diagonal of a pseudo-transient solve. The "full" block does
+        not: it is costly to build and is kept over a whole point (and passed on to the next, `lco_curve`), which
+        a CFL-dependent diagonal would make stale as the CFL grows; measured (Thomas, medium, 3.10° → 3.25°, from
+        CFL 100) the block without the diagonal costs no GMRES iterations in the first steps."""
+        return self.flow_time_coupling != "full"
 
     def _flow_system(self, x):
         fs = flow_system(self.system.flow)
@@ -170,7 +181,8 @@ class CoupledProblem:
         u = np.asarray(self.fl.split(x)[1])
         if shift is None:
             shift = np.zeros_like(u) if self.flow_cfl is None else fs.time_scale(u) / self.flow_cfl
-        return fs.preconditioner(u, shift, precision=self.flow_precision, corrections=self.flow_corrections)
+        return fs.preconditioner(u, shift, precision=self.flow_precision, corrections=self.flow_corrections,
+                                 time_coupling=self.flow_time_coupling)
 
     def time_scale(self, x):
         """A/Δt at CFL 1 for the pseudo-transient form of the coupled solve: the flow's (its spectral radii at
@@ -234,25 +246,30 @@ class CoupledNewtonKrylov(NewtonKrylov):
     # > 0: the flow block's instance-mean Jacobian corrected by that many stationary steps with each instance's own
     # Jacobian (large amplitudes, where the mean is a weak approximation; `corrected_circulant_solver`)
     flow_corrections: int = 0
+    # "full": the flow block keeps each instance's own Jacobian, one sparse LU of all instances together
+    # (`FlowSystem`'s time_coupling; the LCO curves at large amplitude)
+    flow_time_coupling: str = "spectral"
 
     def __post_init__(self):
         super().__post_init__()
         checks.one_of(self.precond, PRECONDITIONERS, "precond")
         check_precision(self.flow_precision, "flow_precision")
         checks.integer(self.flow_corrections, "flow_corrections", 0)
+        check_time_coupling(self.flow_time_coupling, "flow_time_coupling")
         checks.number(self.diagonal_correction, "diagonal_correction", 0.0, open_low=False)
         if self.flow_cfl is not None:
             checks.positive(self.flow_cfl, "flow_cfl")
 
     def problem(self, system: AeroelasticSystem) -> CoupledProblem:
         return CoupledProblem(system, self.precond, self.diagonal_correction, self.flow_cfl, self.flow_precision,
-                              self.flow_corrections)
+                              self.flow_corrections, self.flow_time_coupling)
 
     def solve(self, problem: CoupledProblem | AeroelasticSystem, q0: AeroelasticState) -> Solution:
         if not isinstance(problem, CoupledProblem):  # an airfoil's AeroelasticSystem or a WingAeroelasticSystem
             problem = self.problem(problem)
         problem.precond, problem.correction, problem.flow_cfl = self.precond, self.diagonal_correction, self.flow_cfl
         problem.flow_precision, problem.flow_corrections = self.flow_precision, self.flow_corrections
+        problem.flow_time_coupling = self.flow_time_coupling
         sol = super().solve(problem, np.asarray(problem.fl.flatten(q0), dtype=float))
         sol.value = problem.fl.unflatten(jnp.asarray(sol.value))
         return sol

@@ -155,14 +155,15 @@ def _lco_harmonic(system: AeroelasticSystem, amplitudes_deg, solver, checkpoint_
 
 def parallel_lco(systems: dict, amplitudes_deg, solver, checkpoint_root, workers: int | None = None,
                  scheduler: str | None = None, vf=None, omega_ratio=None, progress=None, predictor: str = "secant"):
-    """The LCO curves of several harmonic counts at once, one per task ({H: system} → {H: records}); each curve
+    """The LCO curves of several harmonic counts at once, one per task ({H: system} → {H: records}; ``solver``: one
+    for all or {H: solver}); each curve
     cold-starts (the serial run starts H + 1 from H's first point instead) and checkpoints in ``<root>/H<h>/``."""
     if checkpoint_root is None:
         raise ValueError("out: a sweep on a cluster needs a results folder (its checkpoint folder holds the points)")
     root = Path(checkpoint_root)
-    solver = _portable(solver)
     Hs = sorted(systems)
-    tasks = [(_lco_harmonic, (systems[H], list(amplitudes_deg), solver, root / f"H{H}", vf, omega_ratio,
+    solvers = {H: _portable(solver[H] if isinstance(solver, dict) else solver) for H in Hs}
+    tasks = [(_lco_harmonic, (systems[H], list(amplitudes_deg), solvers[H], root / f"H{H}", vf, omega_ratio,
                               root / f"H{H}.log", predictor)) for H in Hs]
     results = run_on_cluster(lambda n_workers: tasks, root, len(Hs) * len(amplitudes_deg), workers, scheduler,
                              progress)

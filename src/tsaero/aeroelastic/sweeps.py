@@ -244,14 +244,16 @@ class Checkpoint:
 
 
 def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: Checkpoint, flow_rtol, progress,
-               rescue=None, flow_first_next: bool = True, direct_cfl: float | None = None):
+               rescue=None, flow_first_next: bool = True, direct_cfl: float | None = None,
+               carry_flow_block: bool = False):
     """Generic continuation: for each key build the system, start from the last converged state, solve, record.
     ``next_start(path, system)`` gets the last two converged points, [(system, state), …] in sweep order (a
     predictor may use more than the last; older ones are dropped with their flow problems).
     ``rescue(records, system)`` (optional) is tried on a point whose solve failed: a (Solution, info) or None.
     ``flow_first_next=False``: a continued point tries the coupled solve before the flow-only one, pseudo-transient
-    from ``direct_cfl`` where given (`solve_point`)."""
-    records, path = [], []
+    from ``direct_cfl`` where given (`solve_point`). ``carry_flow_block``: a point's coupled problem starts with the
+    last flow block of the previous converged point (`CoupledProblem.seed_flow_block`) instead of building one."""
+    records, path, last_problem = [], [], None
     solved_times = []
     for idx, key in enumerate(keys):
         system = make_system(key)
@@ -274,8 +276,12 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
         if progress:
             progress(f"[{key}] M = {system.mach:.3f}, |α₁| = {np.degrees(system.amplitude):.3f}°, n = {system.n}: "
                      f"start V_f = {float(q0.vf):.4f}, ω/ω_α = {float(q0.omega_ratio):.4f} ({info['method']})")
-        sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, progress=progress,
+        problem = solver.problem(system)
+        if carry_flow_block and last_problem is not None:
+            problem.seed_flow_block = last_problem.last_flow_block
+        sol, _ = solve_point(system, q0, solver, flow_rtol=flow_rtol, problem=problem, progress=progress,
                              flow_first=flow_first_next or not path, direct_cfl=direct_cfl)
+        last_problem = problem if sol.converged else None
         if not sol.converged and rescue is not None:
             rescued, more = rescue(records, system)
             if more is not None:
@@ -384,7 +390,10 @@ def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint
     """V_f and ω̄ of `system` along |α₁| at its Mach number, by continuation in amplitude (§6.1.2). A continued
     point goes straight to the coupled solve from the `amplitude_predictor` start, pseudo-transient from CFL
     ``direct_cfl`` (None: the solver's line search; the flow-only solve first only if that fails): the
-    neighbours' flow already fits a small amplitude step."""
+    neighbours' flow already fits a small amplitude step. With the "full" flow block (``solver.flow_time_coupling``)
+    each point starts from the previous point's block: its factorization costs several Newton steps' GMRES, and a
+    neighbour's first-order Jacobian preconditions the next amplitude almost as well (Thomas, medium, 3.10° →
+    3.25°: 12 steps / 154 GMRES / 31 s with the 3.10° block against 12 / 184 / 40 s with its own; benchmarks/README.md)."""
     amps = [float(a) for a in amplitudes_deg]
     if any(a <= 0 for a in amps):
         raise ValueError(f"amplitude_deg: amplitudes must be > 0, got {amps}")
@@ -403,7 +412,8 @@ def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint
 
     return _run_sweep([f"{a:.4f}" for a in amps], lambda key: system.at(amplitude=np.radians(float(key))), first,
                       nxt, solver, Checkpoint(checkpoint_dir) if checkpoint_dir else None, flow_rtol, progress,
-                      flow_first_next=False, direct_cfl=direct_cfl)
+                      flow_first_next=False, direct_cfl=direct_cfl,
+                      carry_flow_block=solver.flow_time_coupling == "full")
 
 
 def prolong_state(q: AeroelasticState) -> AeroelasticState:

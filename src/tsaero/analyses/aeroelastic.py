@@ -22,6 +22,7 @@ from ..aeroelastic.sweeps import (
 from ..aeroelastic.sweeps import flutter_boundary as _boundary
 from ..aeroelastic.system import AeroelasticSystem, build_system, system_loads
 from ..flow.problem import flow_wall_cp
+from ..flow.solve import check_time_coupling
 from ..io import ResultsFolder
 from ..problem import ProblemDefinition
 from ..timespectral import instance_times, trigonometric_interpolation
@@ -37,7 +38,9 @@ VISCOUS_COUPLED_ATOL = 1e-12
 
 def coupled_solver(precond: str = "direct", rtol: float = 1e-10, max_steps: int = 40, refresh_every: int = 10,
                    diagonal_correction: float = 0.0, progress=None, flow_precision: str = "double",
-                   flow_corrections: int = 0, model: str = "euler") -> CoupledNewtonKrylov:
+                   flow_corrections: int = 0, model: str = "euler", flow_block: str = "spectral",
+                   refresh_krylov_iterations: int | None = None,
+                   refresh_krylov_rate: float | None = None) -> CoupledNewtonKrylov:
     """The coupled solver from user settings (`CoupledNewtonKrylov` validates them; the checks here only name the
     fields by their command-line options where those differ); ``model``: a viscous one gets the RANS round-off
     floor `VISCOUS_COUPLED_ATOL` as its absolute tolerance."""
@@ -50,6 +53,11 @@ def coupled_solver(precond: str = "direct", rtol: float = 1e-10, max_steps: int 
             f"    Newton {h['step']:3d}  ‖R‖ {h['residual']:.3e}  GMRES {h['gmres']:3d}  θ {h['step_length']:.3f}  "
             f"V_f {h['vf']:.5f}  ω/ω_α {h['omega_ratio']:.5f}  {h['time']:.1f} s")
     extra = {} if model == "euler" else dict(atol=VISCOUS_COUPLED_ATOL)
+    if refresh_krylov_iterations is not None:
+        extra["refresh_krylov_iterations"] = checks.integer(refresh_krylov_iterations, "refresh_krylov_iterations", 1)
+    if refresh_krylov_rate is not None:
+        extra["refresh_krylov_rate"] = checks.positive(refresh_krylov_rate, "refresh_krylov_rate")
+    extra["flow_time_coupling"] = check_time_coupling(flow_block, "flow_block")
     return CoupledNewtonKrylov(rtol=rtol, precond=precond, diagonal_correction=diagonal_correction,
                                max_steps=max_steps, refresh_every=refresh_every, callback=cb,
                                flow_precision=flow_precision, flow_corrections=flow_corrections, **extra)
@@ -242,27 +250,58 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
 # at 3.10° → 3.25° 14 steps / 895 GMRES / 122.6 s without, 10 / 367 / 79.0 s with; at 0.40° → 0.55° 9 / 153 /
 # 25.5 s against 8 / 119 / 25.4 s (benchmarks/README.md "The 21-point medium curve, second pass").
 LCO_FLOW_CORRECTIONS = 1
+# Up to this many instances an LCO curve's flow block is the "full" first-order time-spectral Jacobian (each
+# instance's own Jacobian, one sparse LU of all instances; `FlowSystem`), factorized in single precision, kept
+# over a point and passed on to the next. Thomas, medium, n = 3, one amplitude step from the secant start,
+# pseudo-transient from CFL 100 (benchmarks/README.md "The full first-order flow block"): 3.10° → 3.25° 82.3 s
+# (367 GMRES) with the corrected mean block, 31.2 s (154) with the full one carried from 3.10°; 0.55° → 0.70° 37.0 s
+# → 21.7 s. Its fill grows as n², its factorization as n³: above n = 3 (not measured there) the corrected mean.
+LCO_FULL_BLOCK_MAX_INSTANCES = 3
+# The block is rebuilt once a linear solve takes more than 15 GMRES iterations per order: measured along the curve a
+# fresh block takes 5–10, one carried over four points 18–46, and Newton stalls on the loose directions it gives.
+LCO_FULL_BLOCK = dict(flow_precision="single", refresh_every=20, refresh_krylov_iterations=60, refresh_krylov_rate=15.0)
+
+
+def lco_flow_block(instances: int, flow_block: str | None = None) -> str:
+    """The flow block of an LCO curve with ``instances`` time instances: ``flow_block`` where given, else "full" up
+    to LCO_FULL_BLOCK_MAX_INSTANCES and "spectral" (with LCO_FLOW_CORRECTIONS) above."""
+    if flow_block is not None:
+        return check_time_coupling(flow_block, "flow_block")
+    return "full" if instances <= LCO_FULL_BLOCK_MAX_INSTANCES else "spectral"
 
 
 def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), harmonics=(1,), mesh: str = "coarse",
         precond: str = "direct", vf: float | None = None, omega_ratio: float | None = None, rtol: float = 1e-10,
-        max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0,
-        flow_precision: str = "double", flow_corrections: int = LCO_FLOW_CORRECTIONS, out=None,
+        max_steps: int = 40, refresh_every: int | None = None, diagonal_correction: float = 0.0,
+        flow_precision: str | None = None, flow_corrections: int = LCO_FLOW_CORRECTIONS, out=None,
         progress=None, workers: int | None = None, scheduler: str | None = None, model: str = "euler",
-        reynolds: float | None = None, predictor: str = "secant") -> Result:
+        reynolds: float | None = None, predictor: str = "secant", flow_block: str | None = None) -> Result:
     """LCO curves |α₁|–V_f by continuation in amplitude (§6.1.2), one per harmonic count H (n = 2H + 1); a higher
     H starts from the first converged point of the lower one; ``predictor``: the start of each continued point
     (`tsaero.aeroelastic.sweeps.amplitude_predictor`). Checkpoints in ``<out>.checkpoint/H<h>/``. With
     ``workers`` / ``scheduler`` (a Dask cluster, `tsaero.aeroelastic.parallel`) the harmonic counts run at once,
-    each from its own cold start."""
+    each from its own cold start. ``flow_block`` (`lco_flow_block`; None: by the instance count) with, for "full",
+    the settings LCO_FULL_BLOCK where ``flow_precision`` / ``refresh_every`` are None (else "double" / 10);
+    ``flow_corrections`` applies to the "spectral" block."""
     progress = progress_printer(progress, None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / "progress.log")
     case = resolve_case(case, "section")
     amps = [checks.positive(float(a), "amplitude_deg") for a in amplitudes_deg]
     Hs = sorted(checks.integer(h, "harmonics", 1) for h in harmonics)
     _start_checks(vf, omega_ratio)
     checks.one_of(predictor, PREDICTORS, "predictor")
-    solver = coupled_solver(precond, rtol, max_steps, refresh_every, diagonal_correction, progress, flow_precision,
-                            flow_corrections, model)
+    if flow_block is not None:
+        check_time_coupling(flow_block, "flow_block")
+
+    def solver_for(H):
+        block = lco_flow_block(2 * H + 1, flow_block)
+        settings = LCO_FULL_BLOCK if block == "full" else dict(flow_precision="double", refresh_every=10)
+        return coupled_solver(precond, rtol, max_steps, settings["refresh_every"] if refresh_every is None
+                              else refresh_every, diagonal_correction, progress,
+                              settings["flow_precision"] if flow_precision is None else flow_precision,
+                              flow_corrections, model, block, settings.get("refresh_krylov_iterations"),
+                              settings.get("refresh_krylov_rate"))
+
+    solvers = {H: solver_for(H) for H in Hs}
     t0 = time.perf_counter()
     curves, start, system = {}, None, None
     if workers is not None or scheduler is not None:
@@ -270,14 +309,14 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
 
         systems = {H: _system(case, mach, mesh, 2 * H + 1, amps[0], model, reynolds) for H in Hs}
         root = Path(str(out).rstrip("/") + ".checkpoint") if out is not None else None
-        curves = parallel_lco(systems, amps, solver, root, workers=workers, scheduler=scheduler, vf=vf,
+        curves = parallel_lco(systems, amps, solvers, root, workers=workers, scheduler=scheduler, vf=vf,
                               omega_ratio=omega_ratio, progress=progress, predictor=predictor)
         system = systems[Hs[-1]]
     else:
         for H in Hs:
             system = _system(case, mach, mesh, 2 * H + 1, amps[0], model, reynolds)
             ck = Path(str(out).rstrip("/") + f".checkpoint/H{H}") if out is not None else None
-            recs = lco_curve(system, amps, solver=solver, checkpoint_dir=ck, vf=vf, omega_ratio=omega_ratio,
+            recs = lco_curve(system, amps, solver=solvers[H], checkpoint_dir=ck, vf=vf, omega_ratio=omega_ratio,
                              start_state=start, progress=progress, predictor=predictor)
             curves[H] = recs
             first_ok = next((r for r in recs if r["converged"]), None)
@@ -285,6 +324,7 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
                 start = first_ok["state"]
     summary = dict(analysis="lco", case=case.name, mesh=mesh, grid=[system.flow.grid.ni, system.flow.grid.nj],
                    mach=system.mach, amplitudes_deg=amps, harmonics=Hs, precond=precond, predictor=predictor,
+                   flow_block={str(H): solvers[H].flow_time_coupling for H in Hs},
                    **_model_fields(system), workers=workers, scheduler=scheduler,
                    converged=all(r["converged"] for rs in curves.values() for r in rs),
                    curves={str(H): [{k: v for k, v in r.items() if k not in ("history", "state")} for r in rs]

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import checks
 from ..mesh import MESH_LEVELS, check_level
 from ..solvers.jacobian import (
     StructuredJacobian,
@@ -23,6 +24,7 @@ from ..solvers.jacobian import (
     ilu_factorization,
     lu_factorization,
     schwarz_factorization,
+    time_spectral_lu_solver,
 )
 from ..solvers.newton import NewtonKrylov
 from .gas import dot
@@ -36,7 +38,8 @@ class FlowSystem:
     ``time_coupling``: "spectral" keeps the time-spectral coupling in the preconditioner (P = I ⊗ J̄ + D ⊗ diag(Ā),
     J̄ and Ā the instance means, solved over the DFT of the instances: for small motions close to the full
     Jacobian); "block_jacobi" drops D, which stalls GMRES once the pseudo time step is large (measured in
-    benchmarks/flow_core.py).
+    benchmarks/flow_core.py); "full" keeps each instance's own Jacobian and D, one sparse LU of all instances
+    together (`time_spectral_lu_solver`: robust at large amplitudes, 5× the factorization of "spectral").
     ``local_solver`` is what stands for (the frequency systems of) the first-order Jacobian: "lu", its global
     sparse LU in ``ordering`` (exact; the fill grows fastest with the grid); "schwarz", restricted additive
     Schwarz over slabs of spanwise cell layers, one LU per slab (``local_options``: width, overlap, sweeps, axis;
@@ -49,8 +52,7 @@ class FlowSystem:
                  max_relative_change: float = 0.2, time_coupling: str = "spectral", seed_batch: int | None = None,
                  precision: str = "double", local_solver: str = "lu", local_options: dict | None = None,
                  colouring: str | None = None):
-        if time_coupling not in ("spectral", "block_jacobi"):
-            raise ValueError(f"time_coupling must be 'spectral' or 'block_jacobi', got {time_coupling!r}")
+        check_time_coupling(time_coupling)
         if local_solver not in LOCAL_SOLVERS:
             raise ValueError(f"local_solver must be one of {', '.join(LOCAL_SOLVERS)}, got {local_solver!r}")
         self.local_solver, self.local_options = local_solver, dict(local_options or {})
@@ -92,19 +94,29 @@ class FlowSystem:
         s = np.asarray(_time_scale(self.flow, self._q(u), self.motion, self.nodes0))  # (n, ni, nj)
         return np.broadcast_to(s[:, None], self.shape).reshape(-1)
 
-    def preconditioner(self, u, shift, reuse=None, precision: str | None = None, corrections: int = 0):
+    def preconditioner(self, u, shift, reuse=None, precision: str | None = None, corrections: int = 0,
+                       time_coupling: str | None = None):
         """The first-order preconditioner at u (``shift``: the pseudo-time diagonal). ``precision`` of its LU
         factors; ``corrections`` > 0: the spectral form's instance-mean Jacobian corrected by that many stationary
-        steps with each instance's own Jacobian (`corrected_circulant_solver`; for large amplitudes)."""
+        steps with each instance's own Jacobian (`corrected_circulant_solver`; for large amplitudes);
+        ``time_coupling`` overrides the system's (see the class)."""
         if reuse is not None:
             return reuse
         precision = self.precision if precision is None else check_precision(precision)
+        coupling = self.time_coupling if time_coupling is None else check_time_coupling(time_coupling)
         n, nvar, *cells = self.shape
         diag = None if shift is None else shift.reshape(n, -1)
         mats = self.jacobian.matrices(self._q(u), self.flow, self.motion, self.nodes0, diag=diag)
         perm, timings = self.jacobian.permutation(self.ordering), self.jacobian.timings
+        if n > 1 and coupling == "full":
+            if self.local_solver != "lu":
+                raise ValueError(f"time_coupling: 'full' needs local_solver 'lu', got {self.local_solver!r}")
+            _, geom, D = _geometry(self.flow, self.motion, self.nodes0)
+            measure = np.asarray(self.flow.cell_measure(geom))  # (n, *cells)
+            measure = np.broadcast_to(measure[:, None], (n, nvar, *cells)).reshape(n, -1)
+            return time_spectral_lu_solver(mats, measure, np.asarray(D), nvar, perm, timings, precision)
         factor = self.factorization(perm, precision)
-        if n > 1 and self.time_coupling == "spectral":
+        if n > 1 and coupling == "spectral":
             _, geom, D = _geometry(self.flow, self.motion, self.nodes0)
             measure = np.asarray(self.flow.cell_measure(geom)).mean(axis=0)  # areas (2-D) or volumes (3-D)
             area = np.broadcast_to(measure[None], (nvar, *cells)).reshape(-1)
@@ -154,6 +166,11 @@ def _local_residual(q, flow, motion, x0):
 
 
 LOCAL_SOLVERS = ("lu", "schwarz", "ilu")
+TIME_COUPLINGS = ("spectral", "block_jacobi", "full")
+
+
+def check_time_coupling(time_coupling: str, field: str = "time_coupling") -> str:
+    return checks.one_of(time_coupling, TIME_COUPLINGS, field)
 
 
 def is_physical(q, gamma):

@@ -491,6 +491,35 @@ def corrected_circulant_solver(mats, mass, C, perm=None, timings=None, precision
     return solve
 
 
+def time_spectral_lu_solver(mats, measure, D, nvar: int, perm=None, timings=None, precision: str = "double"):
+    """v ↦ P⁻¹v for the whole first-order time-spectral Jacobian P = blockdiag(A_0 … A_{n−1}) + diag(measure)(D ⊗ I)
+    (eq. 2.29 linearized: row block k holds A_k + V_k D_kk and V_k D_kl, V_k the cell measures of instance k), by one
+    sparse LU of all instances together.
+
+    Where `circulant_kronecker_solver` replaces every A_k by their mean (exact for a small motion) this keeps each
+    instance's own Jacobian, so it does not weaken as the amplitude grows (the shock moving between instances); the
+    price is one factorization with n² the coupling of one cell. ``perm`` (cell-major, the variables of a cell
+    together, as `StructuredJacobian.permutation`) is extended to keep a cell's unknowns of every instance together:
+    nested dissection of the cells with dense n·nvar blocks. ``measure``: (n, m), per unknown; ``nvar``: unknowns
+    per cell."""
+    n, m = len(mats), mats[0].shape[0]
+    t0 = time.perf_counter()
+    A = sp.block_diag(mats, format="csr") + sp.diags(np.asarray(measure).reshape(-1)) @ sp.kron(
+        sp.csr_matrix(np.asarray(D, dtype=float)), sp.identity(m, format="csr"), format="csr")
+    full_perm = None
+    if perm is not None:
+        cell_rows = np.asarray(perm).reshape(-1, nvar)  # (cells in order, the variables of each)
+        full_perm = (cell_rows[:, None, :] + m * np.arange(n)[None, :, None]).reshape(-1)
+    lu = sparse_lu(A.tocsc(), full_perm, precision)
+    if timings is not None:
+        timings.update(factor_s=time.perf_counter() - t0, fill=lu.fill_nnz / A.nnz)
+
+    def solve(v, trans="N"):
+        return _lu_solve(lu, full_perm, np.asarray(v, dtype=float).reshape(-1), trans)
+
+    return solve
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Local factorizations that scale: one of them stands in for the global sparse LU of an instance's Jacobian.
 # A factorization maps a sparse matrix A to (solve, nnz): solve(v, trans) ≈ A⁻¹v (trans "N"), A⁻ᵀv ("T") or

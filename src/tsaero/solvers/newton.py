@@ -14,15 +14,17 @@ product of the problem's residual. The step is then globalized one of two ways:
   ``forcing_damped`` caps the forcing term after a damped step.
 
 The preconditioner is rebuilt every ``refresh_every`` steps, after a GMRES solve that took more than
-``refresh_krylov_iterations`` iterations or failed, after a rejected or capped step, and (pseudo time) when the
-CFL number grew 10× since the build while still below ``cfl_matters``. The loop lives on the host; the residual
+``refresh_krylov_iterations`` iterations (or ``refresh_krylov_rate`` iterations per order of reduction) or
+failed, after a rejected or capped step, and (pseudo time) when the CFL number grew 10× since the build while
+still below ``cfl_matters``. The loop lives on the host; the residual
 and jvp are the problem's (jitted). The problem object supplies, on flat NumPy vectors:
 
   residual(u); linearize(u) -> (v -> J v); admissible(u) -> bool;
   preconditioner(u, shift, reuse) -> (v -> P⁻¹ v), where ``reuse`` is the previous preconditioner when no rebuild
   is due (a problem may return it as is or keep its expensive part) and None when it must be rebuilt;
   time_scale(u) -> A/Δt at CFL 1 per unknown (pseudo-transient only); optionally step_limit(u, du) -> the largest
-  fraction (≤ 1) of the step it allows, and monitor(u, r) -> a dict added to each history entry.
+  fraction (≤ 1) of the step it allows, monitor(u, r) -> a dict added to each history entry, and
+  preconditioner_shifted = False where the preconditioner leaves the shift out (no rebuild as the CFL grows).
 """
 from __future__ import annotations
 
@@ -36,6 +38,7 @@ from .krylov import eisenstat_walker, fgmres
 from .solution import Solution
 
 GLOBALIZATIONS = ("pseudo-transient", "line-search")
+KRYLOV_RATE_MIN_ITERATIONS = 8
 
 
 @dataclass(frozen=True)
@@ -73,6 +76,9 @@ class NewtonKrylov:
     krylov: tuple = (30, 90)  # (restart, maximum iterations) of FGMRES
     refresh_every: int = 3
     refresh_krylov_iterations: int = 30
+    # rebuild also after a solve that took more than this many iterations per order of magnitude it reduced the
+    # linear residual (None: not): a lagged preconditioner shows in its rate before its iteration count is large
+    refresh_krylov_rate: float | None = None
 
     def __post_init__(self):
         checks.one_of(self.globalization, GLOBALIZATIONS, "globalization")
@@ -93,6 +99,7 @@ class NewtonKrylov:
         if not problem.admissible(u):
             raise ValueError("initial state: not admissible (non-finite, or a non-physical flow or motion)")
         monitor = getattr(problem, "monitor", lambda u, r: {})
+        shifted = getattr(problem, "preconditioner_shifted", True)  # False: its P carries no A/Δt, CFL growth is moot
         r = problem.residual(u)
         rnorm = r0 = float(np.linalg.norm(r))
         target = max(self.rtol * r0, self.atol)
@@ -108,7 +115,7 @@ class NewtonKrylov:
             shift = problem.time_scale(u) / cfl if self.pseudo_transient else None
             tp = time.perf_counter()
             refresh = (P is None or age >= self.refresh_every or last_krylov > self.refresh_krylov_iterations
-                       or (self.pseudo_transient and cfl > 10.0 * cfl_built and cfl_built < self.cfl_matters))
+                       or (self.pseudo_transient and shifted and cfl > 10.0 * cfl_built and cfl_built < self.cfl_matters))
             if refresh:
                 stats["factorizations"] += 1
                 age, cfl_built = 0, cfl
@@ -121,7 +128,7 @@ class NewtonKrylov:
             kr = fgmres(matvec, -r, P, eta, restart=self.krylov[0], maxiter=self.krylov[1])
             stats["t_krylov"] += time.perf_counter() - tk
             stats["matvecs"] += kr.iterations
-            last_krylov = kr.iterations if kr.converged else 10**9
+            last_krylov = kr.iterations if kr.converged and not self._slow(kr, rnorm) else 10**9
             tr = time.perf_counter()
             if self.pseudo_transient:
                 lam_cap = float(problem.step_limit(u, kr.x)) if hasattr(problem, "step_limit") else 1.0
@@ -190,6 +197,14 @@ class NewtonKrylov:
         stats.update(wall_time=time.perf_counter() - t_start, initial_residual=r0, steps=len(history) - 1,
                      gmres_total=int(sum(h["gmres"] for h in history)))
         return Solution(value=u, converged=converged, message=message, history=history, stats=stats)
+
+    def _slow(self, kr, rnorm) -> bool:
+        """Whether a linear solve converged more slowly than ``refresh_krylov_rate`` iterations per order (solves
+        of a few iterations say nothing of the rate)."""
+        if self.refresh_krylov_rate is None or kr.iterations <= KRYLOV_RATE_MIN_ITERATIONS:
+            return False
+        orders = np.log10(max(rnorm, 1e-300) / max(kr.residual_norm, 1e-300))
+        return kr.iterations > self.refresh_krylov_rate * max(orders, 0.3)
 
     def _next_cfl(self, cfl, ratio, lam, lam_cap):
         """The CFL number after an accepted step, and whether the preconditioner may be kept."""
