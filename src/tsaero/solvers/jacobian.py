@@ -28,12 +28,15 @@ import scipy.sparse.linalg as spla
 
 
 @lru_cache(maxsize=16)
-def nested_dissection_order(ni: int, nj: int, leaf: int = 64) -> np.ndarray:
+def nested_dissection_order(ni: int, nj: int, leaf: int = 4) -> np.ndarray:
     """Cell ordering (flat i·nj + j) by nested dissection of the i-periodic ni×nj grid.
 
     One column of cells cuts the ring into a strip; the strip is then halved recursively across its longer side,
     each separator numbered after the two halves. On this machine it factorizes the first-order Jacobian of the
     192×64 grid 4× faster than SuperLU's COLAMD with about half the fill (measured in benchmarks/flow_core.py).
+    Blocks of up to ``leaf`` cells end the recursion. Leaves of 4 cells instead of 64 (Thomas medium, 192×64, at
+    3.10°): the mean block's real / complex system fill 12.7 → 10.6 M, solve 29 / 54 → 15 / 34 ms, factorization
+    0.53 / 1.26 → 0.43 / 0.75 s; the whole n = 3 system in single precision 7.3 → 5.3 s, 109 → 87 ms.
     """
     out = []
 
