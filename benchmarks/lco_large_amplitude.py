@@ -1,10 +1,12 @@
 """Large-amplitude LCO points (issue: robust large-amplitude LCO): Thomas case, H = 3 (n = 7), coarse mesh.
 
     .venv/bin/python benchmarks/lco_large_amplitude.py --corrections 0,1,2 --precision double
+    .venv/bin/python benchmarks/lco_large_amplitude.py --flow-block spectral,full --corrections 1 --precision single
 
 1. The LCO curve is continued in amplitude up to --base-deg with the default flow block (checkpointed: a rerun
    reuses it).
-2. From that state each flow-block variant (per-instance Jacobian corrections c, LU precision) continues over
+2. From that state each flow-block variant (the mean block with c per-instance Jacobian corrections, or the full
+   block with the `lco` settings LCO_FULL_BLOCK; LU precision; GMRES restart) continues over
    --large-deg; for every coupled Newton step we record the GMRES iterations and whether it hit the cap.
 Prints a table (variant, amplitude, converged, Newton steps, GMRES per step, steps at the cap, wall time) and writes
 summary.json and steps.csv.
@@ -24,6 +26,7 @@ import tsaero  # noqa: F401
 from tsaero.aeroelastic.newton import CoupledNewtonKrylov
 from tsaero.aeroelastic.sweeps import lco_curve
 from tsaero.aeroelastic.system import build_system
+from tsaero.analyses.aeroelastic import LCO_FULL_BLOCK
 from tsaero.cases import THOMAS_LCO
 from tsaero.io.results import jsonable
 from tsaero.problem import ProblemDefinition
@@ -49,6 +52,8 @@ def main(argv=None):
     ap.add_argument("--corrections", default="0,2")
     ap.add_argument("--precision", default="double")
     ap.add_argument("--restart", default="30", help="comma list of GMRES restart lengths to compare")
+    ap.add_argument("--flow-block", default="spectral", help="comma list of flow blocks: spectral (with the "
+                                                              "corrections) | full (one LU of all instances)")
     ap.add_argument("--out", default="benchmarks/out/lco_large_amplitude")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -72,12 +77,14 @@ def main(argv=None):
     summary = dict(mesh=args.mesh, harmonics=args.harmonics, instances=n, gmres_cap=cap, base_deg=base,
                    base_time_s=t_base, base_vf=[r["vf"] for r in recs], runs={})
     rows = []
-    variants = [(int(c), prec, int(m)) for c in args.corrections.split(",") for prec in args.precision.split(",")
-                for m in args.restart.split(",")]
-    for c, prec, m in variants:
-        name = f"corrections={c}, {prec}, GMRES({m})"
-        solver = CoupledNewtonKrylov(rtol=1e-10, callback=cb, flow_corrections=c, flow_precision=prec,
-                                     krylov=(m, cap))
+    variants = [(block, int(c), prec, int(m)) for block in args.flow_block.split(",")
+                for c in (args.corrections.split(",") if block == "spectral" else ["0"])
+                for prec in args.precision.split(",") for m in args.restart.split(",")]
+    for block, c, prec, m in variants:
+        name = (f"corrections={c}" if block == "spectral" else "full block") + f", {prec}, GMRES({m})"
+        extra = {} if block == "spectral" else LCO_FULL_BLOCK
+        solver = CoupledNewtonKrylov(rtol=1e-10, callback=cb, flow_corrections=c, krylov=(m, cap),
+                                     flow_time_coupling=block, **dict(extra, flow_precision=prec))
         sysl = system.at(amplitude=np.radians(base[-1]))
         log(f"{name}: continuing from {base[-1]}° over {large}")
         t0 = time.perf_counter()

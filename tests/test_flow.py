@@ -192,3 +192,46 @@ def test_non_convergence_is_reported(tiny):
 def test_bad_flow_conditions(kwargs, field):
     with pytest.raises(ValueError, match=field):
         FlowConditions(**kwargs)
+
+
+def test_a_lagged_preconditioner_is_rebuilt_by_its_krylov_rate():
+    """NewtonKrylov(refresh_krylov_rate=r): after a linear solve that took more than r GMRES iterations per order
+    of reduction the preconditioner is rebuilt, long before its iteration count reaches refresh_krylov_iterations;
+    without the rate the poor one is kept to the end."""
+    rng = np.random.default_rng(0)
+    n = 200
+    A = np.diag(np.linspace(1.0, 1e3, n)) + 0.1 * rng.standard_normal((n, n)) / np.sqrt(n)
+    b = rng.standard_normal(n)
+
+    class Problem:
+        builds = 0
+
+        def residual(self, u):
+            return A @ u + 0.1 * u**3 - b
+
+        def linearize(self, u):
+            return lambda v: A @ v + 0.3 * u**2 * v
+
+        def admissible(self, u):
+            return True
+
+        def preconditioner(self, u, shift, reuse):
+            if reuse is not None:
+                return reuse
+            self.builds += 1
+            if self.builds == 1:
+                return lambda v: v  # a poor first preconditioner
+            M = A + np.diag(0.3 * u**2)
+            return lambda v: np.linalg.solve(M, v)
+
+    for rate, builds in ((None, 1), (10.0, 2)):
+        problem = Problem()
+        solver = NewtonKrylov(globalization="line-search", rtol=1e-10, refresh_every=100, refresh_krylov_iterations=1000,
+                              refresh_krylov_rate=rate, krylov=(100, 300))
+        sol = solver.solve(problem, np.zeros(n))
+        assert sol.converged, sol.message
+        assert problem.builds == builds
+        if rate is not None:
+            # step 1's solve (7 iterations) is too short to judge; step 2's (49) is slow; the rebuilt one is exact
+            gmres = [h["gmres"] for h in sol.history]
+            assert gmres[2] > 20 and all(g <= 2 for g in gmres[3:]), gmres
