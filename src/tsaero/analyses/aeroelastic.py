@@ -255,7 +255,9 @@ LCO_FLOW_CORRECTIONS = 1
 # over a point and passed on to the next. Thomas, medium, n = 3, one amplitude step from the secant start,
 # pseudo-transient from CFL 100 (benchmarks/README.md "The full first-order flow block"): 3.10° → 3.25° 82.3 s
 # (367 GMRES) with the corrected mean block, 31.2 s (154) with the full one carried from 3.10°; 0.55° → 0.70° 37.0 s
-# → 21.7 s. Its fill grows as n², its factorization as n³: above n = 3 (not measured there) the corrected mean.
+# → 21.7 s. Its fill grows as n², its factorization as n³: at n = 7 (Thomas, coarse, from 2.5° to 2.75° and 3.0°) its
+# Newton solves took 66 / 37 s in single precision against 37 / 25 s for the corrected mean in double, with fewer
+# GMRES iterations (benchmarks/lco_large_amplitude.py --flow-block spectral,full), so above n = 3 the latter.
 LCO_FULL_BLOCK_MAX_INSTANCES = 3
 # The block is rebuilt once a linear solve takes more than 15 GMRES iterations per order: measured along the curve a
 # fresh block takes 5–10, one carried over four points 18–46, and Newton stalls on the loose directions it gives.
