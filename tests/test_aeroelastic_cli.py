@@ -30,6 +30,7 @@ from tsaero.cli import main, parse_range
     (["lco", "--amplitude-deg", "0.1:1.0:0.5", "--workers", "0"], "--workers"),
     (["flutter", "--mach", "0.8", "--flow-precision", "half"], "--flow-precision"),
     (["flutter", "--mach", "0.8", "--flow-corrections", "-1"], "--flow-corrections"),
+    (["lco", "--amplitude-deg", "0.1:1.0:0.5", "--flow-block", "block_jacobi"], "--flow-block"),
 ])
 def test_bad_input_exits_2_naming_the_field(argv, field, capsys, tmp_path):
     rc = main(argv + ["--out", str(tmp_path / "out")])

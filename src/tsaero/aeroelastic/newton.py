@@ -105,7 +105,7 @@ class CoupledProblem:
         self.fl = system.flattener()
         self.nodes0 = system.flow.nodes0
         self.last_flow_block = None  # the flow block of the latest preconditioner (the adjoint may reuse it)
-        self.seed_flow_block = None  # a flow block to use at the next rebuild (a nearby design's: `LCODesign`)
+        self.seed_flow_block = None  # a block to use at the next rebuild: a nearby design's (`LCODesign`), the last LCO point's
         # the jitted pieces are module-level functions of the system (a pytree: Mach, amplitude, nodes traced), so
         # every problem of one grid level and instance count — each point of a sweep — shares their compilation
         self._F = partial(_coupled_residual, system)
@@ -150,7 +150,7 @@ class CoupledProblem:
         Ps = StructurePreconditioner(self.structure_block(x), self.precond, self.correction)
         if reuse is not None:
             Pf = reuse.flow_block
-        elif self.seed_flow_block is not None:
+        elif self.seed_flow_block is not None and (shift is None or not self.preconditioner_shifted):
             Pf, self.seed_flow_block = self.seed_flow_block, None
         else:
             Pf = self.flow_preconditioner(x, None if shift is None or not self.preconditioner_shifted

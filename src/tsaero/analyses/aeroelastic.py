@@ -259,6 +259,7 @@ LCO_FLOW_CORRECTIONS = 1
 # Newton solves took 66 / 37 s in single precision against 37 / 25 s for the corrected mean in double, with fewer
 # GMRES iterations (benchmarks/lco_large_amplitude.py --flow-block spectral,full), so above n = 3 the latter.
 LCO_FULL_BLOCK_MAX_INSTANCES = 3
+LCO_FLOW_BLOCKS = ("spectral", "full")
 # The block is rebuilt once a linear solve takes more than 15 GMRES iterations per order: measured along the curve a
 # fresh block takes 5–10, one carried over four points 18–46, and Newton stalls on the loose directions it gives.
 LCO_FULL_BLOCK = dict(flow_precision="single", refresh_every=20, refresh_krylov_iterations=60, refresh_krylov_rate=15.0)
@@ -268,7 +269,7 @@ def lco_flow_block(instances: int, flow_block: str | None = None) -> str:
     """The flow block of an LCO curve with ``instances`` time instances: ``flow_block`` where given, else "full" up
     to LCO_FULL_BLOCK_MAX_INSTANCES and "spectral" (with LCO_FLOW_CORRECTIONS) above."""
     if flow_block is not None:
-        return check_time_coupling(flow_block, "flow_block")
+        return checks.one_of(flow_block, LCO_FLOW_BLOCKS, "flow_block")
     return "full" if instances <= LCO_FULL_BLOCK_MAX_INSTANCES else "spectral"
 
 
@@ -285,15 +286,14 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
     each from its own cold start. ``flow_block`` (`lco_flow_block`; None: by the instance count) with, for "full",
     the settings LCO_FULL_BLOCK where ``flow_precision`` / ``refresh_every`` are None (else "double" / 10);
     ``flow_corrections`` applies to the "spectral" block."""
+    if flow_block is not None:
+        checks.one_of(flow_block, LCO_FLOW_BLOCKS, "flow_block")
     progress = progress_printer(progress, None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / "progress.log")
     case = resolve_case(case, "section")
     amps = [checks.positive(float(a), "amplitude_deg") for a in amplitudes_deg]
     Hs = sorted(checks.integer(h, "harmonics", 1) for h in harmonics)
     _start_checks(vf, omega_ratio)
     checks.one_of(predictor, PREDICTORS, "predictor")
-    if flow_block is not None:
-        check_time_coupling(flow_block, "flow_block")
-
     def solver_for(H):
         block = lco_flow_block(2 * H + 1, flow_block)
         settings = LCO_FULL_BLOCK if block == "full" else dict(flow_precision="double", refresh_every=10)
