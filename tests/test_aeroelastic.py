@@ -356,17 +356,18 @@ def test_an_inadmissible_secant_start_falls_back_to_the_rescaled_neighbour():
     """`amplitude_predictor`: where the line through the last two points leaves the physical states (here ρ
     halved over 0.2°, so it crosses ρ = 0 before 1.5°) the start is the last point rescaled, said in its method,
     instead of a start the coupled solve refuses (a medium H = 2 sweep stopped there); a mild pair keeps the secant."""
-    from tsaero.aeroelastic.sweeps import admissible_start, amplitude_predictor
+    from tsaero.aeroelastic.newton import admissible_state
+    from tsaero.aeroelastic.sweeps import amplitude_predictor
 
     s0 = tiny_system(0.7, 3, np.radians(0.5), order=ORDER)
     s1 = s0.at(amplitude=np.radians(0.7))
     q0 = initial_state(s0, 1.45, 1.38, plunge_ratio=-0.6 + 0.2j)
     steep = q0._replace(flow=q0.flow * 0.5, alpha=q0.alpha * 1.4, plunge_b=q0.plunge_b * 1.4)
     q, info = amplitude_predictor([(s0, q0), (s1, steep)], np.radians(1.5), "secant")
-    assert "not admissible" in info["method"] and admissible_start(s1, q)
+    assert "not admissible" in info["method"] and admissible_state(s1, q)
     np.testing.assert_array_equal(np.asarray(q.flow), np.asarray(steep.flow))
     assert float(magnitude_phase(q.alpha)[0]) == pytest.approx(np.radians(1.5), rel=1e-12)
     mild = steep._replace(flow=q0.flow * 1.001)
     q, info = amplitude_predictor([(s0, q0), (s1, mild)], np.radians(1.5), "secant")
-    assert info["method"].startswith("secant") and admissible_start(s1, q)
-    assert not admissible_start(s1, q._replace(vf=-q.vf))
+    assert info["method"].startswith("secant") and admissible_state(s1, q)
+    assert not admissible_state(s1, q._replace(vf=-q.vf))

@@ -113,11 +113,10 @@ _WING = (
 def _coupled_kw(a) -> dict:
     kw = dict(vf=a.vf, omega_ratio=a.omega_ratio, rtol=1e-10 if a.rtol is None else a.rtol, max_steps=a.max_steps,
               diagonal_correction=a.diag_corr, model=a.model, reynolds=a.reynolds)
-    for field, value in (("refresh_every", a.flow_refresh), ("flow_precision", a.flow_precision)):
+    for field, value in (("refresh_every", a.flow_refresh), ("flow_precision", a.flow_precision),
+                         ("flow_corrections", a.flow_corrections)):
         if value is not None:  # else the analysis's own default
             kw[field] = value
-    if a.flow_corrections is not None:  # else the analysis's own default
-        kw["flow_corrections"] = a.flow_corrections
     return kw
 
 

@@ -90,6 +90,15 @@ class StructurePreconditioner:
         return np.concatenate([x1, x2])
 
 
+def admissible_state(system: AeroelasticSystem, s: AeroelasticState) -> bool:
+    """Whether the coupled solve may evaluate R at s: every unknown finite, V_f > 0, ω̄ > 0, and ρ > 0, p > 0 in
+    every cell."""
+    if not (all(np.isfinite(np.asarray(v)).all() for v in s) and s.vf > 0 and s.omega_ratio > 0):
+        return False
+    # the mean flow (ρ, ρu, ρv, ρE) only: a RANS state's ρν̃ (SA-neg: of either sign) is no energy
+    return bool(is_physical(mean_flow(system.flow, np.asarray(s.flow)), system.flow.cond.gamma))
+
+
 class CoupledProblem:
     """Flat-vector adapter of an `AeroelasticSystem` for the Newton–Krylov driver: jitted residual, jvp, loads and
     the block preconditioner of eq. (3.8) (settings: `precond`, `correction` of eq. 3.14, `flow_cfl`)."""
@@ -127,11 +136,7 @@ class CoupledProblem:
         return lambda v: np.array(self._jvp(xj, jnp.asarray(v), self.nodes0))
 
     def admissible(self, x):
-        s = self.fl.unflatten(np.asarray(x))
-        if not (np.isfinite(x).all() and s.vf > 0 and s.omega_ratio > 0):
-            return False
-        # the mean flow (ρ, ρu, ρv, ρE) only: a RANS state's ρν̃ (SA-neg: of either sign) is no energy
-        return bool(is_physical(mean_flow(self.system.flow, np.asarray(s.flow)), self.system.flow.cond.gamma))
+        return admissible_state(self.system, self.fl.unflatten(np.asarray(x)))
 
     def monitor(self, x, r):
         rs, rf = self.fl.split(r)
@@ -148,13 +153,13 @@ class CoupledProblem:
         ``reuse`` (the previous preconditioner) is None — the lagged flow block. ``shift``: the pseudo-time
         diagonal of a pseudo-transient solve (`time_scale`/CFL), which the flow block then includes."""
         Ps = StructurePreconditioner(self.structure_block(x), self.precond, self.correction)
+        flow_shift = None if shift is None or not self.preconditioner_shifted else self.fl.split(shift)[1]
         if reuse is not None:
             Pf = reuse.flow_block
-        elif self.seed_flow_block is not None and (shift is None or not self.preconditioner_shifted):
+        elif self.seed_flow_block is not None and flow_shift is None:
             Pf, self.seed_flow_block = self.seed_flow_block, None
         else:
-            Pf = self.flow_preconditioner(x, None if shift is None or not self.preconditioner_shifted
-                                          else self.fl.split(shift)[1])
+            Pf = self.flow_preconditioner(x, flow_shift)
 
         def apply(v):
             vs, vf = self.fl.split(v)

@@ -23,14 +23,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import checks
-from ..flow.solve import is_physical, mean_flow, prolong_cells, restrict_cells, solve_flow
+from ..flow.solve import prolong_cells, restrict_cells, solve_flow
 from ..io.results import atomic_file, jsonable
 from ..mesh import MESH_LEVELS, coarser_level
 from ..solvers.newton import NewtonKrylov
 from ..solvers.solution import Solution, SolverError
 from ..timespectral import instance_times, trigonometric_interpolation
 from .motion import first_harmonic, magnitude_phase
-from .newton import CoupledNewtonKrylov, CoupledProblem
+from .newton import CoupledNewtonKrylov, CoupledProblem, admissible_state
 from .start import theodorsen_estimate
 from .system import AeroelasticState, AeroelasticSystem, initial_state, system_loads
 
@@ -371,7 +371,7 @@ def amplitude_predictor(path, amplitude: float, kind: str = "secant"):
     the state is smooth in |α₁|, but not at the shocks, whose cell values jump as they move (Thomas, medium, 0.55°
     from 0.25°/0.40°: start residual 2.0e-3 against 4.1e-3, nearly all of it in the two shock bands). With one
     point (or two at the same |α₁|) "secant" is "rescale", and so it is where the secant start is not admissible
-    (`admissible_start`). Returns (state, info)."""
+    (`admissible_state`). Returns (state, info)."""
     checks.one_of(kind, PREDICTORS, "predictor")
     s1, q1 = path[-1]
     if kind == "secant" and len(path) >= 2:
@@ -382,21 +382,13 @@ def amplitude_predictor(path, amplitude: float, kind: str = "secant"):
             mag = float(magnitude_phase(q.alpha)[0])
             through = f"{np.degrees(s0.amplitude):.3f}° and {np.degrees(s1.amplitude):.3f}°"
             q = rescale_amplitude(q, amplitude / mag)
-            if admissible_start(s1, q):
+            if admissible_state(s1, q):
                 return q, dict(method=f"secant through {through}")
             # Extrapolated cell values can leave the physical states where the flow changes fast in |α₁| (Thomas,
             # medium, H = 2, 2.75° from 2.25° and 2.50°: p < 0 somewhere, and the sweep stopped there)
             return rescale_amplitude(q1, amplitude / s1.amplitude), dict(
                 method=f"rescaled (the secant start through {through} was not admissible)")
     return rescale_amplitude(q1, amplitude / s1.amplitude), {}
-
-
-def admissible_start(system: AeroelasticSystem, q: AeroelasticState) -> bool:
-    """Whether a coupled solve can start from q: finite, V_f > 0, ω̄ > 0, and ρ > 0, p > 0 in every cell."""
-    if not (float(q.vf) > 0 and float(q.omega_ratio) > 0 and all(np.isfinite(np.asarray(x)).all() for x in q)):
-        return False
-    flow = system.flow
-    return bool(is_physical(mean_flow(flow, jnp.asarray(q.flow)), flow.cond.gamma))
 
 
 def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint_dir=None, vf=None, omega_ratio=None,

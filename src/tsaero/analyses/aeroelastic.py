@@ -286,24 +286,22 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
     each from its own cold start. ``flow_block`` (`lco_flow_block`; None: by the instance count) with, for "full",
     the settings LCO_FULL_BLOCK where ``flow_precision`` / ``refresh_every`` are None (else "double" / 10);
     ``flow_corrections`` applies to the "spectral" block."""
-    if flow_block is not None:
-        checks.one_of(flow_block, LCO_FLOW_BLOCKS, "flow_block")
     progress = progress_printer(progress, None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / "progress.log")
     case = resolve_case(case, "section")
     amps = [checks.positive(float(a), "amplitude_deg") for a in amplitudes_deg]
     Hs = sorted(checks.integer(h, "harmonics", 1) for h in harmonics)
     _start_checks(vf, omega_ratio)
     checks.one_of(predictor, PREDICTORS, "predictor")
+
     def solver_for(H):
         block = lco_flow_block(2 * H + 1, flow_block)
-        settings = LCO_FULL_BLOCK if block == "full" else dict(flow_precision="double", refresh_every=10)
-        return coupled_solver(precond, rtol, max_steps, settings["refresh_every"] if refresh_every is None
-                              else refresh_every, diagonal_correction, progress,
-                              settings["flow_precision"] if flow_precision is None else flow_precision,
-                              flow_corrections, model, block, settings.get("refresh_krylov_iterations"),
-                              settings.get("refresh_krylov_rate"))
+        settings = dict(LCO_FULL_BLOCK) if block == "full" else {}  # else coupled_solver's defaults
+        settings.update({k: v for k, v in (("refresh_every", refresh_every), ("flow_precision", flow_precision))
+                         if v is not None})
+        return coupled_solver(precond, rtol, max_steps, diagonal_correction=diagonal_correction, progress=progress,
+                              flow_corrections=flow_corrections, model=model, flow_block=block, **settings)
 
-    solvers = {H: solver_for(H) for H in Hs}
+    solvers = {H: solver_for(H) for H in Hs}  # before any work: a bad flow_block is named first
     t0 = time.perf_counter()
     curves, start, system = {}, None, None
     if workers is not None or scheduler is not None:
