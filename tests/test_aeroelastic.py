@@ -371,3 +371,20 @@ def test_an_inadmissible_secant_start_falls_back_to_the_rescaled_neighbour():
     q, info = amplitude_predictor([(s0, q0), (s1, mild)], np.radians(1.5), "secant")
     assert info["method"].startswith("secant") and admissible_state(s1, q)
     assert not admissible_state(s1, q._replace(vf=-q.vf))
+
+
+def test_the_lco_flow_block_by_instances_and_grid_size():
+    """`lco_flow_block`: the full block up to n = 3 on any grid; above, only from the medium Euler grid's unknowns
+    per instance and within the bound on all instances' unknowns (a fine grid at n = 5 would factorize 1e6
+    unknowns at once); an explicit choice is kept, a wrong name is refused by its field."""
+    from tsaero.analyses.aeroelastic import lco_flow_block
+    from tsaero.mesh import MESH_SIZES
+
+    per_instance = {level: 4 * ni * nj for level, (ni, nj) in MESH_SIZES.items()}
+    assert all(lco_flow_block(3, None, m) == "full" for m in per_instance.values())
+    assert [lco_flow_block(n, None, per_instance["medium"]) for n in (5, 7, 9)] == ["full", "full", "spectral"]
+    assert lco_flow_block(5, None, per_instance["coarse"]) == "spectral"
+    assert lco_flow_block(5, None, per_instance["fine"]) == "spectral"
+    assert lco_flow_block(7, "spectral", per_instance["medium"]) == "spectral"
+    with pytest.raises(ValueError, match="flow_block"):
+        lco_flow_block(5, "lu", per_instance["medium"])

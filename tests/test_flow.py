@@ -10,7 +10,7 @@ from tsaero.flow.problem import Motion, TimeSpectralFlow, sinusoidal_pitch, stea
 from tsaero.flow.solve import FlowSystem, solve_flow
 from tsaero.mesh import make_ogrid
 from tsaero.solvers.jacobian import StructuredJacobian, nested_dissection_order
-from tsaero.solvers.newton import NewtonKrylov
+from tsaero.solvers.newton import KRYLOV_RATE_MIN_ITERATIONS, NewtonKrylov
 from tsaero.timespectral import apply_instances
 
 
@@ -194,10 +194,9 @@ def test_bad_flow_conditions(kwargs, field):
         FlowConditions(**kwargs)
 
 
-def test_a_lagged_preconditioner_is_rebuilt_by_its_krylov_rate():
-    """NewtonKrylov(refresh_krylov_rate=r): after a linear solve that took more than r GMRES iterations per order
-    of reduction the preconditioner is rebuilt, long before its iteration count reaches refresh_krylov_iterations;
-    without the rate the poor one is kept to the end."""
+def _rate_rule_problem(poor_builds):
+    """A small nonlinear system whose first ``poor_builds`` preconditioners are the identity (slow GMRES), the
+    later ones the exact Jacobian inverse; counts its builds."""
     rng = np.random.default_rng(0)
     n = 200
     A = np.diag(np.linspace(1.0, 1e3, n)) + 0.1 * rng.standard_normal((n, n)) / np.sqrt(n)
@@ -219,13 +218,20 @@ def test_a_lagged_preconditioner_is_rebuilt_by_its_krylov_rate():
             if reuse is not None:
                 return reuse
             self.builds += 1
-            if self.builds == 1:
-                return lambda v: v  # a poor first preconditioner
+            if self.builds <= poor_builds:
+                return lambda v: v  # a poor preconditioner
             M = A + np.diag(0.3 * u**2)
             return lambda v: np.linalg.solve(M, v)
 
+    return Problem(), n
+
+
+def test_a_lagged_preconditioner_is_rebuilt_by_its_krylov_rate():
+    """NewtonKrylov(refresh_krylov_rate=r): after a linear solve that took more than r GMRES iterations per order
+    of reduction the preconditioner is rebuilt, long before its iteration count reaches refresh_krylov_iterations;
+    without the rate the poor one is kept to the end."""
     for rate, builds in ((None, 1), (10.0, 2)):
-        problem = Problem()
+        problem, n = _rate_rule_problem(poor_builds=1)
         solver = NewtonKrylov(globalization="line-search", rtol=1e-10, refresh_every=100, refresh_krylov_iterations=1000,
                               refresh_krylov_rate=rate, krylov=(100, 300))
         sol = solver.solve(problem, np.zeros(n))
@@ -235,3 +241,19 @@ def test_a_lagged_preconditioner_is_rebuilt_by_its_krylov_rate():
             # step 1's solve (7 iterations) is too short to judge; step 2's (49) is slow; the rebuilt one is exact
             gmres = [h["gmres"] for h in sol.history]
             assert gmres[2] > 20 and all(g <= 2 for g in gmres[3:]), gmres
+
+
+def test_a_preconditioner_slow_when_fresh_is_not_rebuilt_for_its_rate():
+    """The rate rule rebuilds a preconditioner that has gone stale, not one that is slow from its first solve: with
+    every build as poor as the last (the identity), a rate threshold below what any of them reaches rebuilds once
+    (the first judgeable solve, whose block's first solve was too short to measure) and then keeps the block, whose
+    later solves are no slower than its first; without the KRYLOV_RATE_STALE_FACTOR comparison it was rebuilt
+    after every solve."""
+    problem, n = _rate_rule_problem(poor_builds=10**6)
+    solver = NewtonKrylov(globalization="line-search", rtol=1e-8, refresh_every=100, refresh_krylov_iterations=1000,
+                          refresh_krylov_rate=1.0, krylov=(100, 300))
+    sol = solver.solve(problem, np.zeros(n))
+    assert sol.converged, sol.message
+    judged = [h["gmres"] for h in sol.history[1:] if h["gmres"] > KRYLOV_RATE_MIN_ITERATIONS]
+    assert len(judged) >= 3, sol.history
+    assert problem.builds == 2, (problem.builds, [h["gmres"] for h in sol.history])

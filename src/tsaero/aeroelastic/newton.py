@@ -154,10 +154,11 @@ class CoupledProblem:
         diagonal of a pseudo-transient solve (`time_scale`/CFL), which the flow block then includes."""
         Ps = StructurePreconditioner(self.structure_block(x), self.precond, self.correction)
         flow_shift = None if shift is None or not self.preconditioner_shifted else self.fl.split(shift)[1]
+        seeded = False
         if reuse is not None:
-            Pf = reuse.flow_block
+            Pf, seeded = reuse.flow_block, reuse.seeded
         elif self.seed_flow_block is not None and flow_shift is None:
-            Pf, self.seed_flow_block = self.seed_flow_block, None
+            Pf, self.seed_flow_block, seeded = self.seed_flow_block, None, True
         else:
             Pf = self.flow_preconditioner(x, flow_shift)
 
@@ -166,6 +167,7 @@ class CoupledProblem:
             return np.concatenate([Ps(vs), Pf(vf)])
 
         apply.flow_block = self.last_flow_block = Pf
+        apply.seeded = seeded  # another point's block: the driver does not take its first rate as a fresh block's
         return apply
 
     @property

@@ -257,20 +257,32 @@ LCO_FLOW_CORRECTIONS = 1
 # (367 GMRES) with the corrected mean block, 31.2 s (154) with the full one carried from 3.10°; 0.55° → 0.70° 37.0 s
 # → 21.7 s. Its fill grows as n², its factorization as n³: at n = 7 (Thomas, coarse, from 2.5° to 2.75° and 3.0°) its
 # Newton solves took 66 / 37 s in single precision against 37 / 25 s for the corrected mean in double, with fewer
-# GMRES iterations (benchmarks/lco_large_amplitude.py --flow-block spectral,full), so above n = 3 the latter.
+# GMRES iterations (benchmarks/lco_large_amplitude.py --flow-block spectral,full), so above n = 3 the latter
+# on small grids. On the medium grid the corrected mean weakens with the amplitude where the full block does not
+# (Thomas, n = 5: 2.25° → 2.5° 335 s against 137 s; at 3.0° it stalled at the GMRES cap where the full block
+# converged in 86 s), and the whole H = 3 curve (n = 7, 0.25°–3.0°, 12 points) converged with the full block; so
+# above n = 3 the full block where one instance has at least LCO_FULL_BLOCK_MIN_UNKNOWNS unknowns (the medium
+# Euler grid) and all instances together at most LCO_FULL_BLOCK_MAX_UNKNOWNS (its n = 7: RAM_NOTE).
 LCO_FULL_BLOCK_MAX_INSTANCES = 3
+LCO_FULL_BLOCK_MIN_UNKNOWNS = 4 * 192 * 64
+LCO_FULL_BLOCK_MAX_UNKNOWNS = 7 * 4 * 192 * 64
 LCO_FLOW_BLOCKS = ("spectral", "full")
 # The block is rebuilt once a linear solve takes more than 15 GMRES iterations per order: measured along the curve a
 # fresh block takes 5–10, one carried over four points 18–46, and Newton stalls on the loose directions it gives.
 LCO_FULL_BLOCK = dict(flow_precision="single", refresh_every=20, refresh_krylov_iterations=60, refresh_krylov_rate=15.0)
 
 
-def lco_flow_block(instances: int, flow_block: str | None = None) -> str:
-    """The flow block of an LCO curve with ``instances`` time instances: ``flow_block`` where given, else "full" up
-    to LCO_FULL_BLOCK_MAX_INSTANCES and "spectral" (with LCO_FLOW_CORRECTIONS) above."""
+def lco_flow_block(instances: int, flow_block: str | None = None, unknowns: int | None = None) -> str:
+    """The flow block of an LCO curve with ``instances`` time instances of ``unknowns`` flow unknowns each:
+    ``flow_block`` where given, else "full" up to LCO_FULL_BLOCK_MAX_INSTANCES and, above, where ``unknowns`` lies
+    in [LCO_FULL_BLOCK_MIN_UNKNOWNS, LCO_FULL_BLOCK_MAX_UNKNOWNS / instances]; "spectral" (with
+    LCO_FLOW_CORRECTIONS) otherwise."""
     if flow_block is not None:
         return checks.one_of(flow_block, LCO_FLOW_BLOCKS, "flow_block")
-    return "full" if instances <= LCO_FULL_BLOCK_MAX_INSTANCES else "spectral"
+    if instances <= LCO_FULL_BLOCK_MAX_INSTANCES:
+        return "full"
+    large = unknowns is not None and LCO_FULL_BLOCK_MIN_UNKNOWNS <= unknowns <= LCO_FULL_BLOCK_MAX_UNKNOWNS / instances
+    return "full" if large else "spectral"
 
 
 def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), harmonics=(1,), mesh: str = "coarse",
@@ -293,28 +305,31 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
     _start_checks(vf, omega_ratio)
     checks.one_of(predictor, PREDICTORS, "predictor")
 
+    if flow_block is not None:  # before any work: a bad flow_block is named first
+        checks.one_of(flow_block, LCO_FLOW_BLOCKS, "flow_block")
+    systems = {H: _system(case, mach, mesh, 2 * H + 1, amps[0], model, reynolds) for H in Hs}
+
     def solver_for(H):
-        block = lco_flow_block(2 * H + 1, flow_block)
+        block = lco_flow_block(2 * H + 1, flow_block, int(np.prod(systems[H].flow.shape[1:])))
         settings = dict(LCO_FULL_BLOCK) if block == "full" else {}  # else coupled_solver's defaults
         settings.update({k: v for k, v in (("refresh_every", refresh_every), ("flow_precision", flow_precision))
                          if v is not None})
         return coupled_solver(precond, rtol, max_steps, diagonal_correction=diagonal_correction, progress=progress,
                               flow_corrections=flow_corrections, model=model, flow_block=block, **settings)
 
-    solvers = {H: solver_for(H) for H in Hs}  # before any work: a bad flow_block is named first
+    solvers = {H: solver_for(H) for H in Hs}
     t0 = time.perf_counter()
     curves, start, system = {}, None, None
     if workers is not None or scheduler is not None:
         from ..aeroelastic.parallel import parallel_lco
 
-        systems = {H: _system(case, mach, mesh, 2 * H + 1, amps[0], model, reynolds) for H in Hs}
         root = Path(str(out).rstrip("/") + ".checkpoint") if out is not None else None
         curves = parallel_lco(systems, amps, solvers, root, workers=workers, scheduler=scheduler, vf=vf,
                               omega_ratio=omega_ratio, progress=progress, predictor=predictor)
         system = systems[Hs[-1]]
     else:
         for H in Hs:
-            system = _system(case, mach, mesh, 2 * H + 1, amps[0], model, reynolds)
+            system = systems[H]
             ck = Path(str(out).rstrip("/") + f".checkpoint/H{H}") if out is not None else None
             recs = lco_curve(system, amps, solver=solvers[H], checkpoint_dir=ck, vf=vf, omega_ratio=omega_ratio,
                              start_state=start, progress=progress, predictor=predictor)

@@ -118,7 +118,9 @@ def flutter_boundary(path, recs, reference, title):
     _save(fig, path)
 
 
-def lco_curves(path_alpha, path_omega, curves: dict, title):
+def lco_curves(path_alpha, path_omega, curves: dict, title, time_accurate=()):
+    """|α₁| and ω/ω_α against V_f per harmonic count (Fig. 6.7); ``time_accurate``: points (dicts with vf,
+    amplitude_deg, omega_ratio) of time-accurate runs, drawn as stars."""
     plt = _plt()
     for path, key, ylabel in ((path_alpha, "amplitude_deg", "|α₁| (deg)"), (path_omega, "omega_ratio", "ω/ω_α")):
         fig, ax = plt.subplots(figsize=(6, 4.5))
@@ -126,6 +128,9 @@ def lco_curves(path_alpha, path_omega, curves: dict, title):
             x, y = curve_points(recs, key)
             if x.size:
                 ax.plot(x, y, "o-", ms=3, label=f"TS, {H} harmonic(s)")
+        ta = [p for p in time_accurate if p.get(key) is not None]
+        if ta:
+            ax.plot([p["vf"] for p in ta], [p[key] for p in ta], "k*", ms=10, label="time-accurate")
         ax.set_xlabel("V_f")
         ax.set_ylabel(ylabel)
         ax.legend()

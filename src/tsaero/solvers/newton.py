@@ -14,17 +14,19 @@ product of the problem's residual. The step is then globalized one of two ways:
   ``forcing_damped`` caps the forcing term after a damped step.
 
 The preconditioner is rebuilt every ``refresh_every`` steps, after a GMRES solve that took more than
-``refresh_krylov_iterations`` iterations (or ``refresh_krylov_rate`` iterations per order of reduction) or
-failed, after a rejected or capped step, and (pseudo time) when the CFL number grew 10× since the build while
-still below ``cfl_matters``. The loop lives on the host; the residual
-and jvp are the problem's (jitted). The problem object supplies, on flat NumPy vectors:
+``refresh_krylov_iterations`` iterations (or ``refresh_krylov_rate`` iterations per order of reduction, and
+KRYLOV_RATE_STALE_FACTOR times the rate of the preconditioner's first solve) or failed, after a rejected or
+capped step, and (pseudo time) when the CFL number grew 10× since the build while still below ``cfl_matters``.
+The loop lives on the host; the residual and jvp are the problem's (jitted). The problem object supplies, on flat NumPy vectors:
 
   residual(u); linearize(u) -> (v -> J v); admissible(u) -> bool;
   preconditioner(u, shift, reuse) -> (v -> P⁻¹ v), where ``reuse`` is the previous preconditioner when no rebuild
   is due (a problem may return it as is or keep its expensive part) and None when it must be rebuilt;
   time_scale(u) -> A/Δt at CFL 1 per unknown (pseudo-transient only); optionally step_limit(u, du) -> the largest
   fraction (≤ 1) of the step it allows, monitor(u, r) -> a dict added to each history entry, and
-  preconditioner_shifted = False where the preconditioner leaves the shift out (no rebuild as the CFL grows).
+  preconditioner_shifted = False where the preconditioner leaves the shift out (no rebuild as the CFL grows). A
+  preconditioner returned for ``reuse`` None may carry ``seeded = True``: not built at u (another point's), so
+  the rate rule does not take its first solve as a fresh preconditioner's.
 """
 from __future__ import annotations
 
@@ -39,6 +41,11 @@ from .solution import Solution
 
 GLOBALIZATIONS = ("pseudo-transient", "line-search")
 KRYLOV_RATE_MIN_ITERATIONS = 8
+# A solve is slow by ``refresh_krylov_rate`` only if it is also this many times slower than the first solve with
+# the same (freshly built) preconditioner: a block that is slow when new is not cured by building it again. Measured
+# (Thomas, medium, H = 3, n = 7, full block, 2.5°): fresh blocks took 16–18 iterations per order, above the n ≤ 3
+# threshold of 15, and the absolute rule rebuilt the block on four successive steps at 70–95 s each.
+KRYLOV_RATE_STALE_FACTOR = 1.5
 
 
 @dataclass(frozen=True)
@@ -107,7 +114,7 @@ class NewtonKrylov:
         eta = self.forcing_initial
         history = [dict(step=0, residual=rnorm, gmres=0, step_length=None, eta=None, cfl=cfl, time=0.0, **monitor(u, r))]
         stats = dict(matvecs=0, factorizations=0, t_residual=0.0, t_krylov=0.0, t_precond=0.0, rejected=0, backtracks=0)
-        P, age, cfl_built, last_krylov = None, 0, cfl, 0
+        P, age, cfl_built, last_krylov, fresh_rate = None, 0, cfl, 0, None
         message = None
         for step in range(1, self.max_steps + 1):
             if rnorm <= target:
@@ -121,6 +128,8 @@ class NewtonKrylov:
                 age, cfl_built = 0, cfl
             P = problem.preconditioner(u, shift, None if refresh else P)
             age += 1
+            # a block handed in by the problem (`seeded`: another point's) was not built at this state
+            judge_fresh = refresh and not getattr(P, "seeded", False)
             stats["t_precond"] += time.perf_counter() - tp
             jv = problem.linearize(u)
             matvec = jv if shift is None else (lambda v, s=shift, j=jv: s * v + j(v))
@@ -128,7 +137,10 @@ class NewtonKrylov:
             kr = fgmres(matvec, -r, P, eta, restart=self.krylov[0], maxiter=self.krylov[1])
             stats["t_krylov"] += time.perf_counter() - tk
             stats["matvecs"] += kr.iterations
-            last_krylov = kr.iterations if kr.converged and not self._slow(kr, rnorm) else 10**9
+            rate = self._rate(kr, rnorm)
+            if refresh:
+                fresh_rate = rate if judge_fresh else None
+            last_krylov = kr.iterations if kr.converged and not self._slow(rate, fresh_rate) else 10**9
             tr = time.perf_counter()
             if self.pseudo_transient:
                 lam_cap = float(problem.step_limit(u, kr.x)) if hasattr(problem, "step_limit") else 1.0
@@ -146,7 +158,7 @@ class NewtonKrylov:
                     tp = time.perf_counter()
                     P = problem.preconditioner(u, shift, None)
                     stats["factorizations"] += 1
-                    age = 1
+                    age, fresh_rate = 1, None
                     stats["t_precond"] += time.perf_counter() - tp
                     tk = time.perf_counter()
                     eta = self.forcing_retry
@@ -198,13 +210,20 @@ class NewtonKrylov:
                      gmres_total=int(sum(h["gmres"] for h in history)))
         return Solution(value=u, converged=converged, message=message, history=history, stats=stats)
 
-    def _slow(self, kr, rnorm) -> bool:
-        """Whether a linear solve converged more slowly than ``refresh_krylov_rate`` iterations per order (solves
-        of a few iterations say nothing of the rate)."""
+    def _rate(self, kr, rnorm) -> float | None:
+        """A linear solve's GMRES iterations per order of residual reduction; None where ``refresh_krylov_rate``
+        is off or the solve was too short to say."""
         if self.refresh_krylov_rate is None or kr.iterations <= KRYLOV_RATE_MIN_ITERATIONS:
-            return False
+            return None
         orders = np.log10(max(rnorm, 1e-300) / max(kr.residual_norm, 1e-300))
-        return kr.iterations > self.refresh_krylov_rate * max(orders, 0.3)
+        return kr.iterations / max(orders, 0.3)
+
+    def _slow(self, rate, fresh_rate) -> bool:
+        """Whether a solve's ``rate`` calls for a rebuild: above ``refresh_krylov_rate`` and, where the first
+        solve with this preconditioner was measured (``fresh_rate``), KRYLOV_RATE_STALE_FACTOR times above that."""
+        if rate is None or rate <= self.refresh_krylov_rate:
+            return False
+        return fresh_rate is None or rate > KRYLOV_RATE_STALE_FACTOR * fresh_rate
 
     def _next_cfl(self, cfl, ratio, lam, lam_cap):
         """The CFL number after an accepted step, and whether the preconditioner may be kept."""
