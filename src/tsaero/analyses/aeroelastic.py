@@ -262,7 +262,8 @@ LCO_FLOW_CORRECTIONS = 1
 # (Thomas, n = 5: 2.25° → 2.5° 335 s against 137 s; at 3.0° it stalled at the GMRES cap where the full block
 # converged in 86 s), and the whole H = 3 curve (n = 7, 0.25°–3.0°, 12 points) converged with the full block; so
 # above n = 3 the full block where one instance has at least LCO_FULL_BLOCK_MIN_UNKNOWNS unknowns (the medium
-# Euler grid) and all instances together at most LCO_FULL_BLOCK_MAX_UNKNOWNS (its n = 7: RAM_NOTE).
+# Euler grid) and all instances together at most LCO_FULL_BLOCK_MAX_UNKNOWNS (medium at n = 7: the H = 3 curve
+# peaked at 11.4 GB resident; a fine grid at n = 5 would factorize 1e6 unknowns at once).
 LCO_FULL_BLOCK_MAX_INSTANCES = 3
 LCO_FULL_BLOCK_MIN_UNKNOWNS = 4 * 192 * 64
 LCO_FULL_BLOCK_MAX_UNKNOWNS = 7 * 4 * 192 * 64
