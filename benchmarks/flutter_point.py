@@ -27,6 +27,7 @@ import numpy as np
 import tsaero  # noqa: F401
 from tsaero.aeroelastic.newton import CoupledNewtonKrylov, CoupledProblem
 from tsaero.aeroelastic.sweeps import (
+    WARM_START_DIRECT_CFL,
     first_start,
     flow_only,
     load_state,
@@ -51,13 +52,15 @@ def log(msg):
     print(msg, file=sys.stderr, flush=True)
 
 
-def solve_profiled(solver, problem, q0, profile_path=None):
-    """The coupled solve; with `profile_path`, under cProfile, the 18 costliest functions written there."""
+def solve_profiled(solver, problem, q0, profile_path=None, solve=None):
+    """The coupled solve (``solve``: a callable of no arguments doing it instead of ``solver.solve``); with
+    `profile_path`, under cProfile, the 18 costliest functions written there."""
+    solve = solve or (lambda: solver.solve(problem, q0))
     if profile_path is None:
-        return solver.solve(problem, q0)
+        return solve()
     prof = cProfile.Profile()
     prof.enable()
-    sol = solver.solve(problem, q0)
+    sol = solve()
     prof.disable()
     buf = io.StringIO()
     pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(18)
@@ -168,22 +171,28 @@ def main(argv=None):
             t0 = time.perf_counter()
             q0, tl = two_level_warm_start(q70, sys83, solver, progress=log)
             t1 = time.perf_counter()
-            fs = flow_only(sys83, q0, progress=log)
-            t2 = time.perf_counter()
-            sol = solve_profiled(solver, problem, q0._replace(flow=fs.value), out / "profile_two_level_direct.txt"
-                                 if (pc == "direct" and rep == 1) else None)
+            # as `tsaero flutter --warm-start-from`: straight to the coupled solve, pseudo-transient, the flow-only
+            # solve first only if that fails
+            sol = solve_profiled(solver, problem, q0, out / "profile_two_level_direct.txt"
+                                 if (pc == "direct" and rep == 1) else None,
+                                 solve=lambda: solve_point(sys83, q0, solver, problem=problem, progress=log,
+                                                           flow_first=False, direct_cfl=WARM_START_DIRECT_CFL)[0])
             t3 = time.perf_counter()
             st = sol.stats
+            t2 = t1 + st["flow_only_time"]
+            fs_steps = st["flow_only_steps"]
             rec = point_record(sys83, sol, dict(precond=pc, run=rep + 1, warm_start="two-level", coarse=tl,
                                                  coarse_wall_s=t1 - t0, flow_only_wall_s=t2 - t1,
-                                                 flow_only_steps=len(fs.history) - 1, newton_wall_s=t3 - t2,
+                                                 flow_only_steps=fs_steps, newton_wall_s=t3 - t2,
+                                                 globalization=st["globalization"],
                                                  wall_s=t3 - t0, t_precond=st["t_precond"], t_krylov=st["t_krylov"],
                                                  matvecs=st["matvecs"],
                                                  orders_below_single_level_start=float(
                                                      np.log10(r_single / sol.history[-1]["residual"]))))
             two[pc].append(rec)
             log(f"  two-level {pc}: coarse {tl.get('coarse_newton_steps')} steps {t1 - t0:.1f} s; fine flow-only "
-                f"{len(fs.history) - 1} steps {t2 - t1:.1f} s; {sol.message}; V_f = {rec['vf']:.4f}, Newton {t3 - t2:.1f} s")
+                f"{fs_steps} steps {t2 - t1:.1f} s; {sol.message} ({st['globalization']}); V_f = {rec['vf']:.4f}, "
+                f"Newton {t3 - t2:.1f} s")
     summary["m083_two_level"] = two
     summary["m083"] = {pc: [{k: v for k, v in r.items()} for r in rs] for pc, rs in runs.items()}
     (out / "summary.json").write_text(json.dumps(jsonable(summary), indent=1))

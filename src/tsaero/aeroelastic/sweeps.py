@@ -60,6 +60,14 @@ DIRECT_MAX_STEPS = 30
 # (250), CFL 300 14 (269), CFL 1000 15 (301), the same V_f to 10 digits; 0.40° → 0.55°: 10 steps line search, 9 at
 # CFL 100 (benchmarks/README.md "The 21-point medium curve, second pass").
 LCO_DIRECT_CFL = 100.0
+# The two-level warm start's two solves — the point on the coarser grid from the restricted neighbour, then the
+# point itself from the two-grid start — are coupled solves straight from their starts, pseudo-transient from this
+# CFL number, with the flow-only-first sequence only if one fails (`solve_point(flow_first=False)`). Isogai M = 0.83
+# from M = 0.70, medium, n = 3, 0.5° (one core each, another job on the other core): the whole point 56.7 s with
+# the flow-only solve first on both grids (coarse 13.7 s; fine flow-only 21.8 s, 13 steps, + coupled 21.2 s),
+# 32.6–34.6 s straight (coarse 9.9–10.4 s; fine 22.7–24.2 s, 11 steps, 159 GMRES, the same V_f to 6 digits); on the
+# fine grid from CFL 30 / 300 27.7 / 26.5 s, with the line search (no CFL) 73.3 s and 510 GMRES.
+WARM_START_DIRECT_CFL = 100.0
 
 
 def _failed_attempt(sol) -> dict:
@@ -317,7 +325,8 @@ def flutter_boundary(system: AeroelasticSystem, machs, solver=None, checkpoint_d
     if any(b <= a for a, b in zip(machs, machs[1:])):
         raise ValueError(f"mach: the Mach numbers of a flutter boundary must increase, got {machs}")
     solver = solver or CoupledNewtonKrylov()
-    if warm_start == "two-level":
+    two_level = warm_start == "two-level"
+    if two_level:
         nxt = lambda path, new: two_level_warm_start(path[-1][1], new, solver, flow_rtol, progress)  # noqa: E731
     else:
         nxt = lambda path, new: (path[-1][1], {})  # noqa: E731
@@ -325,7 +334,8 @@ def flutter_boundary(system: AeroelasticSystem, machs, solver=None, checkpoint_d
                       lambda s: first_start(s, vf, omega_ratio, solver, progress), nxt, solver,
                       Checkpoint(checkpoint_dir) if checkpoint_dir else None, flow_rtol, progress,
                       rescue=(lambda recs, s: arclength_rescue(recs, s, solver, progress))
-                      if warm_start == "arclength" else None)
+                      if warm_start == "arclength" else None, flow_first_next=not two_level,
+                      direct_cfl=WARM_START_DIRECT_CFL if two_level else None)
 
 
 def arclength_rescue(records, system: AeroelasticSystem, solver, progress=None):
@@ -429,14 +439,16 @@ def prolong_state(q: AeroelasticState) -> AeroelasticState:
 
 
 def two_level_warm_start(q_prev: AeroelasticState, system: AeroelasticSystem, solver=None, flow_rtol: float = 1e-6,
-                         progress=None):
+                         progress=None, direct_cfl: float | None = WARM_START_DIRECT_CFL):
     """The §3.2 warm start carried out on the next coarser nested grid first (a two-grid correction).
 
     The neighbour's solution q_prev is restricted to the coarser grid, the new point is solved there (flow-only,
     then coupled: cheap), and the fine start takes (V_f, ω̄, uⁿ) from the coarse solution and the flow
     ζ_prev + P(ζ_c − R ζ_prev): the coarse grid supplies the change from the old point to the new one, the old fine
     solution keeps the detail the coarse grid cannot represent. The fine point then still goes through
-    `solve_point`. Returns (state, info); on the coarsest grid, or if the coarse point fails, q_prev unchanged.
+    `solve_point` (with ``flow_first=False`` and this ``direct_cfl``: WARM_START_DIRECT_CFL). The coarse point is
+    solved straight from the restricted state, pseudo-transient from ``direct_cfl`` (None: flow-only solve first).
+    Returns (state, info); on the coarsest grid, or if the coarse point fails, q_prev unchanged.
     """
     coarse = coarser_level(system.definition.mesh)
     if coarse is None:
@@ -446,7 +458,7 @@ def two_level_warm_start(q_prev: AeroelasticState, system: AeroelasticSystem, so
     if progress:
         progress(f"  two-level warm start: the point on {coarse} first")
     sol, _ = solve_point(system.at(mesh=coarse), q_prev._replace(flow=rz), solver, flow_rtol=flow_rtol,
-                         progress=progress)
+                         progress=progress, flow_first=direct_cfl is None, direct_cfl=direct_cfl)
     info = dict(method=f"two-level warm start through {coarse}", coarse_converged=bool(sol.converged),
                 coarse_newton_steps=len(sol.history) - 1, coarse_gmres=int(sum(h["gmres"] for h in sol.history)),
                 coarse_vf=float(sol.value.vf), coarse_time_s=time.perf_counter() - t0)

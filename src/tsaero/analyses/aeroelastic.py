@@ -12,6 +12,7 @@ from .. import checks
 from ..aeroelastic.newton import CoupledNewtonKrylov
 from ..aeroelastic.sweeps import (
     PREDICTORS,
+    WARM_START_DIRECT_CFL,
     check_warm_start,
     first_start,
     lco_curve,
@@ -160,10 +161,13 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
     else:
         start, info = first_start(target, vf, omega_ratio, solver, progress)
     runs, sols, problem = {}, {}, solver.problem(target)
+    # from a two-level start the coupled solve runs straight, pseudo-transient (`two_level_warm_start`)
+    direct = (dict(flow_first=False, direct_cfl=WARM_START_DIRECT_CFL)
+              if warm_start_from is not None and warm_start == "two-level" else {})
     for pc in preconds:
         if progress:
             progress(f"M = {target.mach}: precond {pc}")
-        sols[pc], _ = solve_point(target, start, solvers[pc], problem=problem, progress=progress)
+        sols[pc], _ = solve_point(target, start, solvers[pc], problem=problem, progress=progress, **direct)
         runs[pc] = point_record(target, sols[pc], dict(start=info, precond=pc))
         if progress:
             r = runs[pc]
