@@ -68,6 +68,12 @@ LCO_DIRECT_CFL = 100.0
 # 32.6–34.6 s straight (coarse 9.9–10.4 s; fine 22.7–24.2 s, 11 steps, 159 GMRES, the same V_f to 6 digits); on the
 # fine grid from CFL 30 / 300 27.7 / 26.5 s, with the line search (no CFL) 73.3 s and 510 GMRES.
 WARM_START_DIRECT_CFL = 100.0
+# A straight coupled solve that converges with ω/ω_α moved by more than this fraction of its start's has left the
+# branch the continuation follows, and is discarded for the flow-only-first sequence. Isogai, coarse boundary,
+# M = 0.88 → 0.90 from the tiny point's V_f = 0.882, ω/ω_α = 0.962: flow-only first, then the line search, reach
+# the dip's branch (0.511, 0.791: −18 %); the straight pseudo-transient solve went to (1.741, 1.535: +60 %). The
+# medium flutter point's fine stage (0.70 → 0.83) moves it by 1.5 %, an LCO amplitude step by < 1 %.
+DIRECT_MAX_FREQUENCY_CHANGE = 0.25
 
 
 def _failed_attempt(sol) -> dict:
@@ -86,7 +92,8 @@ def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: Coupled
     ``flow_first=False``: the coupled solve straight from q0, and only if it fails the sequence above — for a
     neighbour whose flow already fits the new motion (a small amplitude step: Thomas LCO, medium, 0.40° → 0.55°,
     11 coupled steps in 27 s against 17 flow-only + 4 coupled steps in 55 s, the same V_f to 8 digits); that
-    direct attempt is pseudo-transient from CFL ``direct_cfl`` where given, else the solver's globalization."""
+    direct attempt is pseudo-transient from CFL ``direct_cfl`` where given, else the solver's globalization; a
+    direct solve that converged with ω/ω_α moved by more than DIRECT_MAX_FREQUENCY_CHANGE counts as failed."""
     solver = solver or CoupledNewtonKrylov()
     problem = problem or solver.problem(system)
     t0 = time.perf_counter()
@@ -96,6 +103,12 @@ def solve_point(system: AeroelasticSystem, q0: AeroelasticState, solver: Coupled
         if direct_cfl is not None:
             direct = dataclasses.replace(direct, globalization="pseudo-transient", cfl_initial=direct_cfl)
         sol = direct.solve(problem, q0)
+        jump = abs(float(sol.value.omega_ratio) / float(q0.omega_ratio) - 1.0)
+        if sol.converged and jump > DIRECT_MAX_FREQUENCY_CHANGE:
+            sol.converged = False
+            sol.message = (f"{sol.message}, but ω/ω_α moved {float(q0.omega_ratio):.4f} → "
+                           f"{float(sol.value.omega_ratio):.4f} (more than {DIRECT_MAX_FREQUENCY_CHANGE:.0%}: "
+                           f"another branch)")
         if sol.converged:
             how = direct.globalization + ("" if direct_cfl is None else f" from CFL {direct_cfl:g}")
             sol.stats.update(flow_only_time=0.0, flow_only_converged=None, flow_only_steps=0,
