@@ -68,12 +68,14 @@ LCO_DIRECT_CFL = 100.0
 # 32.6–34.6 s straight (coarse 9.9–10.4 s; fine 22.7–24.2 s, 11 steps, 159 GMRES, the same V_f to 6 digits); on the
 # fine grid from CFL 30 / 300 27.7 / 26.5 s, with the line search (no CFL) 73.3 s and 510 GMRES.
 WARM_START_DIRECT_CFL = 100.0
-# A straight coupled solve that converges with ω/ω_α moved by more than this fraction of its start's has left the
-# branch the continuation follows, and is discarded for the flow-only-first sequence. Isogai, coarse boundary,
-# M = 0.88 → 0.90 from the tiny point's V_f = 0.882, ω/ω_α = 0.962: flow-only first, then the line search, reach
-# the dip's branch (0.511, 0.791: −18 %); the straight pseudo-transient solve went to (1.741, 1.535: +60 %). The
-# medium flutter point's fine stage (0.70 → 0.83) moves it by 1.5 %, an LCO amplitude step by < 1 %.
-DIRECT_MAX_FREQUENCY_CHANGE = 0.25
+# A straight coupled solve that converges with ω/ω_α moved by more than this fraction of its start's is taken to
+# have left the branch the continuation follows, and is discarded for the flow-only-first sequence. Measured: the
+# Isogai coarse boundary at M = 0.88 → 0.90, from the tiny point's ω/ω_α = 0.962: flow-only first, then the line
+# search, reach the dip's branch (V_f 0.511, ω/ω_α 0.791: −18 %); the straight pseudo-transient solve went to
+# another (1.741, 1.535: +60 %). Legitimate moves: the medium flutter point's coarse stage, M = 0.70 → 0.83 from
+# the restricted neighbour, −35 % (both ways reach the same point); its fine stage 1.5 %; an LCO amplitude step
+# < 1 %. A heuristic, not a branch tracker (that is `--warm-start arclength`).
+DIRECT_MAX_FREQUENCY_CHANGE = 0.5
 
 
 def _failed_attempt(sol) -> dict:
