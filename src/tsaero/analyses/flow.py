@@ -21,11 +21,6 @@ from .result import Result, compare, progress_printer, resolve_case
 # Initial CFL on a grid started from the prolonged solution of the coarser one (measured on CT6 TS1 medium:
 # 58 s → 48 s warm against restarting at CFL 5; 500 gave no further gain).
 REFINED_CFL = 50.0
-# Where an Euler forced case's grid sequencing starts from free stream. The tiny level saves Newton steps on coarse
-# (10 against 35 from free stream) but adds its own compilations: CT6 TS1 medium, one core, empty XLA cache
-# 78.8 s from tiny against 63.9 s from coarse; with a warm cache 36.2–36.8 s against 36.3–37.5 s. RANS (not
-# measured from coarse) keeps the tiny start.
-FORCED_EULER_START_LEVEL = "coarse"
 
 
 def flow_fields(flow: TimeSpectralFlow, q, motion: Motion):
@@ -132,9 +127,8 @@ def solve_forced(case, mesh: str, harmonics: int, gcl: bool = False, rtol: float
     n = 2 * checks.integer(harmonics, "harmonics", 1) + 1
     definition = ProblemDefinition.from_case(case, mesh=mesh, gcl=gcl, model=model, reynolds=reynolds)
     motion = sinusoidal_pitch(n, case.forcing.omega_flow(definition.mach), np.radians(case.forcing.alpha_amplitude_deg))
-    start = FORCED_EULER_START_LEVEL if model == "euler" else "tiny"
     sol, flow = solve_flow_sequenced(lambda lvl: definition.at(mesh=lvl).time_spectral(n), mesh, motion,
-                                     solver=flow_solver(rtol, progress), start_level=start,
+                                     solver=flow_solver(rtol, progress), start_level="tiny",
                                      refined_cfl_initial=REFINED_CFL, progress=progress)
     return sol, flow, motion
 
