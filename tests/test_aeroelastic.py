@@ -248,8 +248,8 @@ def test_failed_line_search_point_is_solved_again_pseudo_transiently():
 def test_amplitude_step_without_the_flow_only_solve(monkeypatch):
     """`solve_point(flow_first=False)` (the LCO curve's continued points): the coupled solve straight from the
     neighbour's rescaled state reaches the flow-only-first answer with no flow-only step, with the line search or
-    pseudo-transiently (``direct_cfl``); when it fails (here: one step allowed) the flow-only-first sequence runs
-    and the failed attempt is recorded."""
+    pseudo-transiently (``direct_cfl``); when it fails (here: one step allowed) or leaves the branch (its ω/ω_α
+    moved too far) the flow-only-first sequence runs and the failed attempt is recorded."""
     from tsaero.aeroelastic import sweeps
     from tsaero.aeroelastic.sweeps import rescale_amplitude, solve_point
 
@@ -274,6 +274,14 @@ def test_amplitude_step_without_the_flow_only_solve(monkeypatch):
     back, stats = solve_point(system, q0, solver, flow_first=False)
     assert back.converged and stats["direct_attempt"]["steps"] == 1 and stats["flow_only_steps"] > 0
     assert float(back.value.vf) == pytest.approx(float(ref.value.vf), rel=1e-8)
+    # the branch guard: a straight solve that converged but moved ω/ω_α by more than DIRECT_MAX_FREQUENCY_CHANGE
+    # (here any move: the amplitude step moves it by ~1e-3) is discarded for the flow-only-first sequence
+    monkeypatch.setattr(sweeps, "DIRECT_MAX_STEPS", 30)
+    monkeypatch.setattr(sweeps, "DIRECT_MAX_FREQUENCY_CHANGE", 1e-9)
+    guarded, stats = solve_point(system, q0, solver, flow_first=False, direct_cfl=100.0)
+    assert guarded.converged and stats["flow_only_steps"] > 0, guarded.message
+    assert "another branch" in stats["direct_attempt"]["message"], stats["direct_attempt"]
+    assert float(guarded.value.vf) == pytest.approx(float(ref.value.vf), rel=1e-8)
 
 
 def test_secant_predictor_starts_closer_than_the_rescaled_neighbour():
