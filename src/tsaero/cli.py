@@ -348,8 +348,9 @@ def build_parser() -> argparse.ArgumentParser:
         ("--predictor", dict(default="secant", help="start of each continued point: secant (extrapolated through the "
                                                     "last two points) or rescale (the last point's motion rescaled)")),
         ("--flow-block", dict(default=None, help="the flow block of the preconditioner: full (each instance's own "
-                                                 "first-order Jacobian, one LU; default up to 3 instances) or "
-                                                 "spectral (their mean, with --flow-corrections; default above)")),
+                                                 "first-order Jacobian, one LU; default up to 3 instances, and up "
+                                                 "to 7 on the medium Euler grid) or spectral (their mean, with "
+                                                 "--flow-corrections; default otherwise)")),
         *_COUPLED, *_WING, *_cluster("harmonic counts' curves"), _OUT("lco"))
     add("adjoint", _adjoint, "coupled-adjoint gradients of V_f, mean C_l, mean C_d w.r.t. FFD shape variables and "
         "the angle of attack at an LCO point, with a finite-difference check (Tables 7.1–7.2)", _CASE("thomas-lco"),
