@@ -68,6 +68,11 @@ def test_design_analysis_falls_back_to_pseudo_transient_and_design_continuation(
     q, info = design.solve(x, q0, direct_steps=1)
     assert info["method"] == "coupled, then pseudo-transient", info["method"]
     assert float(q.vf) == pytest.approx(float(ref.vf), rel=1e-9)
+    # from then on a design starts with the pseudo-transient solve, not the line search that failed
+    assert design.pseudo_transient_first
+    q, info = design.solve(x, q0, direct_steps=1)
+    assert info["method"] == "pseudo-transient", info["method"]
+    assert float(q.vf) == pytest.approx(float(ref.vf), rel=1e-9)
     # with every solve cut short (four steps; the pseudo-transient one ≈ Newton from CFL 1e8), only the substeps
     # along the line from x0 get there (measured: 2 and 4 substeps fail, 8 converge) …
     design.solver = dataclasses.replace(design.solver, max_steps=3)

@@ -75,6 +75,9 @@ class LCODesign:
                                rotations=rotations)
         self.ffd = ffd
         self.n_vars = ffd.n_design + 1
+        # set once a design needed the pseudo-transient solve: the next designs (nearby, the same flow regime) start
+        # with it instead of the line search that failed (`solve`)
+        self.pseudo_transient_first = False
         self.alpha_mean_deg = system.definition.alpha_mean_deg
         nodes_of = lambda x: self.grid.nodes(x[:-1], x[-1])  # noqa: E731
         self._nodes = jax.jit(nodes_of)
@@ -132,7 +135,8 @@ class LCODesign:
 
         1. the coupled Newton solve with line search (eq. 3.3), at most `direct_steps` steps;
         2. the same solve pseudo-transient — a diagonal A/Δt on the flow rows at a CFL number from `ptc_cfl`
-           growing as the residual falls (`CoupledProblem.time_scale`), at most `ptc_steps` steps;
+           growing as the residual falls (`CoupledProblem.time_scale`), at most `ptc_steps` steps; once a design
+           was solved this way, 2 is tried before 1 for every later design (`pseudo_transient_first`);
         3. with `start_x`: continuation in the design — the straight line from start_x to x in k equal substeps
            (k from `substeps` in turn), each a pseudo-transient solve from the previous substep's state
            extrapolated along the line (a secant predictor in the design), the intermediate ones converged
@@ -151,12 +155,20 @@ class LCODesign:
         if reuse_preconditioner:
             self.problem.seed_flow_block = self.problem.last_flow_block
         t0 = time.perf_counter()
-        sol, method = self._direct(x, start, direct_steps), "coupled"
-        steps = sol.stats["steps"]
+        # 1 and 2 in turn, 2 first once an earlier design needed it (`pseudo_transient_first`)
+        order = [("pseudo-transient", ptc_steps, ptc_cfl), ("coupled", direct_steps, None)]
+        if not self.pseudo_transient_first:
+            order.reverse()
+        sol, steps, methods = None, 0, []
+        for name, max_steps, cfl in order:
+            sol = self._direct(x, start, max_steps, ptc_cfl=cfl)
+            steps += sol.stats["steps"]
+            methods.append(name)
+            if sol.converged:
+                self.pseudo_transient_first = self.pseudo_transient_first or name == "pseudo-transient"
+                break
+        method = ", then ".join(methods)
         tried = []
-        if not sol.converged:
-            sol = self._direct(x, start, ptc_steps, ptc_cfl=ptc_cfl)
-            steps, method = steps + sol.stats["steps"], method + ", then pseudo-transient"
         if not sol.converged and start_x is not None:
             x_prev = self.check(start_x)
             for k in substeps:
