@@ -32,10 +32,15 @@ def load_curves(folders):
     return dict(sorted(curves.items()))
 
 
+def curve(recs):
+    """A curve's converged points as (|α₁| in degrees, V_f) in amplitude order."""
+    return sorted((r["amplitude_deg"], r["vf"]) for r in recs if r.get("converged"))
+
+
 def amplitude_at(recs, vf):
     """|α₁| of a curve at V_f by linear interpolation along the curve (in amplitude order), None outside it;
     the first bracketing segment if the curve turns (a subcritical branch)."""
-    pts = sorted((r["amplitude_deg"], r["vf"]) for r in recs if r.get("converged"))
+    pts = curve(recs)
     for (a0, v0), (a1, v1) in zip(pts, pts[1:]):
         if min(v0, v1) <= vf <= max(v0, v1) and v1 != v0:
             return a0 + (a1 - a0) * (vf - v0) / (v1 - v0)
@@ -44,7 +49,7 @@ def amplitude_at(recs, vf):
 
 def vf_at(recs, amplitude_deg):
     """V_f of a curve at |α₁| by linear interpolation in amplitude, None outside it."""
-    pts = sorted((r["amplitude_deg"], r["vf"]) for r in recs if r.get("converged"))
+    pts = curve(recs)
     a, v = np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
     if amplitude_deg is None or not len(a) or not a[0] <= amplitude_deg <= a[-1]:
         return None
@@ -94,6 +99,8 @@ def main(argv=None):
                                                       curves=list(curves)), indent=1))
     plots.lco_curves(out / "lco_alpha_vf.png", out / "lco_omega_vf.png", curves,
                      "Thomas LCO, M = 0.8: time-spectral curves and time-accurate runs (cf. Fig. 6.7)", ta_points)
+    print("thesis: Fig. 6.7 compares the same curves with time-accurate runs; its values are not in our copy, so no "
+          "thesis number stands beside ours")
     print(f"results in {out}/")
     return 0 if all(r["within_tolerance"] for r in rows if r["within_tolerance"] is not None) else 1
 

@@ -457,8 +457,8 @@ def two_level_warm_start(q_prev: AeroelasticState, system: AeroelasticSystem, so
                          progress=None, direct_cfl: float | None = WARM_START_DIRECT_CFL):
     """The §3.2 warm start carried out on the next coarser nested grid first (a two-grid correction).
 
-    The neighbour's solution q_prev is restricted to the coarser grid, the new point is solved there (flow-only,
-    then coupled: cheap), and the fine start takes (V_f, ω̄, uⁿ) from the coarse solution and the flow
+    The neighbour's solution q_prev is restricted to the coarser grid, the new point is solved there (cheap),
+    and the fine start takes (V_f, ω̄, uⁿ) from the coarse solution and the flow
     ζ_prev + P(ζ_c − R ζ_prev): the coarse grid supplies the change from the old point to the new one, the old fine
     solution keeps the detail the coarse grid cannot represent. The fine point then still goes through
     `solve_point` (with ``flow_first=False`` and this ``direct_cfl``: WARM_START_DIRECT_CFL). The coarse point is

@@ -309,9 +309,6 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
     Hs = sorted(checks.integer(h, "harmonics", 1) for h in harmonics)
     _start_checks(vf, omega_ratio)
     checks.one_of(predictor, PREDICTORS, "predictor")
-
-    if flow_block is not None:  # before any work: a bad flow_block is named first
-        checks.one_of(flow_block, LCO_FLOW_BLOCKS, "flow_block")
     systems = {H: _system(case, mach, mesh, 2 * H + 1, amps[0], model, reynolds) for H in Hs}
 
     def solver_for(H):
@@ -322,7 +319,7 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
         return coupled_solver(precond, rtol, max_steps, diagonal_correction=diagonal_correction, progress=progress,
                               flow_corrections=flow_corrections, model=model, flow_block=block, **settings)
 
-    solvers = {H: solver_for(H) for H in Hs}
+    solvers = {H: solver_for(H) for H in Hs}  # before any curve: a bad flow_block is named first
     t0 = time.perf_counter()
     curves, start, system = {}, None, None
     if workers is not None or scheduler is not None:

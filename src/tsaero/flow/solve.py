@@ -108,18 +108,17 @@ class FlowSystem:
         diag = None if shift is None else shift.reshape(n, -1)
         mats = self.jacobian.matrices(self._q(u), self.flow, self.motion, self.nodes0, diag=diag)
         perm, timings = self.jacobian.permutation(self.ordering), self.jacobian.timings
+        if n > 1 and coupling in ("full", "spectral"):
+            _, geom, D = _geometry(self.flow, self.motion, self.nodes0)
+            measure = np.asarray(self.flow.cell_measure(geom))  # (n, *cells): areas (2-D) or volumes (3-D)
         if n > 1 and coupling == "full":
             if self.local_solver != "lu":
                 raise ValueError(f"time_coupling: 'full' needs local_solver 'lu', got {self.local_solver!r}")
-            _, geom, D = _geometry(self.flow, self.motion, self.nodes0)
-            measure = np.asarray(self.flow.cell_measure(geom))  # (n, *cells)
             measure = np.broadcast_to(measure[:, None], (n, nvar, *cells)).reshape(n, -1)
             return time_spectral_lu_solver(mats, measure, np.asarray(D), nvar, perm, timings, precision)
         factor = self.factorization(perm, precision)
         if n > 1 and coupling == "spectral":
-            _, geom, D = _geometry(self.flow, self.motion, self.nodes0)
-            measure = np.asarray(self.flow.cell_measure(geom)).mean(axis=0)  # areas (2-D) or volumes (3-D)
-            area = np.broadcast_to(measure[None], (nvar, *cells)).reshape(-1)
+            area = np.broadcast_to(measure.mean(axis=0)[None], (nvar, *cells)).reshape(-1)
             if corrections > 0:
                 return corrected_circulant_solver(mats, area, np.asarray(D), perm, timings, precision, corrections,
                                                   factor)

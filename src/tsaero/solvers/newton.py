@@ -17,7 +17,8 @@ The preconditioner is rebuilt every ``refresh_every`` steps, after a GMRES solve
 ``refresh_krylov_iterations`` iterations (or ``refresh_krylov_rate`` iterations per order of reduction, and
 KRYLOV_RATE_STALE_FACTOR times the rate of the preconditioner's first solve) or failed, after a rejected or
 capped step, and (pseudo time) when the CFL number grew 10× since the build while still below ``cfl_matters``.
-The loop lives on the host; the residual and jvp are the problem's (jitted). The problem object supplies, on flat NumPy vectors:
+The loop lives on the host; the residual and jvp are the problem's (jitted). The problem object supplies, on flat
+NumPy vectors:
 
   residual(u); linearize(u) -> (v -> J v); admissible(u) -> bool;
   preconditioner(u, shift, reuse) -> (v -> P⁻¹ v), where ``reuse`` is the previous preconditioner when no rebuild
