@@ -70,14 +70,29 @@ def _functional_gradient(problem: CoupledProblem, name: str):
     return partial(_FUNCTIONAL_GRADIENTS[_check_functional(name)], problem.system)
 
 
-def coupled_adjoint(problem: CoupledProblem, x, functions=("vf",), rtol: float = 1e-8, restart: int = 30,
+# FGMRES(30) restarts lost most of the adjoint's progress: at the medium max-vf baseline (Isogai M = 0.85, 1°,
+# n = 3, 147 456 unknowns) V_f and mean C_l reached 1e-8 in ≈ 560 and ≈ 700 iterations (the C_l one failed
+# the 600 cap at 1.8e-7), with FGMRES(150) in 195 and 215. The basis (two vectors per iteration) is capped
+# at ADJOINT_KRYLOV_BYTES, so a fine grid restarts earlier rather than holding gigabytes.
+ADJOINT_RESTART = 150
+ADJOINT_KRYLOV_BYTES = 1.0e9
+
+
+def adjoint_restart(size: int) -> int:
+    """The adjoint FGMRES restart length for ``size`` unknowns: ADJOINT_RESTART within ADJOINT_KRYLOV_BYTES."""
+    return int(max(30, min(ADJOINT_RESTART, ADJOINT_KRYLOV_BYTES // (16 * max(int(size), 1)))))
+
+
+def coupled_adjoint(problem: CoupledProblem, x, functions=("vf",), rtol: float = 1e-8, restart: int | None = None,
                     maxiter: int = 600, reuse_flow_block: bool = True):
     """ψ for each functional at the converged flat state x, and ∂I/∂x₀ − ψᵀ∂R/∂x₀ (the total derivative with
     respect to the undeformed grid nodes). With ``reuse_flow_block`` the transposed flow block is the primal's
     last factorization (`problem.last_flow_block`, when the primal solve left one) rather than a new one at x.
+    ``restart``: the FGMRES restart length, default `adjoint_restart` of the size.
     Returns {name: dict(psi, d_nodes0, converged, iterations, residual, history, wall_time_s)} and, under
     "preconditioner", the set-up time of the transposed preconditioner."""
     x = jnp.asarray(x)
+    restart = adjoint_restart(x.size) if restart is None else int(restart)
     x0 = problem.nodes0
     tp = time.perf_counter()
     block = problem.last_flow_block if reuse_flow_block else None

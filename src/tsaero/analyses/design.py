@@ -351,6 +351,11 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         baseline = saved["baseline"]
         if progress:
             progress(f"resuming from pass {saved['pass']} ({ck})")
+    elif resume and ck is not None and (ck / "baseline_state.npz").exists():
+        start_state = load_state(ck / "baseline_state.npz")  # stopped before a design was accepted
+        baseline = None
+        if progress:
+            progress(f"resuming from the baseline state ({ck})")
     else:
         primal = flutter(case, mach=mach, mesh=mesh, amplitude_deg=amplitude_deg, instances=instances,
                          warm_start_from=warm_start_from, progress=progress)
