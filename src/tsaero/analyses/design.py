@@ -16,6 +16,7 @@ from ..aeroelastic.adjoint import FUNCTIONALS
 from ..aeroelastic.design import DesignFailure, LCODesign
 from ..geometry.ffd import FFDBox
 from ..io import ResultsFolder
+from ..io.results import log_appender
 from ..mesh import cell_areas
 from . import plots
 from .aeroelastic import _system, coupled_solver, flutter
@@ -293,6 +294,9 @@ class _Study:
                 grads, recs = self.design.gradients(x, q, names)
                 gj = self.design.geometry_jacobian(x)
                 self.records[self.states[key][2]]["adjoint_iterations"] = {n: recs[n]["iterations"] for n in names}
+                if self.progress:
+                    self.progress("  adjoint: " + ", ".join(f"{n} {recs[n]['iterations']} GMRES {recs[n]['wall_time_s']:.1f} s"
+                                                           for n in names))
                 out.update(self._gradients(grads, gj))
             return out
         except DesignFailure as exc:
@@ -334,7 +338,11 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     from ..solvers.optimize import move_limit_slsqp
     from .flow import wall_x
 
-    progress = progress_printer(progress)
+    ck = None if out is None else Path(str(out).rstrip("/") + ".checkpoint")
+    # the folder's progress.log gets every message as it comes, and each design analysis's Newton steps as well
+    # (those only there: a medium analysis takes minutes, and the console keeps one line per analysis)
+    progress = progress_printer(progress, None if ck is None else ck / "progress.log")
+    newton_log = None if ck is None else log_appender(ck / "progress.log")
     checks.one_of(problem, OPTIMIZATION_PROBLEMS, "problem")
     checks.number(cl_target, "cl_target", -2.0, 2.0)
     case = resolve_case(case, "section")
@@ -343,7 +351,6 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         case = dataclasses.replace(case, alpha_mean_deg=float(alpha_deg))
     box = FFDBox(n_chord=ffd_box(ffd).n_chord, tie_edges=True)
     t0 = time.perf_counter()
-    ck = None if out is None else Path(str(out).rstrip("/") + ".checkpoint")
     saved = None
     if resume and ck is not None and (ck / "accepted.json").exists():
         saved = json.loads((ck / "accepted.json").read_text())
@@ -365,7 +372,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         start_state = primal.solution
         baseline = None
     system = _system(case, mach, mesh, instances, amplitude_deg)
-    design = LCODesign(system, box, coupled_solver())
+    design = LCODesign(system, box, coupled_solver(progress=newton_log))
     x0 = np.zeros(design.n_vars)
     q0, _ = design.solve(x0, start_state if saved is None else load_state(ck / "baseline_state.npz"))
     f0 = design.functions(x0, q0)

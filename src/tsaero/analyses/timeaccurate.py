@@ -23,15 +23,34 @@ from . import plots
 from .flow import forced_case, forced_reference, periodic_loads, solve_forced, steady_start
 from .result import Result, compare, resolve_case
 
+# Written to a log file (no terminal), the march prints one line at every twentieth of its steps instead of a bar
+# that rich would show only when it ends
+MARCH_LOG_LINES = 20
+
 
 def _march(n_steps, label, progress, step, done: int = 0):
-    """Run `step(k)` (returning a status text) for k = done + 1 … n_steps under a rich progress bar if `progress`;
-    Ctrl-C ends the march early (the results so far are kept). Returns whether it was interrupted."""
+    """Run `step(k)` (returning a status text) for k = done + 1 … n_steps under a rich progress bar if `progress`
+    (plain lines with the elapsed time and an estimate of the rest where stderr is not a terminal); Ctrl-C ends
+    the march early (the results so far are kept). Returns whether it was interrupted."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
+    console = Console(stderr=True)
+    if progress and not console.is_terminal:
+        every, t0 = max(1, (n_steps - done) // MARCH_LOG_LINES), time.perf_counter()
+        try:
+            for k in range(done + 1, n_steps + 1):
+                info = step(k)
+                if (k - done) % every == 0 or k == n_steps:
+                    spent = time.perf_counter() - t0
+                    rest = spent / (k - done) * (n_steps - k)
+                    console.print(f"{label}: step {k}/{n_steps}, {spent:.0f} s, ≈ {rest:.0f} s to go, {info}",
+                                  highlight=False, markup=False)
+        except KeyboardInterrupt:
+            return True
+        return False
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                  TextColumn("{task.fields[info]}"), console=Console(stderr=True), disable=not progress) as bar:
+                  TextColumn("{task.fields[info]}"), console=console, disable=not progress) as bar:
         task = bar.add_task(label, total=n_steps, completed=done, info="")
         try:
             for k in range(done + 1, n_steps + 1):
