@@ -17,6 +17,8 @@ Layout: a state is (4, ni, nj) (variables first so each operation runs on contig
 """
 from __future__ import annotations
 
+import itertools
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -157,6 +159,22 @@ def roe_flux(WL, WR, normal, vgn, cond: FlowConditions):
     return jnp.stack([0.5 * (fl[m] + fr[m] - diss[m]) * length for m in range(d + 2)])
 
 
+def face_fluxes(face_sets, cond: FlowConditions):
+    """`roe_flux` of several sets of faces (WL, WR, normal, vgn), each of its own shape, as one call on their
+    concatenation: one traced flux where one per set made the residual's graph, and every jitted function built
+    on it (jvp, vjp, the coloured Jacobian), that much longer to compile. Returns the fluxes set by set."""
+    lead = [vgn.shape for *_, vgn in face_sets]
+    sizes = [math.prod(shape) for shape in lead]
+
+    def cat(k):
+        parts = [fs[k].reshape(*fs[k].shape[: fs[k].ndim - len(shape)], -1) for fs, shape in zip(face_sets, lead)]
+        return jnp.concatenate(parts, axis=-1)
+
+    F = roe_flux(cat(0), cat(1), cat(2), cat(3), cond)
+    edges = list(itertools.accumulate(sizes, initial=0))
+    return tuple(F[:, a:b].reshape(F.shape[0], *shape) for a, b, shape in zip(edges[:-1], edges[1:], lead))
+
+
 def point_vortex_freestream(xy, cl, cond: FlowConditions, centre=(0.25, 0.0)):
     """Free stream plus the compressible point vortex of circulation Γ = ½U∞c·Cl at `centre` (Usab & Murman).
 
@@ -252,7 +270,6 @@ def spatial_residual(q, geom: FaceGeometry, cond: FlowConditions, nodes=None, fr
     else:
         WLi = jnp.roll(W, 1, axis=1)
         WRi = W
-    Fi = roe_flux(WLi, WRi, geom.ni_normal, geom.ni_vg, cond)  # (4, ni, nj) at face k (between k−1, k)
 
     # ---- j direction: interior faces 1 … nj−1 ----
     n_far = geom.nj_normal[:, :, -1]
@@ -272,15 +289,15 @@ def spatial_residual(q, geom: FaceGeometry, cond: FlowConditions, nodes=None, fr
     else:
         WLj = W[:, :, :-1]
         WRj = W[:, :, 1:]
-    Fj_int = roe_flux(WLj, WRj, geom.nj_normal[:, :, 1:-1], geom.nj_vg[:, 1:-1], cond)  # (4, ni, nj−1)
+    # i faces (face k between cells k−1 and k), interior j faces and the far field through one traced flux
+    Fi, Fj_int, Ff = face_fluxes(((WLi, WRi, geom.ni_normal, geom.ni_vg),
+                                  (WLj, WRj, geom.nj_normal[:, :, 1:-1], geom.nj_vg[:, 1:-1]),
+                                  (W[:, :, -1], Wb, n_far, geom.nj_vg[:, -1])), cond)
 
     # ---- wall (face 0): pressure only, moving with the wall ----
     pw = wall_pressure(W, geom)
     n_w = geom.nj_normal[:, :, 0]
     Fw = jnp.stack([jnp.zeros_like(pw), pw * n_w[0], pw * n_w[1], pw * geom.nj_vg[:, 0]])  # (4, ni)
-
-    # ---- far field (face nj) ----
-    Ff = roe_flux(W[:, :, -1], Wb, n_far, geom.nj_vg[:, -1], cond)  # (4, ni)
 
     Fj = jnp.concatenate([Fw[:, :, None], Fj_int, Ff[:, :, None]], axis=2)  # (4, ni, nj+1)
     return (jnp.roll(Fi, -1, axis=1) - Fi) + (Fj[:, :, 1:] - Fj[:, :, :-1])

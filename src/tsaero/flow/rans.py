@@ -41,11 +41,11 @@ from .euler import (
     FlowConditions,
     _abs_entropy_fixed,
     _slopes,
+    face_fluxes,
     face_geometry,
     farfield_state,
     gcl_area_rate,
     pressure_coefficient,
-    roe_flux,
     wall_pressure,
 )
 from .gas import conservative, freestream_primitive, primitive
@@ -189,6 +189,7 @@ def _inviscid_faces(W, geom: FaceGeometry, cond: FlowConditions, bnd: Boundaries
     """Roe fluxes on the i- and j-faces of the mean flow W (4, ni, nj) and the outside states of the far fields:
     (Fi, Fj, (Wb_i0, Wb_i1) or None, Wb_far)."""
     second = order == 2
+    # the face sets of both directions go through one traced Roe flux (`face_fluxes`: compile time)
     # ---- i direction ----
     if bnd.periodic:
         if second:
@@ -197,7 +198,7 @@ def _inviscid_faces(W, geom: FaceGeometry, cond: FlowConditions, bnd: Boundaries
             WLi, WRi = jnp.roll(W + 0.5 * si, 1, axis=1), W - 0.5 * si
         else:
             WLi, WRi = jnp.roll(W, 1, axis=1), W
-        Fi = roe_flux(WLi, WRi, geom.ni_normal, geom.ni_vg, cond)
+        i_sets = [(WLi, WRi, geom.ni_normal, geom.ni_vg)]
         Wb_i = None
     else:
         n0, n1 = geom.ni_normal[:, 0], geom.ni_normal[:, -1]
@@ -209,10 +210,8 @@ def _inviscid_faces(W, geom: FaceGeometry, cond: FlowConditions, bnd: Boundaries
             WL, WR = (W + 0.5 * si)[:, :-1], (W - 0.5 * si)[:, 1:]
         else:
             WL, WR = W[:, :-1], W[:, 1:]
-        F_int = roe_flux(WL, WR, geom.ni_normal[:, 1:-1], geom.ni_vg[1:-1], cond)
-        F0 = roe_flux(Wb0, W[:, 0], n0, geom.ni_vg[0], cond)
-        F1 = roe_flux(W[:, -1], Wb1, n1, geom.ni_vg[-1], cond)
-        Fi = jnp.concatenate([F0[:, None], F_int, F1[:, None]], axis=1)
+        i_sets = [(Wb0, W[:, 0], n0, geom.ni_vg[0]), (WL, WR, geom.ni_normal[:, 1:-1], geom.ni_vg[1:-1]),
+                  (W[:, -1], Wb1, n1, geom.ni_vg[-1])]
         Wb_i = (Wb0, Wb1)
     # ---- j direction (as the Euler core) ----
     n_far = geom.nj_normal[:, :, -1]
@@ -224,11 +223,12 @@ def _inviscid_faces(W, geom: FaceGeometry, cond: FlowConditions, bnd: Boundaries
         WLj, WRj = (W + 0.5 * sj)[:, :, :-1], (W - 0.5 * sj)[:, :, 1:]
     else:
         WLj, WRj = W[:, :, :-1], W[:, :, 1:]
-    Fj_int = roe_flux(WLj, WRj, geom.nj_normal[:, :, 1:-1], geom.nj_vg[:, 1:-1], cond)
+    *F_i, Fj_int, Ff = face_fluxes(i_sets + [(WLj, WRj, geom.nj_normal[:, :, 1:-1], geom.nj_vg[:, 1:-1]),
+                                             (W[:, :, -1], Wb, n_far, geom.nj_vg[:, -1])], cond)
+    Fi = F_i[0] if bnd.periodic else jnp.concatenate([F_i[0][:, None], F_i[1], F_i[2][:, None]], axis=1)
     pw = wall_pressure(W, geom)
     n_w = geom.nj_normal[:, :, 0]
     Fw = jnp.stack([jnp.zeros_like(pw), pw * n_w[0], pw * n_w[1], pw * geom.nj_vg[:, 0]])
-    Ff = roe_flux(W[:, :, -1], Wb, n_far, geom.nj_vg[:, -1], cond)
     Fj = jnp.concatenate([Fw[:, :, None], Fj_int, Ff[:, :, None]], axis=2)
     return Fi, Fj, Wb_i, Wb
 
