@@ -67,6 +67,27 @@ def test_interior_fluxes_cancel(tiny):
     np.testing.assert_allclose(R[0].sum(), far_flux[0], rtol=1e-10, atol=1e-15)
 
 
+def test_face_fluxes_equal_one_roe_flux_per_face_set():
+    """The residual's one flux call over concatenated face sets returns each set's own fluxes, in its shape."""
+    from tsaero.flow.euler import face_fluxes, roe_flux
+
+    cond = FlowConditions(0.8, 0.01)
+    rng = np.random.default_rng(3)
+
+    def face_set(*shape):
+        W = np.stack([1 + 0.1 * rng.random(shape), 0.5 + 0.1 * rng.random(shape), 0.1 * rng.random(shape),
+                      0.7 + 0.1 * rng.random(shape)])
+        W2 = W * (1 + 0.05 * rng.random(W.shape))
+        return jnp.asarray(W), jnp.asarray(W2), jnp.asarray(rng.standard_normal((2, *shape))), jnp.asarray(
+            0.1 * rng.standard_normal(shape))
+
+    sets = (face_set(6, 4), face_set(6, 3), face_set(6))
+    for got, fs in zip(face_fluxes(sets, cond), sets, strict=True):
+        want = roe_flux(*fs, cond)
+        assert got.shape == want.shape
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-13, atol=1e-15)
+
+
 @pytest.mark.parametrize("vortex", [False, True])
 def test_jvp_matches_central_differences_on_moving_grid(tiny, vortex):
     flow = TimeSpectralFlow(tiny, FlowConditions(0.75, 0.01, vortex_correction=vortex), n=3)
