@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import tsaero
+from tsaero.analyses.design import TRIM_CL_TOL
 from tsaero.solvers.optimize import EvaluationFailed, move_limit_slsqp
 
 
@@ -34,8 +35,12 @@ def test_move_limit_slsqp_reaches_the_kkt_point_past_a_failed_analysis():
 def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     out = tmp_path / "opt"
     kw = dict(mach=0.6, alpha_deg=2.0, amplitude_deg=0.5, mesh="tiny", ffd=8, cl_target=0.06, move=0.2, out=out)
-    r = tsaero.optimize("max-vf", "isogai", max_passes=3, inject_failure_at=3, **kw)
+    said = []
+    r = tsaero.optimize("max-vf", "isogai", max_passes=3, inject_failure_at=3, progress=said.append, **kw)
     s = r.summary
+    # the baseline's C̄_l (0.0553) is off the target: the angle alone trims it before the first pass
+    trimmed = [m for m in said if "lift trim" in m]
+    assert trimmed and abs(float(trimmed[0].split("target")[1])) <= TRIM_CL_TOL
     assert len(s["failures"]) == 1 and "injected" in s["failures"][0]["message"]
     assert s["optimized"]["vf"] > s["baseline"]["vf"]
     assert s["max_ineq_violation"] <= 1e-8

@@ -233,7 +233,7 @@ def _adjoint(a, api):
 def _optimize(a, api):
     return api.optimize(a.problem, a.case, a.mach, a.alpha, a.amplitude_deg, a.instances, a.mesh, a.ffd, a.cl,
                         max_passes=a.max_passes, move=a.move, warm_start_from=a.warm_start_from, resume=a.resume,
-                        out=a.out, progress=True)
+                        out=a.out, progress=True, trim=a.trim)
 
 
 SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction", "yplus_max"),
@@ -382,6 +382,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                       "1° per angle unit)")),
         ("--warm-start-from", dict(type=float, default=None, metavar="M",
                                    help="solve the baseline at Mach M first, then warm-start the requested Mach")),
+        ("--no-trim", dict(dest="trim", action="store_false",
+                           help="start the optimizer at the baseline angle, not at the angle that trims the mean C_l")),
         ("--resume", dict(action="store_true", help="continue from <out>.checkpoint/")), _OUT("optimize"))
     from .eigen import cli as eig_cli
 

@@ -246,6 +246,45 @@ FFD_BOUND = 0.01  # |Δy| ≤ 0.01 c (Table 7.3)
 ALPHA_RANGE_DEG = (0.0, 10.0)
 
 
+# Before the first pass the angle alone moves the mean lift onto its target (`_trim_lift`): the move limits start
+# at 0.1° in α and double per pass, so a baseline 0.2 off in C̄_l spent three of the coarse min-cd run's twelve
+# passes (≈ 15 analyses and 15 adjoint pairs) on trimming, and on the medium grid a pass takes ≈ 40 min.
+TRIM_CL_TOL = 2e-3
+TRIM_MAX_STEP_DEG = 1.0
+TRIM_MAX_STEPS = 6
+
+
+def _trim_lift(study, z, lower, upper, progress=None):
+    """Secant steps in the angle of attack alone, the first from dC̄_l/dα of one adjoint solve, until
+    |C̄_l − target| ≤ TRIM_CL_TOL: the optimizer's start. A failed analysis ends the trim at the last design
+    that converged. Returns the scaled design the optimizer starts from."""
+    from ..solvers.optimize import EvaluationFailed
+
+    z = np.round(np.asarray(z, float), 11)
+    c = float(study(z, False)["c_eq"][0])
+    if abs(c) <= TRIM_CL_TOL:
+        return z
+    try:
+        slope = float(study(z, True)["dc_eq"][0][-1])  # dC̄_l/dα per degree
+        for _ in range(TRIM_MAX_STEPS):
+            z_new = z.copy()
+            z_new[-1] = np.clip(z[-1] - np.clip(c / slope, -TRIM_MAX_STEP_DEG, TRIM_MAX_STEP_DEG), lower[-1], upper[-1])
+            z_new = np.round(z_new, 11)
+            if z_new[-1] == z[-1]:
+                break
+            c_new = float(study(z_new, False)["c_eq"][0])
+            slope = (c_new - c) / (z_new[-1] - z[-1])
+            z, c = z_new, c_new
+            if abs(c) <= TRIM_CL_TOL:
+                break
+    except EvaluationFailed as exc:
+        if progress:
+            progress(f"  lift trim stopped: {exc}")
+    if progress:
+        progress(f"  lift trim: α {study.design.alpha_mean_deg + z[-1]:.4f}°, C̄_l − target {c:+.2e}")
+    return z
+
+
 class _Study:
     """The evaluator the move-limit SLSQP calls: scaled variables z → the design x, one warm-started coupled solve
     per new design, adjoint gradients on request, constraints of the chosen problem."""
@@ -324,13 +363,14 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
              amplitude_deg: float = 1.0, instances: int = 3, mesh: str = "medium", ffd: int = 16,
              cl_target: float = 0.3, max_passes: int = 30, pass_iterations: int = 5, move: float = 0.1,
              warm_start_from: float | None = None, resume: bool = False, out=None, progress=None,
-             inject_failure_at: int | None = None) -> Result:
+             inject_failure_at: int | None = None, trim: bool = True) -> Result:
     """LCO-speed shape optimization of a typical section (§7.1.3): "max-vf" maximizes V_f (Table 7.3), "min-cd"
     minimizes the mean C_d with V_f ≥ the baseline's, both s.t. mean C_l = `cl_target`, S ≥ S₀ (max-vf also
     S ≤ 10 S₀; min-cd thickness ≥ 0.75 of the baseline's at 10 stations), |Δy| ≤ 0.01 c at 2·(ffd/2) FFD points
     with the leading- and trailing-edge pairs tied, 0° ≤ α ≤ 10°. SLSQP with move limits
     (`tsaero.solvers.optimize`); the accepted designs are checkpointed in ``<out>.checkpoint/`` and ``resume``
-    continues from the last one."""
+    continues from the last one. With ``trim`` a fresh run first moves α alone onto the lift target
+    (`_trim_lift`)."""
     import dataclasses
 
     from ..aeroelastic.sweeps import load_state, save_state
@@ -397,7 +437,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                                                          baseline=baseline, **{"pass": a["pass_"]})))
 
     start = None if saved is None else dict(x=saved["x"], move=saved["move"], **{"pass": saved["pass"]})
-    res = move_limit_slsqp(study, x0, lower, upper, move=move, max_move=0.5, max_passes=max_passes,
+    z0 = _trim_lift(study, x0, lower, upper, progress) if saved is None and trim else x0
+    res = move_limit_slsqp(study, z0, lower, upper, move=move, max_move=0.5, max_passes=max_passes,
                            pass_iterations=pass_iterations, start=start, on_accept=on_accept, progress=progress)
     x_opt = study.x(res.x)
     q_opt = study.states[np.asarray(res.x).tobytes()][0] if np.asarray(res.x).tobytes() in study.states else None
