@@ -437,7 +437,11 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                                                          baseline=baseline, **{"pass": a["pass_"]})))
 
     start = None if saved is None else dict(x=saved["x"], move=saved["move"], **{"pass": saved["pass"]})
-    z0 = _trim_lift(study, x0, lower, upper, progress) if saved is None and trim else x0
+    z0, trimmed = x0, None
+    if saved is None and trim:  # the last record is the trimmed design's (the baseline's if no move was needed)
+        z0 = _trim_lift(study, x0, lower, upper, progress)
+        trimmed = dict(analyses=len(study.records) - 1, alpha_deg=case.alpha_mean_deg + float(z0[-1]),
+                       cl_mean=study.records[-1]["cl_mean"], vf=study.records[-1]["vf"])
     res = move_limit_slsqp(study, z0, lower, upper, move=move, max_move=0.5, max_passes=max_passes,
                            pass_iterations=pass_iterations, start=start, on_accept=on_accept, progress=progress)
     x_opt = study.x(res.x)
@@ -454,6 +458,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                    optimized=dict(vf=f_opt["vf"], cl_mean=f_opt["cl_mean"], cd_mean=f_opt["cd_mean"],
                                   area_ratio=f_opt["area"] / baseline["area"], alpha_deg=case.alpha_mean_deg + x_opt[-1],
                                   x=x_opt.tolist()),
+                   lift_trim=trimmed,
                    vf_ratio=f_opt["vf"] / baseline["vf"], cd_ratio=f_opt["cd_mean"] / baseline["cd_mean"],
                    max_eq_violation=float(np.max(np.abs(final["c_eq"]))),
                    max_ineq_violation=float(np.max(-np.asarray(final["c_ineq"]), initial=0.0)),
