@@ -36,7 +36,7 @@ def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     out = tmp_path / "opt"
     kw = dict(mach=0.6, alpha_deg=2.0, amplitude_deg=0.5, mesh="tiny", ffd=8, cl_target=0.06, move=0.2, out=out)
     said = []
-    r = tsaero.optimize("max-vf", "isogai", max_passes=3, inject_failure_at=3, progress=said.append, **kw)
+    r = tsaero.optimize("max-vf", "isogai", max_passes=3, inject_failure_at=3, progress=said.append, trim=True, **kw)
     s = r.summary
     # the baseline's C̄_l (0.0553) is off the target: the angle alone trims it before the first pass
     trimmed = [m for m in said if "lift trim" in m]

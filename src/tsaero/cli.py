@@ -382,8 +382,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                       "1° per angle unit)")),
         ("--warm-start-from", dict(type=float, default=None, metavar="M",
                                    help="solve the baseline at Mach M first, then warm-start the requested Mach")),
-        ("--no-trim", dict(dest="trim", action="store_false",
-                           help="start the optimizer at the baseline angle, not at the angle that trims the mean C_l")),
+        ("--trim", dict(action="store_true",
+                        help="start the optimizer at the angle that trims the mean C_l (α alone), not the baseline's")),
         ("--resume", dict(action="store_true", help="continue from <out>.checkpoint/")), _OUT("optimize"))
     from .eigen import cli as eig_cli
 

@@ -246,9 +246,11 @@ FFD_BOUND = 0.01  # |Δy| ≤ 0.01 c (Table 7.3)
 ALPHA_RANGE_DEG = (0.0, 10.0)
 
 
-# Before the first pass the angle alone moves the mean lift onto its target (`_trim_lift`): the move limits start
-# at 0.1° in α and double per pass, so a baseline 0.2 off in C̄_l spent three of the coarse min-cd run's twelve
-# passes (≈ 15 analyses and 15 adjoint pairs) on trimming, and on the medium grid a pass takes ≈ 40 min.
+# Optionally, before the first pass the angle alone moves the mean lift onto its target (`_trim_lift`): the move
+# limits start at 0.1° in α and double per pass, so a baseline 0.2 off in C̄_l spent three of the coarse min-cd
+# run's twelve passes on trimming. But the trimmed angle can be a worse start: on the coarse max-vf set-up it took
+# V_f from 0.651 to 0.569 (α 1.99°), and the optimizer, which without it keeps α near 3.5° and sheds the lift by
+# the shape, needed more passes from there (benchmarks/README.md).
 TRIM_CL_TOL = 2e-3
 TRIM_MAX_STEP_DEG = 1.0
 TRIM_MAX_STEPS = 6
@@ -363,14 +365,15 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
              amplitude_deg: float = 1.0, instances: int = 3, mesh: str = "medium", ffd: int = 16,
              cl_target: float = 0.3, max_passes: int = 30, pass_iterations: int = 5, move: float = 0.1,
              warm_start_from: float | None = None, resume: bool = False, out=None, progress=None,
-             inject_failure_at: int | None = None, trim: bool = True) -> Result:
+             inject_failure_at: int | None = None, trim: bool = False) -> Result:
     """LCO-speed shape optimization of a typical section (§7.1.3): "max-vf" maximizes V_f (Table 7.3), "min-cd"
     minimizes the mean C_d with V_f ≥ the baseline's, both s.t. mean C_l = `cl_target`, S ≥ S₀ (max-vf also
     S ≤ 10 S₀; min-cd thickness ≥ 0.75 of the baseline's at 10 stations), |Δy| ≤ 0.01 c at 2·(ffd/2) FFD points
     with the leading- and trailing-edge pairs tied, 0° ≤ α ≤ 10°. SLSQP with move limits
     (`tsaero.solvers.optimize`); the accepted designs are checkpointed in ``<out>.checkpoint/`` and ``resume``
     continues from the last one. With ``trim`` a fresh run first moves α alone onto the lift target
-    (`_trim_lift`)."""
+    (`_trim_lift`; off by default: it helped on the tiny grid and cost passes on the coarse max-vf, see
+    benchmarks/README.md)."""
     import dataclasses
 
     from ..aeroelastic.sweeps import load_state, save_state
