@@ -32,7 +32,7 @@ import numpy as np
 from .. import checks
 from ..mesh.wing import cell_volumes, face_area_vectors
 from ..pytree import is_concrete, register_problem_pytree
-from .euler import _slopes, farfield_state, roe_flux
+from .euler import _slopes, face_fluxes, farfield_state
 from .gas import GAMMA, dot, primitive
 
 # The wing's van Albada ε (the airfoil's is `tsaero.flow.euler.LIMITER_EPS` = 1e-8). With 1e-8 the ONERA M6
@@ -197,16 +197,8 @@ def spatial_residual3d(q, geom: FaceGeometry3D, cond: WingFlowConditions, interf
     WLk = jnp.concatenate([W_sym[..., None], Wk_p[..., :-1], W[..., -1:]], axis=3)
     WRk = jnp.concatenate([Wk_m, Wbk[..., None]], axis=3)
 
-    sizes = (ni * nj * nk, ni * (nj + 1) * nk, ni * nj * (nk + 1))
-
-    def flat(a, b, c, lead):
-        return jnp.concatenate([a.reshape(*lead, -1), b.reshape(*lead, -1), c.reshape(*lead, -1)], axis=-1)
-
-    F = roe_flux(flat(WLi, WLj, WLk, (5,)), flat(WRi, WRj, WRk, (5,)), flat(geom.Si, geom.Sj, geom.Sk, (3,)),
-                 flat(geom.vgi, geom.vgj, geom.vgk, ()), cond)
-    Fi = F[:, : sizes[0]].reshape(5, ni, nj, nk)
-    Fj = F[:, sizes[0]: sizes[0] + sizes[1]].reshape(5, ni, nj + 1, nk)
-    Fk = F[:, sizes[0] + sizes[1]:].reshape(5, ni, nj, nk + 1)
+    Fi, Fj, Fk = face_fluxes(((WLi, WRi, geom.Si, geom.vgi), (WLj, WRj, geom.Sj, geom.vgj),
+                              (WLk, WRk, geom.Sk, geom.vgk)), cond)
 
     # j = 0: slip wall (pressure only), or the slit interface: one flux per pair, ± to the two cells
     S_w, vg_w = geom.Sj[:, :, 0], geom.vgj[:, 0]
