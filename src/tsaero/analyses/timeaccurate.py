@@ -36,25 +36,20 @@ def _march(n_steps, label, progress, step, done: int = 0):
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     console = Console(stderr=True)
-    if progress and not console.is_terminal:
-        every, t0 = max(1, (n_steps - done) // MARCH_LOG_LINES), time.perf_counter()
-        try:
-            for k in range(done + 1, n_steps + 1):
-                info = step(k)
-                if (k - done) % every == 0 or k == n_steps:
-                    spent = time.perf_counter() - t0
-                    rest = spent / (k - done) * (n_steps - k)
-                    console.print(f"{label}: step {k}/{n_steps}, {spent:.0f} s, ≈ {rest:.0f} s to go, {info}",
-                                  highlight=False, markup=False)
-        except KeyboardInterrupt:
-            return True
-        return False
+    plain = bool(progress) and not console.is_terminal
+    every, t0 = max(1, (n_steps - done) // MARCH_LOG_LINES), time.perf_counter()
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                  TextColumn("{task.fields[info]}"), console=console, disable=not progress) as bar:
+                  TextColumn("{task.fields[info]}"), console=console, disable=not progress or plain) as bar:
         task = bar.add_task(label, total=n_steps, completed=done, info="")
         try:
             for k in range(done + 1, n_steps + 1):
-                bar.update(task, advance=1, info=step(k))
+                info = step(k)
+                bar.update(task, advance=1, info=info)
+                if plain and ((k - done) % every == 0 or k == n_steps):
+                    spent = time.perf_counter() - t0
+                    console.print(f"{label}: step {k}/{n_steps}, {spent:.0f} s, ≈ "
+                                  f"{spent / (k - done) * (n_steps - k):.0f} s to go, {info}", highlight=False,
+                                  markup=False)
         except KeyboardInterrupt:
             return True
     return False
