@@ -27,13 +27,13 @@ import numpy as np
 import tsaero  # noqa: F401
 from tsaero.aeroelastic.newton import CoupledNewtonKrylov, CoupledProblem
 from tsaero.aeroelastic.sweeps import (
-    WARM_START_DIRECT_CFL,
     first_start,
     flow_only,
     load_state,
     point_record,
     prolong_state,
     save_state,
+    solve_after_two_level,
     solve_point,
     two_level_warm_start,
 )
@@ -171,12 +171,10 @@ def main(argv=None):
             t0 = time.perf_counter()
             q0, tl = two_level_warm_start(q70, sys83, solver, progress=log)
             t1 = time.perf_counter()
-            # as `tsaero flutter --warm-start-from`: straight to the coupled solve, pseudo-transient, the flow-only
-            # solve first only if that fails
+            # as `tsaero flutter --warm-start-from`
             sol = solve_profiled(solver, problem, q0, out / "profile_two_level_direct.txt"
                                  if (pc == "direct" and rep == 1) else None,
-                                 solve=lambda: solve_point(sys83, q0, solver, problem=problem, progress=log,
-                                                           flow_first=False, direct_cfl=WARM_START_DIRECT_CFL)[0])
+                                 solve=lambda: solve_after_two_level(sys83, q0, solver, problem=problem, progress=log)[0])
             t3 = time.perf_counter()
             st = sol.stats
             t2 = t1 + st["flow_only_time"]

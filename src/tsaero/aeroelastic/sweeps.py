@@ -453,6 +453,13 @@ def prolong_state(q: AeroelasticState) -> AeroelasticState:
     return q._replace(flow=prolong_cells(q.flow))
 
 
+def solve_after_two_level(system: AeroelasticSystem, q0: AeroelasticState, solver: CoupledNewtonKrylov | None = None,
+                          **kwargs):
+    """`solve_point` for a point whose start came from `two_level_warm_start`: the coupled solve straight from q0,
+    pseudo-transient from WARM_START_DIRECT_CFL, the flow-only solve first only if that fails."""
+    return solve_point(system, q0, solver, flow_first=False, direct_cfl=WARM_START_DIRECT_CFL, **kwargs)
+
+
 def two_level_warm_start(q_prev: AeroelasticState, system: AeroelasticSystem, solver=None, flow_rtol: float = 1e-6,
                          progress=None, direct_cfl: float | None = WARM_START_DIRECT_CFL):
     """The §3.2 warm start carried out on the next coarser nested grid first (a two-grid correction).

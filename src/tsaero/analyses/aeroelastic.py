@@ -12,11 +12,11 @@ from .. import checks
 from ..aeroelastic.newton import CoupledNewtonKrylov
 from ..aeroelastic.sweeps import (
     PREDICTORS,
-    WARM_START_DIRECT_CFL,
     check_warm_start,
     first_start,
     lco_curve,
     point_record,
+    solve_after_two_level,
     solve_point,
     two_level_warm_start,
 )
@@ -161,13 +161,11 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
     else:
         start, info = first_start(target, vf, omega_ratio, solver, progress)
     runs, sols, problem = {}, {}, solver.problem(target)
-    # from a two-level start the coupled solve runs straight, pseudo-transient (`two_level_warm_start`)
-    direct = (dict(flow_first=False, direct_cfl=WARM_START_DIRECT_CFL)
-              if warm_start_from is not None and warm_start == "two-level" else {})
+    solve = solve_after_two_level if warm_start_from is not None and warm_start == "two-level" else solve_point
     for pc in preconds:
         if progress:
             progress(f"M = {target.mach}: precond {pc}")
-        sols[pc], _ = solve_point(target, start, solvers[pc], problem=problem, progress=progress, **direct)
+        sols[pc], _ = solve(target, start, solvers[pc], problem=problem, progress=progress)
         runs[pc] = point_record(target, sols[pc], dict(start=info, precond=pc))
         if progress:
             r = runs[pc]
