@@ -456,7 +456,9 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     summary = dict(analysis="optimize", problem=problem, case=case.name, mach=mach, mesh=mesh,
                    grid=[system.flow.grid.ni, system.flow.grid.nj], alpha_mean_deg=case.alpha_mean_deg,
                    amplitude_deg=amplitude_deg, instances=instances,
-                   ffd_points=ffd, variables=design.names, converged=res.converged, message=res.message,
+                   ffd_points=ffd, variables=design.names, converged=res.converged,
+                   message=res.message if res.converged else f"{res.message}; the optimized values are the last "
+                   "accepted design's (written with its plots); --resume continues from it",
                    baseline=dict(baseline, area_ratio=1.0, alpha_deg=case.alpha_mean_deg),
                    optimized=dict(vf=f_opt["vf"], cl_mean=f_opt["cl_mean"], cd_mean=f_opt["cd_mean"],
                                   area_ratio=f_opt["area"] / baseline["area"], alpha_deg=case.alpha_mean_deg + x_opt[-1],
