@@ -53,11 +53,13 @@ def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     assert r2["optimized"]["vf"] >= s["optimized"]["vf"] - 1e-9
     # stopped before any design was accepted: the saved baseline state, not a new baseline flutter analysis
     (tmp_path / "opt.checkpoint" / "accepted.json").unlink()
+    baseline_written = (tmp_path / "opt.checkpoint" / "baseline_state.npz").stat().st_mtime_ns
     said = []
     r3 = tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, progress=said.append, **kw)
     assert any("resuming from the baseline state" in m for m in said)
     assert not any(m.startswith("M = ") for m in said)  # the baseline `flutter` analysis prints its Mach number
     assert abs(r3["baseline"]["vf"] - s["baseline"]["vf"]) <= 1e-9
+    assert (tmp_path / "opt.checkpoint" / "baseline_state.npz").stat().st_mtime_ns == baseline_written  # read, not rewritten
 
 
 @pytest.mark.slow  # a tiny baseline and five short coupled solves: ~60 s on a shared core

@@ -394,7 +394,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         case = dataclasses.replace(case, alpha_mean_deg=float(alpha_deg))
     box = FFDBox(n_chord=ffd_box(ffd).n_chord, tie_edges=True)
     t0 = time.perf_counter()
-    saved = None
+    saved, baseline_on_disk = None, False
     if resume and ck is not None and (ck / "accepted.json").exists():
         saved = json.loads((ck / "accepted.json").read_text())
         start_state = load_state(ck / "accepted_state.npz")
@@ -403,7 +403,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
             progress(f"resuming from pass {saved['pass']} ({ck})")
     elif resume and ck is not None and (ck / "baseline_state.npz").exists():
         start_state = load_state(ck / "baseline_state.npz")  # stopped before a design was accepted
-        baseline = None
+        baseline, baseline_on_disk = None, True
         if progress:
             progress(f"resuming from the baseline state ({ck})")
     else:
@@ -428,7 +428,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     upper = np.r_[np.full(box.n_design, 1.0), ALPHA_RANGE_DEG[1] - case.alpha_mean_deg]
     if ck is not None:
         ck.mkdir(parents=True, exist_ok=True)
-        if saved is None:
+        if saved is None and not baseline_on_disk:
             save_state(ck / "baseline_state.npz", q0)
 
     def on_accept(a):
