@@ -42,6 +42,8 @@ def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     trimmed = [m for m in said if "lift trim" in m]
     assert trimmed and abs(float(trimmed[0].split("target")[1])) <= TRIM_CL_TOL
     assert s["lift_trim"]["analyses"] >= 1 and abs(s["lift_trim"]["cl_mean"] - kw["cl_target"]) <= TRIM_CL_TOL
+    assert s["vf_ratio_lift_matched"] == pytest.approx(s["optimized"]["vf"] / s["lift_trim"]["vf"], rel=1e-12)
+    assert {"baseline C̄_l", "V_f optimized / lift-matched baseline"} <= {c["quantity"] for c in s["comparison"]}
     assert len(s["failures"]) == 1 and "injected" in s["failures"][0]["message"]
     assert s["optimized"]["vf"] > s["baseline"]["vf"]
     assert s["max_ineq_violation"] <= 1e-8

@@ -248,8 +248,8 @@ SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction", "yplus_max"),
          "wing-flutter-boundary": ("n_converged",), "wing-lco": ("n_converged", "branch"),
          "flutter-boundary": ("n_converged", "min_vf", "min_vf_mach"), "lco": (),
          "adjoint": ("functions_values", "adjoint_wall_time_s", "adjoint_to_primal"),
-         "optimize": ("baseline", "optimized", "vf_ratio", "cd_ratio", "max_eq_violation", "max_ineq_violation",
-                      "analyses", "evaluations")}
+         "optimize": ("baseline", "optimized", "vf_ratio", "vf_ratio_lift_matched", "cd_ratio", "max_eq_violation",
+                      "max_ineq_violation", "analyses", "evaluations")}
 
 
 def _gradient_table(summary):

@@ -373,7 +373,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     (`tsaero.solvers.optimize`); the accepted designs are checkpointed in ``<out>.checkpoint/`` and ``resume``
     continues from the last one. With ``trim`` a fresh run first moves α alone onto the lift target
     (`_trim_lift`; off by default: it helped on the tiny grid and cost passes on the coarse max-vf, see
-    benchmarks/README.md)."""
+    benchmarks/README.md); its trimmed airfoil is also the lift-matched baseline that the thesis's Table 7.4 starts
+    from (C̄_l 0.30003 at 3.77°), so max-vf then reports ``vf_ratio_lift_matched`` beside ``vf_ratio``."""
     import dataclasses
 
     from ..aeroelastic.sweeps import load_state, save_state
@@ -472,9 +473,20 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                    comparison=[dict(quantity="baseline V_f", ours=baseline["vf"], thesis=OPTIMIZE_REFERENCE["vf_baseline"],
                                     source="Table 7.4")] if problem == "max-vf" else [])
     if problem == "max-vf":
-        summary["comparison"].append(dict(quantity="V_f optimized / baseline", ours=summary["vf_ratio"],
-                                          thesis=OPTIMIZE_REFERENCE["vf_optimized"] / OPTIMIZE_REFERENCE["vf_baseline"],
-                                          source="Table 7.4"))
+        thesis_ratio = OPTIMIZE_REFERENCE["vf_optimized"] / OPTIMIZE_REFERENCE["vf_baseline"]
+        summary["comparison"] += [dict(quantity="V_f optimized / baseline", ours=summary["vf_ratio"], thesis=thesis_ratio,
+                                       source="Table 7.4"),
+                                  dict(quantity="baseline C̄_l", ours=baseline["cl_mean"],
+                                       thesis=OPTIMIZE_REFERENCE["cl_mean"], source="Table 7.4")]
+        if trimmed is not None:
+            # the thesis's baseline meets C̄_l = 0.3 at its angle; ours at that angle may not, so the ratio from
+            # the trimmed (lift-matched) airfoil is the one that compares with Table 7.4's
+            summary["vf_ratio_lift_matched"] = f_opt["vf"] / trimmed["vf"]
+            summary["comparison"] += [
+                dict(quantity="lift-matched baseline V_f", ours=trimmed["vf"], thesis=OPTIMIZE_REFERENCE["vf_baseline"],
+                     source="Table 7.4"),
+                dict(quantity="V_f optimized / lift-matched baseline", ours=summary["vf_ratio_lift_matched"],
+                     thesis=thesis_ratio, source="Table 7.4")]
     if out is not None:
         title = f"{case.name} {problem}, M = {mach}, {mesh}, n = {instances}, |α₁| = {amplitude_deg}°"
         with ResultsFolder(out) as rf:
