@@ -31,6 +31,22 @@ def test_move_limit_slsqp_reaches_the_kkt_point_past_a_failed_analysis():
     assert any(p["move_limit_active"] for p in r.passes)
 
 
+def test_move_limit_slsqp_interrupted_returns_the_last_accepted_design():
+    calls, accepted = [], []
+
+    def evaluate(x, gradients):
+        calls.append(x)
+        if len(calls) == 6:
+            raise KeyboardInterrupt
+        out = dict(f=float(np.sum((x - 1.0) ** 2)), c_eq=[], c_ineq=[])
+        return dict(out, df=2 * (x - 1.0), dc_eq=np.zeros((0, 2)), dc_ineq=np.zeros((0, 2))) if gradients else out
+
+    r = move_limit_slsqp(evaluate, [0.0, 0.0], [-2] * 2, [2] * 2, move=0.1, max_move=0.1,
+                         on_accept=lambda a: accepted.append(a["x"].copy()))
+    assert not r.converged and r.message.startswith("interrupted in pass")
+    assert accepted and np.array_equal(r.x, accepted[-1]) and np.all(r.x > 0.0)  # moved, then stopped
+
+
 @pytest.mark.slow
 def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     out = tmp_path / "opt"

@@ -52,7 +52,8 @@ def move_limit_slsqp(evaluate, x0, lower, upper, move: float = 2e-3, max_move: f
 
     ``evaluate(x, gradients)`` returns dict(f, c_eq, c_ineq) and, with gradients=True, also df, dc_eq, dc_ineq
     (Jacobians, one row per constraint); it raises `EvaluationFailed` when the analysis fails. It is called at most
-    once per design and kind (values are cached here). ``move`` is the initial move limit Δ (in the variables'
+    once per design and kind (values are cached here). A KeyboardInterrupt inside a pass ends the run with the last
+    accepted design (not converged). ``move`` is the initial move limit Δ (in the variables'
     units; scale the variables so one Δ suits all of them), ``penalty`` only ranks designs of a failed pass.
     """
     checks.positive(move, "move")
@@ -114,6 +115,11 @@ def move_limit_slsqp(evaluate, x0, lower, upper, move: float = 2e-3, max_move: f
                 res.message = f"stopped: the move limit fell below {min_move:g} after analysis failures"
                 break
             continue
+        except KeyboardInterrupt:  # a person stopping a long run gets the last accepted design, not a traceback
+            res.message = f"interrupted in pass {p}: the last accepted design is the result"
+            if progress:
+                progress(res.message)
+            break
         on_edge = np.any((np.abs(x_new - lo) < 1e-9 * (1 + delta)) & (lo > lower)) or \
             np.any((np.abs(x_new - hi) < 1e-9 * (1 + delta)) & (hi < upper))
         step = float(np.max(np.abs(x_new - x)))
