@@ -9,6 +9,7 @@ from tsaero.aeroelastic.wing import (
     WingAeroelasticSystem,
     harmonic_modal_motion,
     initial_wing_state,
+    k_method_crossings,
 )
 from tsaero.mesh.wing import check_grid3d
 from tsaero.problem import WingProblemDefinition
@@ -138,6 +139,31 @@ def test_coupled_wing_residual_jvp_matches_central_differences(system):
         assert err <= 2e-6 * np.linalg.norm(jv), (block, err / np.linalg.norm(jv))
         if block == "structure":  # the structure unknowns reach every row: motion, loads and the grid
             assert np.linalg.norm(jv[fl.n_struct:]) > 0 and np.linalg.norm(jv[:fl.n_struct]) > 0
+
+
+def test_k_method_crossing_is_bisected_on_a_bending_branch_through_a_reordered_eigensolver():
+    """A branch whose Im λ = (k − 0.3)³ bends between two scan points: the linear interpolation of the scan alone
+    lands 0.021 off in k; the bisected crossing within 1e-3, on the right branch although eig's order flips."""
+    calls = []
+
+    def eigen(k):
+        calls.append(k)
+        lam = np.array([1.0 + 0.5 * k + 1j * (k - 0.3) ** 3, 9.0 + 0.1j * (k - 0.6) * (k - 0.15)])
+        return (lam[::-1], np.eye(2)[:, ::-1]) if k < 0.5 else (lam, np.eye(2))
+
+    ks = np.geomspace(1.0, 0.04, 11)
+    plain, _ = k_method_crossings(eigen, ks, bisections=0)
+    found, scan = k_method_crossings(eigen, ks)
+    assert [c["branch"] for c in found] == [1, 0, 1] and all(c["bisected"] for c in found)
+    x = found[1]
+    assert abs(plain[1]["k"] - 0.3) > 0.02 and abs(x["k"] - 0.3) < 1e-3
+    assert x["omega2"] == pytest.approx(1.15, abs=1e-3) and np.allclose(np.abs(x["vector"]), [1.0, 0.0])
+    assert len(scan) == ks.size
+    # bisecting only until the lowest ω̄/k is a bisected crossing: here branch 0's alone (4 more eigensolves)
+    calls.clear()
+    lazy, _ = k_method_crossings(eigen, ks, lowest=lambda c: np.sqrt(c["omega2"]) / c["k"])
+    assert len(calls) == ks.size + 4 and [c["bisected"] for c in lazy] == [False, True, False]
+    assert lazy[1]["k"] == x["k"]
 
 
 @pytest.mark.slow  # ~2 min: the k-method scan, the flow-only and coupled solves on the tiny wing

@@ -223,43 +223,102 @@ def generalized_aerodynamic_matrix(system: WingAeroelasticSystem, steady_flow, k
     return A, iterations
 
 
+# A crossing between two k of the scan is bisected this many times before it is interpolated: the scan's
+# geometric steps (× 0.72) are too coarse where an eigenvalue path bends. AGARD 445.6 tiny, M = 1.141: the first
+# branch's ω̄² went 0.1046+0.0088i (k 0.1051) → 0.1630−0.1595i (k 0.0761), interpolated to V_f 0.2344 at k 0.1035,
+# from where the coupled solve stalled (‖R‖ 7e-5 for 40 steps, V_f drifting down); the root is V_f 0.4070 at
+# k 0.0867 (reached from V_f 0.45, ω/ω_α 0.5).
+K_CROSSING_BISECTIONS = 4
+
+
+def _follow_branches(lam_prev, lam, vec):
+    """The eigenpairs reordered to follow the previous k's branches (the assignment of least distance)."""
+    _, order = linear_sum_assignment(np.abs(lam_prev[:, None] - lam[None, :]))
+    return lam[order], vec[:, order]
+
+
+def _crosses(l0, l1) -> bool:
+    return l0.real > 0 and l1.real > 0 and np.sign(l0.imag) != np.sign(l1.imag)
+
+
+def k_method_crossings(eigen, k_values, bisections: int = K_CROSSING_BISECTIONS, lowest=None):
+    """The k-method's flutter crossings: ``eigen(k)`` → (λ (r,), eigenvectors (r, r)) of eq. (2.27)'s
+    frequency-domain problem at reduced frequency k; over ``k_values`` each branch is followed by least distance and
+    a sign change of Im λ with Re λ > 0 is bisected ``bisections`` times in k, then interpolated linearly.
+    ``lowest`` (a key of a crossing, e.g. its V_f): bisect only until the crossing of least key is a bisected one
+    (the others keep the scan's interpolation; each bisection costs an ``eigen``). Returns (crossings:
+    dict(k, omega2, vector, branch, bisected) each, scan: (k, λ) per k of ``k_values``)."""
+    prev, scan, brackets = None, [], []
+    for k in k_values:
+        lam, vec = eigen(float(k))
+        if prev is not None:
+            lam, vec = _follow_branches(prev[1], lam, vec)
+            brackets += [(j, prev, (float(k), lam, vec)) for j in range(lam.size) if _crosses(prev[1][j], lam[j])]
+        scan.append((float(k), lam))
+        prev = (float(k), lam, vec)
+    crossings = [dict(_interpolated_crossing(j, a, b), bisected=False) for j, a, b in brackets]
+    todo = range(len(brackets)) if lowest is None else ()
+    for i in todo:
+        crossings[i] = dict(_refined_crossing(eigen, *brackets[i], bisections), bisected=True)
+    while lowest is not None and crossings:
+        i = min(range(len(crossings)), key=lambda i: lowest(crossings[i]))
+        if crossings[i]["bisected"]:
+            break
+        crossings[i] = dict(_refined_crossing(eigen, *brackets[i], bisections), bisected=True)
+    return crossings, scan
+
+
+def _interpolated_crossing(j, a, b):
+    l0, l1 = a[1][j], b[1][j]
+    t = l0.imag / (l0.imag - l1.imag)
+    return dict(k=a[0] + t * (b[0] - a[0]), omega2=(1 - t) * l0.real + t * l1.real,
+                vector=(1 - t) * a[2][:, j] + t * b[2][:, j], branch=j)
+
+
+def _refined_crossing(eigen, j, a, b, bisections):
+    """Branch j's crossing between the scan's points a, b = (k, λ, vectors): bisection in log k, each midpoint's
+    eigenpairs matched to a's, while the branch stays in the right half plane; then the linear interpolation."""
+    for _ in range(bisections):
+        km = float(np.sqrt(a[0] * b[0]))
+        lam, vec = _follow_branches(a[1], *eigen(km))
+        if lam[j].real <= 0:
+            break
+        m = (km, lam, vec)
+        a, b = (a, m) if _crosses(a[1][j], lam[j]) else (m, b)
+    return _interpolated_crossing(j, a, b)
+
+
 def linear_flutter_estimate(system: WingAeroelasticSystem, steady_flow, k_values=None, rtol: float = 1e-5,
                             progress=None) -> dict:
     """The k-method on the CFD's generalized aerodynamic matrices (the wing's counterpart of the airfoil's
     Theodorsen start): for each k, eq. (2.27) in the frequency domain, (Ω/ω_α)² η̂ = ω̄² [I + (c/(k²μ)) Â(k)] η̂
     with c = ½S_ref b/V₀ and V_f = ω̄/(k√μ); flutter where an eigenvalue ω̄² turns real (its imaginary part changes
-    sign), interpolated in k. Returns vf, omega_ratio, k and the modal ratios η̂_m/η̂₁ of that eigenvector."""
+    sign), bracketed by the scan, the lowest V_f of the crossings once bisected (`k_method_crossings`). Returns vf,
+    omega_ratio, k and the modal ratios η̂_m/η̂₁ of that eigenvector, and every crossing."""
     # k = ωb/U∞ from 1 down to 0.04 (Yates's flutter points: 0.21 at M = 0.499 to 0.08 at 0.954); an estimate
     # needs its linear solves only to rtol = 1e-5 (1e-8 took 40 GMRES iterations each, 5× the time)
     k_values = np.geomspace(1.0, 0.04, 11) if k_values is None else np.asarray(k_values, dtype=float)
     W2 = np.diag(system.structure.frequency_ratios**2)
     c, mu = system.structure.load_factor, system.mass_ratio
-    prev, rows, crossings = None, [], []
-    for k in k_values:
-        A, its = generalized_aerodynamic_matrix(system, steady_flow, float(k), rtol)
+    gmres = {}
+
+    def eigen(k):
+        A, gmres[k] = generalized_aerodynamic_matrix(system, steady_flow, k, rtol)
         lam, vec = sla.eig(W2, np.eye(system.r) + c / (k * k * mu) * A)
-        if prev is not None:  # follow the branches: the assignment to the previous k's eigenvalues of least distance
-            _, order = linear_sum_assignment(np.abs(prev[0][:, None] - lam[None, :]))
-            lam, vec = lam[order], vec[:, order]
-            for j in range(system.r):
-                l0, l1 = prev[0][j], lam[j]
-                if l0.real > 0 and l1.real > 0 and np.sign(l0.imag) != np.sign(l1.imag):
-                    t = l0.imag / (l0.imag - l1.imag)
-                    kf = prev[1] + t * (k - prev[1])
-                    w2 = (1 - t) * l0.real + t * l1.real
-                    v = (1 - t) * prev[2][:, j] + t * vec[:, j]
-                    crossings.append(dict(k=float(kf), omega_ratio=float(np.sqrt(w2)),
-                                          vf=float(np.sqrt(w2) / (kf * np.sqrt(mu))), branch=j,
-                                          modal_ratio=[complex(z) for z in v / v[0]]))
-        rows.append(dict(k=float(k), eigenvalues=[complex(z) for z in lam], gmres=its))
         if progress is not None:
             progress(f"  k = {k:.4f}: ω̄² = " + ", ".join(f"{z.real:.4f}{z.imag:+.4f}i" for z in lam))
-        prev = (lam, k, vec)
-    if not crossings:
+        return lam, vec
+
+    found, scan = k_method_crossings(eigen, k_values, lowest=lambda x: np.sqrt(x["omega2"]) / x["k"])  # ∝ V_f
+    if not found:
         raise ValueError("linear_flutter_estimate: no eigenvalue of the k-method crossed the real axis over "
                          f"k = {k_values[0]:.3g} … {k_values[-1]:.3g}; give vf and omega_ratio")
-    best = min(crossings, key=lambda d: d["vf"])
-    best["scan"] = rows
+    crossings = [dict(k=float(x["k"]), omega_ratio=float(np.sqrt(x["omega2"])),
+                      vf=float(np.sqrt(x["omega2"]) / (x["k"] * np.sqrt(mu))), branch=x["branch"], bisected=x["bisected"],
+                      modal_ratio=[complex(z) for z in x["vector"] / x["vector"][0]]) for x in found]
+    best = dict(min(crossings, key=lambda d: d["vf"]))
+    best["crossings"] = [{kk: v for kk, v in x.items() if kk != "modal_ratio"} for x in crossings]
+    best["scan"] = [dict(k=k, eigenvalues=[complex(z) for z in lam], gmres=gmres[k]) for k, lam in scan]
     return best
 
 
