@@ -161,8 +161,11 @@ def test_k_method_crossing_is_bisected_on_a_bending_branch_through_a_reordered_e
     assert len(scan) == ks.size
     # bisecting only until the lowest ω̄/k is a bisected crossing: here branch 0's alone (4 more eigensolves)
     calls.clear()
-    lazy, _ = k_method_crossings(eigen, ks, lowest=lambda c: np.sqrt(c["omega2"]) / c["k"])
+    reported = []
+    lazy, _ = k_method_crossings(eigen, ks, lowest=lambda c: np.sqrt(c["omega2"]) / c["k"],
+                                 report=lambda k, lam: reported.append((k, lam[0])))
     assert len(calls) == ks.size + 4 and [c["bisected"] for c in lazy] == [False, True, False]
+    assert [k for k, _ in reported] == calls and all(abs(l0.real - 1 - 0.5 * k) < 1e-12 for k, l0 in reported)
     assert lazy[1]["k"] == x["k"]
 
 

@@ -241,12 +241,13 @@ def _crosses(l0, l1) -> bool:
     return l0.real > 0 and l1.real > 0 and np.sign(l0.imag) != np.sign(l1.imag)
 
 
-def k_method_crossings(eigen, k_values, bisections: int = K_CROSSING_BISECTIONS, lowest=None):
+def k_method_crossings(eigen, k_values, bisections: int = K_CROSSING_BISECTIONS, lowest=None, report=None):
     """The k-method's flutter crossings: ``eigen(k)`` → (λ (r,), eigenvectors (r, r)) of eq. (2.27)'s
     frequency-domain problem at reduced frequency k; over ``k_values`` each branch is followed by least distance and
     a sign change of Im λ with Re λ > 0 is bisected ``bisections`` times in k, then interpolated linearly.
     ``lowest`` (a key of a crossing, e.g. its V_f): bisect only until the crossing of least key is a bisected one
-    (the others keep the scan's interpolation; each bisection costs an ``eigen``). Returns (crossings:
+    (the others keep the scan's interpolation; each bisection costs an ``eigen``). ``report(k, λ)``: called with
+    each k's eigenvalues in branch order. Returns (crossings:
     dict(k, omega2, vector, branch, bisected) each, scan: (k, λ) per k of ``k_values``)."""
     prev, scan, brackets = None, [], []
     for k in k_values:
@@ -256,15 +257,17 @@ def k_method_crossings(eigen, k_values, bisections: int = K_CROSSING_BISECTIONS,
             brackets += [(j, prev, (float(k), lam, vec)) for j in range(lam.size) if _crosses(prev[1][j], lam[j])]
         scan.append((float(k), lam))
         prev = (float(k), lam, vec)
+        if report is not None:
+            report(float(k), lam)
     crossings = [dict(_interpolated_crossing(j, a, b), bisected=False) for j, a, b in brackets]
     todo = range(len(brackets)) if lowest is None else ()
     for i in todo:
-        crossings[i] = dict(_refined_crossing(eigen, *brackets[i], bisections), bisected=True)
+        crossings[i] = dict(_refined_crossing(eigen, *brackets[i], bisections, report), bisected=True)
     while lowest is not None and crossings:
         i = min(range(len(crossings)), key=lambda i: lowest(crossings[i]))
         if crossings[i]["bisected"]:
             break
-        crossings[i] = dict(_refined_crossing(eigen, *brackets[i], bisections), bisected=True)
+        crossings[i] = dict(_refined_crossing(eigen, *brackets[i], bisections, report), bisected=True)
     return crossings, scan
 
 
@@ -275,12 +278,14 @@ def _interpolated_crossing(j, a, b):
                 vector=(1 - t) * a[2][:, j] + t * b[2][:, j], branch=j)
 
 
-def _refined_crossing(eigen, j, a, b, bisections):
+def _refined_crossing(eigen, j, a, b, bisections, report=None):
     """Branch j's crossing between the scan's points a, b = (k, λ, vectors): bisection in log k, each midpoint's
     eigenpairs matched to a's, while the branch stays in the right half plane; then the linear interpolation."""
     for _ in range(bisections):
         km = float(np.sqrt(a[0] * b[0]))
         lam, vec = _follow_branches(a[1], *eigen(km))
+        if report is not None:
+            report(km, lam)
         if lam[j].real <= 0:
             break
         m = (km, lam, vec)
@@ -304,12 +309,14 @@ def linear_flutter_estimate(system: WingAeroelasticSystem, steady_flow, k_values
 
     def eigen(k):
         A, gmres[k] = generalized_aerodynamic_matrix(system, steady_flow, k, rtol)
-        lam, vec = sla.eig(W2, np.eye(system.r) + c / (k * k * mu) * A)
+        return sla.eig(W2, np.eye(system.r) + c / (k * k * mu) * A)
+
+    def report(k, lam):
         if progress is not None:
             progress(f"  k = {k:.4f}: ω̄² = " + ", ".join(f"{z.real:.4f}{z.imag:+.4f}i" for z in lam))
-        return lam, vec
 
-    found, scan = k_method_crossings(eigen, k_values, lowest=lambda x: np.sqrt(x["omega2"]) / x["k"])  # ∝ V_f
+    found, scan = k_method_crossings(eigen, k_values, lowest=lambda x: np.sqrt(x["omega2"]) / x["k"],  # ∝ V_f
+                                     report=report)
     if not found:
         raise ValueError("linear_flutter_estimate: no eigenvalue of the k-method crossed the real axis over "
                          f"k = {k_values[0]:.3g} … {k_values[-1]:.3g}; give vf and omega_ratio")
