@@ -41,6 +41,7 @@ from ..solvers.newton import NewtonKrylov
 from ..solvers.solution import SolverError
 from ..structure.modal import SLUG_FT3_KG_M3, TABLE_6_10_DENSITIES, agard445_modal
 from . import plots
+from .flow import flow_solver
 from .result import Result, compare, progress_printer
 from .wing import CP_STATIONS, _level_chain, prolong_cells3d, station_cp, wing_fields
 
@@ -105,8 +106,10 @@ def _flow_only(system, q0, s, rtol, progress, steady=None):
         attempts.append(("this level's steady flow, CFL 50", steady, 50.0, 60))
     tried = []
     for label, start, cfl, steps in attempts:
+        if progress is not None:  # each step as it ends: a coarse attempt can take tens of minutes
+            progress(f"  flow-only from the {label}:")
         sol = solve_flow(system.flow, system.motion(s), q0=start(),
-                         solver=NewtonKrylov(rtol=rtol, max_steps=steps, cfl_initial=cfl))
+                         solver=flow_solver(rtol, progress, max_steps=steps, cfl_initial=cfl))
         tried.append(dict(start=label, converged=sol.converged, steps=len(sol.history) - 1,
                           wall_time_s=sol.stats["wall_time"], message=sol.message))
         if progress is not None:
