@@ -247,6 +247,42 @@ def _rate_rule_problem(poor_builds):
     return Problem(), n
 
 
+def test_a_residual_held_at_a_floor_stops_as_stalled_and_a_converging_one_does_not():
+    """NewtonKrylov(stall_steps=10): a residual kept at ≈ 6e-6 by a term its Jacobian leaves out (as limiter
+    chatter does) ends as stalled within a few steps of pseudo time ceasing to matter, not after max_steps; the same
+    system without that term converges with the rule on."""
+    n = 50
+    A, b = np.diag(np.linspace(1.0, 10.0, n)), np.random.default_rng(1).standard_normal(n)
+
+    class Problem:
+        def __init__(self, noise):
+            self.noise = noise
+
+        def residual(self, u):
+            return A @ u - b + self.noise * np.sin(1e7 * u)
+
+        def linearize(self, u):
+            return lambda v: A @ v
+
+        def admissible(self, u):
+            return True
+
+        def time_scale(self, u):
+            return np.ones(n)
+
+        def preconditioner(self, u, shift, reuse):
+            M = A + np.diag(np.broadcast_to(0.0 if shift is None else shift, n))
+            return lambda v: np.linalg.solve(M, v)
+
+    plain = NewtonKrylov(rtol=1e-12, max_steps=60).solve(Problem(1e-6), np.zeros(n))
+    assert not plain.converged and len(plain.history) - 1 == 60
+    ruled = NewtonKrylov(rtol=1e-12, max_steps=60, stall_steps=10).solve(Problem(1e-6), np.zeros(n))
+    assert not ruled.converged and "stalled" in ruled.message and len(ruled.history) - 1 < 25
+    assert min(h["cfl"] for h in ruled.history[-11:]) >= NewtonKrylov().cfl_matters
+    clean = NewtonKrylov(rtol=1e-12, max_steps=60, stall_steps=10).solve(Problem(0.0), np.zeros(n))
+    assert clean.converged, clean.message
+
+
 def test_a_lagged_preconditioner_is_rebuilt_by_its_krylov_rate():
     """NewtonKrylov(refresh_krylov_rate=r): after a linear solve that took more than r GMRES iterations per order
     of reduction the preconditioner is rebuilt, long before its iteration count reaches refresh_krylov_iterations;

@@ -97,6 +97,12 @@ def wing_system(case: str, mach: float, mesh: str, modes: int, n: int, amplitude
     return WingAeroelasticSystem(structure, WingProblemDefinition(case, mach, mesh), n, mu, amplitude)
 
 
+# A flow-only attempt whose residual has not fallen by 10 % in this many steps at large CFL ends as stalled: the
+# coarse wing at M = 0.954 with 3 modes held ‖R‖ = 3.00e-7 (from 6.4e-3) to four digits from step 8 to step 60
+# at CFL 1e6–1e10, and the CFL 5 retry did not converge in 100 steps more.
+FLOW_ONLY_STALL_STEPS = 10
+
+
 def _flow_only(system, q0, s, rtol, progress, steady=None):
     """The flow at the start's fixed motion, from q0 at CFL 50; if that stalls (seen on the coarse wing at
     M = 1.072 from the injected tiny state), again from q0 at CFL 5, then from this level's own steady flow
@@ -109,7 +115,7 @@ def _flow_only(system, q0, s, rtol, progress, steady=None):
         if progress is not None:  # each step as it ends: a coarse attempt can take tens of minutes
             progress(f"  flow-only from the {label}:")
         sol = solve_flow(system.flow, system.motion(s), q0=start(),
-                         solver=flow_solver(rtol, progress, max_steps=steps, cfl_initial=cfl))
+                         solver=flow_solver(rtol, progress, max_steps=steps, cfl_initial=cfl, stall_steps=FLOW_ONLY_STALL_STEPS))
         tried.append(dict(start=label, converged=sol.converged, steps=len(sol.history) - 1,
                           wall_time_s=sol.stats["wall_time"], message=sol.message))
         if progress is not None:

@@ -87,6 +87,11 @@ class NewtonKrylov:
     # rebuild also after a solve that took more than this many iterations per order of magnitude it reduced the
     # linear residual (None: not): a lagged preconditioner shows in its rate before its iteration count is large
     refresh_krylov_rate: float | None = None
+    # stop as stalled when the residual is above stall_ratio × its value stall_steps steps before (None: never),
+    # counted only where pseudo time no longer matters (CFL ≥ cfl_matters over those steps): a residual held at a
+    # floor by a non-smooth term (limiter chatter) otherwise spends every remaining step there
+    stall_steps: int | None = None
+    stall_ratio: float = 0.9
 
     def __post_init__(self):
         checks.one_of(self.globalization, GLOBALIZATIONS, "globalization")
@@ -94,6 +99,8 @@ class NewtonKrylov:
             raise ValueError(f"rtol: rtol or atol must be positive, got {self.rtol}, {self.atol}")
         checks.integer(self.max_steps, "max_steps", 1)
         checks.integer(self.refresh_every, "refresh_every", 1)
+        if self.stall_steps is not None:
+            checks.integer(self.stall_steps, "stall_steps", 1)
         if self.cfl_initial <= 0 or self.cfl_max < self.cfl_initial:
             raise ValueError(f"cfl_initial: need 0 < cfl_initial ≤ cfl_max, got {self.cfl_initial}, {self.cfl_max}")
 
@@ -199,6 +206,10 @@ class NewtonKrylov:
                                 **monitor(u, r)))
             if self.callback is not None:
                 self.callback(history[-1])
+            if self._stalled(history, target):
+                message = (f"not converged: stalled at residual {rnorm:.3e} ({rnorm / r0:.1e} of the initial; target "
+                           f"{self.rtol:.0e}): above {self.stall_ratio:g} × its value {self.stall_steps} steps before")
+                break
         converged = bool(np.isfinite(rnorm) and rnorm <= target)
         if message is None:
             steps = len(history) - 1
@@ -210,6 +221,15 @@ class NewtonKrylov:
         stats.update(wall_time=time.perf_counter() - t_start, initial_residual=r0, steps=len(history) - 1,
                      gmres_total=int(sum(h["gmres"] for h in history)))
         return Solution(value=u, converged=converged, message=message, history=history, stats=stats)
+
+    def _stalled(self, history, target) -> bool:
+        n = self.stall_steps
+        if n is None or len(history) <= n or history[-1]["residual"] <= target:
+            return False
+        recent = history[-1 - n:]
+        if self.pseudo_transient and min(h["cfl"] for h in recent) < self.cfl_matters:
+            return False
+        return history[-1]["residual"] > self.stall_ratio * recent[0]["residual"]
 
     def _rate(self, kr, rnorm) -> float | None:
         """A linear solve's GMRES iterations per order of residual reduction; None where ``refresh_krylov_rate``
