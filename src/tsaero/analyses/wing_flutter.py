@@ -98,8 +98,9 @@ def wing_system(case: str, mach: float, mesh: str, modes: int, n: int, amplitude
 
 
 # A flow-only attempt whose residual has not fallen by 10 % in this many steps at large CFL ends as stalled: the
-# coarse wing at M = 0.954 with 3 modes held ‖R‖ = 3.00e-7 (from 6.4e-3) to four digits from step 8 to step 60
-# at CFL 1e6–1e10, and the CFL 5 retry did not converge in 100 steps more.
+# coarse wing at M = 0.954 with 3 modes held ‖R‖ = 3.00e-7 (from 6.4e-3) to four digits from step 8 to step 54
+# at CFL 1e6–8e11 (a run with the step lines; an earlier one ended its 60 steps unconverged), and the CFL 5 retry
+# did not converge in 100 steps more.
 FLOW_ONLY_STALL_STEPS = 10
 
 
