@@ -467,8 +467,8 @@ def two_level_warm_start(q_prev: AeroelasticState, system: AeroelasticSystem, so
     The neighbour's solution q_prev is restricted to the coarser grid, the new point is solved there (cheap),
     and the fine start takes (V_f, ω̄, uⁿ) from the coarse solution and the flow
     ζ_prev + P(ζ_c − R ζ_prev): the coarse grid supplies the change from the old point to the new one, the old fine
-    solution keeps the detail the coarse grid cannot represent. The fine point then still goes through
-    `solve_point` (with ``flow_first=False`` and this ``direct_cfl``: WARM_START_DIRECT_CFL). The coarse point is
+    solution keeps the detail the coarse grid cannot represent. The fine point then goes through
+    `solve_after_two_level` (`solve_point`, straight, from WARM_START_DIRECT_CFL). The coarse point is
     solved straight from the restricted state, pseudo-transient from ``direct_cfl`` (None: flow-only solve first).
     Returns (state, info); on the coarsest grid, or if the coarse point fails, q_prev unchanged.
     """

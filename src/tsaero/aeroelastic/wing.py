@@ -260,14 +260,18 @@ def k_method_crossings(eigen, k_values, bisections: int = K_CROSSING_BISECTIONS,
         if report is not None:
             report(float(k), lam)
     crossings = [dict(_interpolated_crossing(j, a, b), bisected=False) for j, a, b in brackets]
-    todo = range(len(brackets)) if lowest is None else ()
-    for i in todo:
+
+    def bisect(i):
         crossings[i] = dict(_refined_crossing(eigen, *brackets[i], bisections, report), bisected=True)
+
+    if lowest is None:
+        for i in range(len(crossings)):
+            bisect(i)
     while lowest is not None and crossings:
         i = min(range(len(crossings)), key=lambda i: lowest(crossings[i]))
         if crossings[i]["bisected"]:
             break
-        crossings[i] = dict(_refined_crossing(eigen, *brackets[i], bisections, report), bisected=True)
+        bisect(i)
     return crossings, scan
 
 
