@@ -224,3 +224,47 @@ def test_cli_wing_boundary_writes_each_point_and_the_sweep(tmp_path):
     assert (out / "points.csv").read_text().count("\n") == 3 and (out / "sweep.png").exists()
     vf = [p["vf"] for p in summary["points"]]
     assert vf[1] < vf[0]  # V_f falls toward the transonic dip (Yates: 0.4459 → 0.4174)
+
+
+def test_wing_lco_curve_resumes_from_its_checkpoint_and_rescales_the_last_state(tmp_path, monkeypatch):
+    """The LCO curve's bookkeeping, with stand-in solves (V_f = 0.3 + amplitude): a rerun over more amplitudes
+    takes the finished points from <out>.checkpoint/, solves only the new one, from the last saved state; a rerun
+    at another Mach number does not take them."""
+    import importlib
+
+    from tsaero.aeroelastic.wing import WingAeroelasticState
+    from tsaero.solvers.solution import Solution
+
+    wf = importlib.import_module("tsaero.analyses.wing_flutter")  # the module, not the function of that name
+
+    calls = []
+
+    def state(vf, amplitude):
+        return WingAeroelasticState(jnp.asarray(vf), jnp.asarray(0.4), jnp.full((4, 5), amplitude), jnp.zeros((5, 5, 2, 2, 2)))
+
+    def first(system, start_level, start, rtol, max_steps, progress):
+        calls.append(("first", system.amplitude))
+        return Solution(state(0.3 + system.amplitude, system.amplitude), True, "converged", [{}, {}]), [], None
+
+    def continued(sys_a, prev, prev_amplitude, rtol, max_steps, progress):
+        calls.append(("continued", sys_a.amplitude, float(prev.vf), float(prev.eta_b[0, 0]), prev_amplitude))
+        sol = Solution(state(0.3 + sys_a.amplitude, sys_a.amplitude), True, "converged", [{}, {}, {}])
+        return dict(amplitude=sys_a.amplitude, converged=True, vf=float(sol.value.vf), omega_ratio=0.4,
+                    newton_steps=2, message="converged"), sol
+
+    monkeypatch.setattr(wf, "solve_wing_point", first)
+    monkeypatch.setattr(wf, "_continued_lco_point", continued)
+    out = tmp_path / "lco"
+    r1 = wf.wing_lco(mach=0.954, amplitudes=(0.01, 0.04), mesh="tiny", out=out)
+    assert calls == [("first", 0.01), ("continued", 0.04, pytest.approx(0.31), 0.01, 0.01)]
+    assert [p["vf"] for p in r1.summary["points"]] == pytest.approx([0.31, 0.34])
+    calls.clear()
+    r2 = wf.wing_lco(mach=0.954, amplitudes=(0.01, 0.04, 0.07), mesh="tiny", out=out)
+    assert calls == [("continued", 0.07, pytest.approx(0.34), 0.04, 0.04)]  # from the saved state of 0.04
+    assert [p["vf"] for p in r2.summary["points"]] == pytest.approx([0.31, 0.34, 0.37])
+    assert r2.summary["branch"] == "supercritical" and r2.summary["converged"]
+    rows = (tmp_path / "lco.checkpoint" / "points.csv").read_text().splitlines()
+    assert rows[0].startswith("key,mach,amplitude") and len(rows) == 4
+    calls.clear()
+    wf.wing_lco(mach=0.901, amplitudes=(0.01, 0.04), mesh="tiny", out=out)
+    assert [c[0] for c in calls] == ["first", "continued"]

@@ -209,13 +209,14 @@ def save_state(path, q: AeroelasticState):
         np.savez(f, **{k: np.asarray(v) for k, v in q._asdict().items()})
 
 
-def load_state(path) -> AeroelasticState:
-    """A state saved by `save_state` (an .npz file with the fields of `AeroelasticState`)."""
+def load_state(path, state_type=AeroelasticState):
+    """A state saved by `save_state` (an .npz file with the fields of ``state_type``: `AeroelasticState`, or a
+    wing's `WingAeroelasticState`)."""
     try:
         d = np.load(path)
-        return AeroelasticState(*(jnp.asarray(d[k]) for k in AeroelasticState._fields))
+        return state_type(*(jnp.asarray(d[k]) for k in state_type._fields))
     except (OSError, KeyError, ValueError) as exc:
-        raise ValueError(f"start_from: {str(path)!r} is not a saved aeroelastic state ({exc})") from None
+        raise ValueError(f"start_from: {str(path)!r} is not a saved {state_type.__name__} ({exc})") from None
 
 
 CSV_FIELDS = ["key", "mach", "amplitude_deg", "instances", "vf", "omega_ratio", "reduced_frequency", "plunge_b_amplitude",
@@ -225,10 +226,11 @@ CSV_FIELDS = ["key", "mach", "amplitude_deg", "instances", "vf", "omega_ratio", 
 class Checkpoint:
     """Points of a sweep, written as each finishes; `record(key)` and `state(key)` let a rerun skip them."""
 
-    def __init__(self, folder):
+    def __init__(self, folder, state_type=AeroelasticState, fields=CSV_FIELDS):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.csv = self.folder / "points.csv"
+        self.state_type, self.fields = state_type, list(fields)
 
     def _name(self, key):
         return "point_" + key.replace(".", "p").replace("/", "_")
@@ -239,9 +241,9 @@ class Checkpoint:
 
     def state(self, key):
         p = self.folder / (self._name(key) + ".npz")
-        return load_state(p) if p.exists() else None
+        return load_state(p, self.state_type) if p.exists() else None
 
-    def write(self, key, rec: dict, q: AeroelasticState | None):
+    def write(self, key, rec: dict, q):
         rec = dict(rec, key=key)
         if q is not None and rec.get("converged"):
             save_state(self.folder / (self._name(key) + ".npz"), q)
@@ -258,11 +260,11 @@ class Checkpoint:
                 rec = json.loads(p.read_text())
             except (OSError, ValueError):  # being replaced by another worker: its own rewrite will list it
                 continue
-            rows.append([jsonable(rec.get(k)) for k in CSV_FIELDS])
+            rows.append([jsonable(rec.get(k)) for k in self.fields])
         rows.sort(key=lambda r: str(r[0]))
         with atomic_file(self.csv, newline="") as f:
             w = csv.writer(f)
-            w.writerow(CSV_FIELDS)
+            w.writerow(self.fields)
             w.writerows(rows)
 
 

@@ -23,7 +23,9 @@ import numpy as np
 from .. import checks
 from ..aeroelastic.motion import magnitude_phase
 from ..aeroelastic.newton import CoupledNewtonKrylov
+from ..aeroelastic.sweeps import Checkpoint
 from ..aeroelastic.wing import (
+    WingAeroelasticState,
     WingAeroelasticSystem,
     first_mode_motion,
     harmonic_modal_motion,
@@ -317,49 +319,85 @@ def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.
              max_steps: int = 30, out=None, progress=None) -> Result:
     """LCO continuation in the first mode's magnitude |η̄₁| (§6.2.3, Figs. 6.27–6.29): the first amplitude as a
     flutter point, each next one from the previous solution with η̄ scaled to the new magnitude (flow-only, then
-    coupled). V_f rising with the amplitude is a supercritical LCO branch, falling a subcritical one."""
+    coupled). V_f rising with the amplitude is a supercritical LCO branch, falling a subcritical one.
+
+    Each converged point goes to ``<out>.checkpoint/`` (its record and state) as it finishes; a rerun with the same
+    case, Mach number, level, modes and instances takes the points found there and continues after the last."""
     progress = progress_printer(progress)
     amplitudes = [checks.positive(float(a), "amplitude") for a in amplitudes]
     if any(b <= a for a, b in zip(amplitudes, amplitudes[1:])):
         raise ValueError(f"amplitude: the LCO amplitudes must increase, got {amplitudes}")
     t0 = time.perf_counter()
     system = wing_system(case, mach, mesh, modes, n, amplitudes[0])
-    sol, stages, estimate = solve_wing_point(system, start_level, None, rtol, max_steps, progress)
-    points = [dict(amplitude=amplitudes[0], converged=sol.converged, vf=float(sol.value.vf),
-                   omega_ratio=float(sol.value.omega_ratio), newton_steps=len(sol.history) - 1)]
-    for a in amplitudes[1:]:
-        if not points[-1]["converged"]:
+    settings = dict(case=case, mach=mach, mesh=mesh, modes=modes, instances=n)
+    ck = None if out is None else Checkpoint(str(out).rstrip("/") + ".checkpoint", WingAeroelasticState,
+                                             WING_LCO_FIELDS)
+    title = f"{case} M={mach} {mesh}, {modes} modes, n={n}"
+    points, prev, stages = [], None, None
+    for a in amplitudes:
+        key = f"eta{a:.6g}"
+        rec = None if ck is None else ck.record(key)
+        done = rec is not None and rec.get("converged") and all(rec.get(k) == v for k, v in settings.items())
+        if done and (q := ck.state(key)) is not None:
+            points.append({k: rec[k] for k in ("amplitude", "converged", "vf", "omega_ratio", "newton_steps")})
+            prev = q
+            if progress is not None:
+                progress(f"amplitude |η̄₁| = {a}: already done, V_f {rec['vf']:.5f} (resumed from {ck.folder})")
+            continue
+        if points and not points[-1]["converged"]:
             break
-        prev, sys_a = sol.value, system.at(amplitude=a)
-        if progress is not None:
-            progress(f"amplitude |η̄₁| = {a}")
-        s = prev._replace(eta_b=jnp.asarray(prev.eta_b) * (a / points[-1]["amplitude"]))
-        fo = _flow_only(sys_a, s.flow, s, 1e-8, progress)
-        if not fo.converged:
-            points.append(dict(amplitude=a, converged=False, message=f"flow-only: {fo.message}"))
-            break
-        cb = None if progress is None else (lambda h: progress(f"  Newton {h['step']:2d}  residual "  # noqa: E731
-                                                               f"{h['residual']:.3e}  V_f {h.get('vf', 0):.5f}"))
-        sol = CoupledNewtonKrylov(rtol=rtol, atol=WING_ATOL, max_steps=max_steps, callback=cb).solve(sys_a, s._replace(
-            flow=jnp.asarray(fo.value)))
-        points.append(dict(amplitude=a, converged=sol.converged, vf=float(sol.value.vf),
-                           omega_ratio=float(sol.value.omega_ratio), newton_steps=len(sol.history) - 1,
-                           message=sol.message))
+        tp = time.perf_counter()
+        if prev is None:
+            sol, stages, _ = solve_wing_point(system.at(amplitude=a), start_level, None, rtol, max_steps, progress)
+            point = dict(amplitude=a, converged=sol.converged, vf=float(sol.value.vf),
+                         omega_ratio=float(sol.value.omega_ratio), newton_steps=len(sol.history) - 1,
+                         message=sol.message)
+        else:
+            point, sol = _continued_lco_point(system.at(amplitude=a), prev, points[-1]["amplitude"], rtol, max_steps,
+                                              progress)
+        points.append(point)
+        if ck is not None:
+            ck.write(key, dict(point, **settings, wall_time_s=time.perf_counter() - tp),
+                     sol.value if point["converged"] else None)
+        if point["converged"]:
+            prev = sol.value
         if out is not None:
             _write_sweep(out, dict(analysis="wing-lco", case=case, mach=mach, points=points, finished=False),
-                         *_lco_table(points), lambda path: plots.wing_lco(path, points, f"{case} M={mach} {mesh}, "
-                                                                          f"{modes} modes, n={n}"))
+                         *_lco_table(points), lambda path: plots.wing_lco(path, points, title))
     ok = [p for p in points if p["converged"]]
     trend = None
     if len(ok) >= 2:
         trend = "supercritical" if ok[-1]["vf"] > ok[0]["vf"] else "subcritical"
     summary = dict(analysis="wing-lco", case=case, mach=mach, mesh=mesh, modes=modes, instances=n, points=points,
                    n_converged=len(ok), branch=trend, converged=len(ok) == len(amplitudes),
-                   first_point_stages=stages, wall_time_s=time.perf_counter() - t0)
+                   first_point_stages=stages, wall_time_s=time.perf_counter() - t0,
+                   checkpoint=None if ck is None else str(ck.folder))
     if out is not None:
-        _write_sweep(out, summary, *_lco_table(points),
-                     lambda path: plots.wing_lco(path, points, f"{case} M={mach} {mesh}, {modes} modes, n={n}"))
+        _write_sweep(out, summary, *_lco_table(points), lambda path: plots.wing_lco(path, points, title))
     return Result(summary, [], None)
+
+
+# the wing LCO checkpoint's points.csv
+WING_LCO_FIELDS = ["key", "mach", "amplitude", "instances", "modes", "vf", "omega_ratio", "converged", "newton_steps",
+                   "wall_time_s"]
+
+
+def _continued_lco_point(sys_a: WingAeroelasticSystem, prev, prev_amplitude: float, rtol, max_steps, progress):
+    """The LCO point at sys_a's amplitude from the previous point's solution, its η̄ rescaled to the new magnitude:
+    the flow-only solve at that motion, then the coupled solve. Returns (point record, Solution)."""
+    a = sys_a.amplitude
+    if progress is not None:
+        progress(f"amplitude |η̄₁| = {a}")
+    s = prev._replace(eta_b=jnp.asarray(prev.eta_b) * (a / prev_amplitude))
+    fo = _flow_only(sys_a, s.flow, s, 1e-8, progress)
+    if not fo.converged:
+        return dict(amplitude=a, converged=False, message=f"flow-only: {fo.message}"), fo
+    cb = None if progress is None else (lambda h: progress(f"  Newton {h['step']:2d}  residual "  # noqa: E731
+                                                           f"{h['residual']:.3e}  V_f {h.get('vf', 0):.5f}"))
+    sol = CoupledNewtonKrylov(rtol=rtol, atol=WING_ATOL, max_steps=max_steps, callback=cb).solve(
+        sys_a, s._replace(flow=jnp.asarray(fo.value)))
+    return dict(amplitude=a, converged=sol.converged, vf=float(sol.value.vf), omega_ratio=float(sol.value.omega_ratio),
+                newton_steps=len(sol.history) - 1, message=sol.message), sol
 
 
 def _lco_table(points):
