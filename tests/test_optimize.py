@@ -69,6 +69,12 @@ def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     r2 = tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, **kw)
     assert r2["passes"][0]["pass_"] == saved["pass"] + 1
     assert r2["optimized"]["vf"] >= s["optimized"]["vf"] - 1e-9
+    # the totals of both runs (the first counted to its last accepted design), and every run's records
+    tot = r2["all_runs"]
+    assert tot["runs"] == 2 and r2["analyses"] < tot["analyses"] <= s["analyses"] + r2["analyses"]
+    assert s["wall_time_s"] >= tot["wall_time_s"] - r2["wall_time_s"] > 0
+    rows = (out / "history.csv").read_text().splitlines()[1:]
+    assert len(rows) > r2["analyses"] and [int(float(r.split(",")[0])) for r in rows] == list(range(1, len(rows) + 1))
     # stopped before any design was accepted: the saved baseline state, not a new baseline flutter analysis
     (tmp_path / "opt.checkpoint" / "accepted.json").unlink()
     baseline_written = (tmp_path / "opt.checkpoint" / "baseline_state.npz").stat().st_mtime_ns

@@ -16,7 +16,7 @@ from ..aeroelastic.adjoint import FUNCTIONALS
 from ..aeroelastic.design import DesignFailure, LCODesign
 from ..geometry.ffd import FFDBox
 from ..io import ResultsFolder
-from ..io.results import log_appender
+from ..io.results import atomic_file, jsonable, log_appender
 from ..mesh import cell_areas
 from . import plots
 from .aeroelastic import _system, coupled_solver, flutter
@@ -256,6 +256,13 @@ TRIM_MAX_STEP_DEG = 1.0
 TRIM_MAX_STEPS = 6
 
 
+def _all_runs(prior: dict, analyses: int, wall_time_s: float, records=None) -> dict:
+    """The totals of a resumed optimization: this run's analyses and wall time added to the earlier runs' (each
+    counted to its last accepted design); with ``records``, the evaluation records of all of them."""
+    out = dict(runs=prior["runs"] + 1, analyses=prior["analyses"] + analyses, wall_time_s=prior["wall_time_s"] + wall_time_s)
+    return out if records is None else dict(out, records=list(records))
+
+
 def _trim_lift(study, z, lower, upper, progress=None):
     """Secant steps in the angle of attack alone, the first from dC̄_l/dα of one adjoint solve, until
     |C̄_l − target| ≤ TRIM_CL_TOL: the optimizer's start. A failed analysis ends the trim at the last design
@@ -425,6 +432,12 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                    progress=progress, start_x=None if saved is None else np.asarray(saved["x"]) * np.r_[
                        np.full(box.n_design, FFD_BOUND), 1.0])
     study.inject_failure_at = inject_failure_at
+    # earlier runs of a resumed optimization, counted to their last accepted design: their analyses and wall
+    # time, and their records (evaluation numbers then continue, history.csv lists every run's)
+    prior = dict(runs=0, analyses=0, wall_time_s=0.0, records=[])
+    if saved is not None and (ck / "totals.json").exists():
+        prior.update(json.loads((ck / "totals.json").read_text()))
+    study.records = list(prior["records"])
     lower = np.r_[np.full(box.n_design, -1.0), ALPHA_RANGE_DEG[0] - case.alpha_mean_deg]
     upper = np.r_[np.full(box.n_design, 1.0), ALPHA_RANGE_DEG[1] - case.alpha_mean_deg]
     if ck is not None:
@@ -439,6 +452,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         save_state(ck / "accepted_state.npz", q)
         (ck / "accepted.json").write_text(json.dumps(dict(x=np.asarray(a["x"]).tolist(), move=a["move"], pass_=a["pass_"],
                                                          baseline=baseline, **{"pass": a["pass_"]})))
+        with atomic_file(ck / "totals.json") as f:
+            f.write(json.dumps(jsonable(_all_runs(prior, design.analyses, time.perf_counter() - t0, study.records))))
 
     start = None if saved is None else dict(x=saved["x"], move=saved["move"], **{"pass": saved["pass"]})
     z0, trimmed = x0, None
@@ -469,7 +484,9 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                    max_eq_violation=float(np.max(np.abs(final["c_eq"]))),
                    max_ineq_violation=float(np.max(-np.asarray(final["c_ineq"]), initial=0.0)),
                    analyses=design.analyses, evaluations=res.evaluations, passes=res.passes, failures=res.failures,
-                   wall_time_s=time.perf_counter() - t0, reference=OPTIMIZE_REFERENCE,
+                   wall_time_s=time.perf_counter() - t0,
+                   all_runs=_all_runs(prior, design.analyses, time.perf_counter() - t0),
+                   reference=OPTIMIZE_REFERENCE,
                    comparison=[dict(quantity="baseline V_f", ours=baseline["vf"], thesis=OPTIMIZE_REFERENCE["vf_baseline"],
                                     source="Table 7.4")] if problem == "max-vf" else [])
     if problem == "max-vf":
