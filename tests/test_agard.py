@@ -227,44 +227,59 @@ def test_cli_wing_boundary_writes_each_point_and_the_sweep(tmp_path):
 
 
 def test_wing_lco_curve_resumes_from_its_checkpoint_and_rescales_the_last_state(tmp_path, monkeypatch):
-    """The LCO curve's bookkeeping, with stand-in solves (V_f = 0.3 + amplitude): a rerun over more amplitudes
-    takes the finished points from <out>.checkpoint/, solves only the new one, from the last saved state; a rerun
-    at another Mach number does not take them."""
+    """The LCO curve's bookkeeping, with stand-in solves (the first point V_f = 0.3 + amplitude; each continued
+    point's coupled solve adds 0.03 to its start): each next point starts from the last state with η̄ rescaled to
+    the new magnitude; a rerun over more amplitudes takes the finished points from <out>.checkpoint/ and solves
+    only the new one; a rerun with other modes, or over a point recorded unconverged, solves again."""
     import importlib
+    import json
 
     from tsaero.aeroelastic.wing import WingAeroelasticState
     from tsaero.solvers.solution import Solution
 
     wf = importlib.import_module("tsaero.analyses.wing_flutter")  # the module, not the function of that name
-
     calls = []
-
-    def state(vf, amplitude):
-        return WingAeroelasticState(jnp.asarray(vf), jnp.asarray(0.4), jnp.full((4, 5), amplitude), jnp.zeros((5, 5, 2, 2, 2)))
 
     def first(system, start_level, start, rtol, max_steps, progress):
         calls.append(("first", system.amplitude))
-        return Solution(state(0.3 + system.amplitude, system.amplitude), True, "converged", [{}, {}]), [], None
+        eta = jnp.full((system.r, system.n), system.amplitude)
+        q = WingAeroelasticState(jnp.asarray(0.3 + system.amplitude), jnp.asarray(0.4), eta, jnp.zeros((2, 2)))
+        return Solution(q, True, "converged", [{}, {}]), [dict(converged=True, vf=float(q.vf))], None
 
-    def continued(sys_a, prev, prev_amplitude, rtol, max_steps, progress):
-        calls.append(("continued", sys_a.amplitude, float(prev.vf), float(prev.eta_b[0, 0]), prev_amplitude))
-        sol = Solution(state(0.3 + sys_a.amplitude, sys_a.amplitude), True, "converged", [{}, {}, {}])
-        return dict(amplitude=sys_a.amplitude, converged=True, vf=float(sol.value.vf), omega_ratio=0.4,
-                    newton_steps=2, message="converged"), sol
+    def flow_only(sys_a, flow, s, rtol, progress, steady_start=None):
+        calls.append(("continued", sys_a.amplitude, float(s.vf), np.asarray(s.eta_b)))
+        return Solution(np.asarray(flow) + 1.0, True, "converged")
+
+    class Coupled:
+        def __init__(self, **kw):
+            pass
+
+        def solve(self, system, s):
+            return Solution(s._replace(vf=s.vf + 0.03), True, "converged", [{}, {}, {}])
 
     monkeypatch.setattr(wf, "solve_wing_point", first)
-    monkeypatch.setattr(wf, "_continued_lco_point", continued)
-    out = tmp_path / "lco"
-    r1 = wf.wing_lco(mach=0.954, amplitudes=(0.01, 0.04), mesh="tiny", out=out)
-    assert calls == [("first", 0.01), ("continued", 0.04, pytest.approx(0.31), 0.01, 0.01)]
+    monkeypatch.setattr(wf, "_flow_only", flow_only)
+    monkeypatch.setattr(wf, "CoupledNewtonKrylov", Coupled)
+    out, kw = tmp_path / "lco", dict(mach=0.954, mesh="tiny", modes=4)
+    r1 = wf.wing_lco(amplitudes=(0.01, 0.04), out=out, **kw)
+    assert [c[:3] for c in calls] == [("first", 0.01), ("continued", 0.04, pytest.approx(0.31))]
+    np.testing.assert_allclose(calls[1][3], 0.04)  # η̄ of 0.01 scaled by 0.04/0.01
     assert [p["vf"] for p in r1.summary["points"]] == pytest.approx([0.31, 0.34])
     calls.clear()
-    r2 = wf.wing_lco(mach=0.954, amplitudes=(0.01, 0.04, 0.07), mesh="tiny", out=out)
-    assert calls == [("continued", 0.07, pytest.approx(0.34), 0.04, 0.04)]  # from the saved state of 0.04
+    r2 = wf.wing_lco(amplitudes=(0.01, 0.04, 0.07), out=out, **kw)
+    assert [c[:3] for c in calls] == [("continued", 0.07, pytest.approx(0.34))]  # from the saved state of 0.04
+    np.testing.assert_allclose(calls[0][3], 0.07)
     assert [p["vf"] for p in r2.summary["points"]] == pytest.approx([0.31, 0.34, 0.37])
-    assert r2.summary["branch"] == "supercritical" and r2.summary["converged"]
+    assert r2.summary["branch"] == "supercritical" and r2.summary["converged"] and r2.summary["resumed_points"] == 2
+    assert "amplitude |η̄₁| = 0.04: already done" in (tmp_path / "lco.checkpoint" / "progress.log").read_text()
     rows = (tmp_path / "lco.checkpoint" / "points.csv").read_text().splitlines()
     assert rows[0].startswith("key,mach,amplitude") and len(rows) == 4
     calls.clear()
-    wf.wing_lco(mach=0.901, amplitudes=(0.01, 0.04), mesh="tiny", out=out)
+    wf.wing_lco(amplitudes=(0.01, 0.04), out=out, **dict(kw, modes=3))
     assert [c[0] for c in calls] == ["first", "continued"]
+    rec_path = tmp_path / "lco.checkpoint" / "point_eta0p04.json"
+    rec = json.loads(rec_path.read_text())
+    rec_path.write_text(json.dumps(dict(rec, converged=False)))
+    calls.clear()
+    wf.wing_lco(amplitudes=(0.01, 0.04), out=out, **dict(kw, modes=3))
+    assert [c[:2] for c in calls] == [("continued", 0.04)]

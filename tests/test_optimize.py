@@ -66,13 +66,16 @@ def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     for f in ("summary.json", "history.csv", "history.png", "geometry.png", "cp_instances.png", "optimized_grid.vts"):
         assert (out / f).stat().st_size > 0
     saved = json.loads((tmp_path / "opt.checkpoint" / "accepted.json").read_text())
+    with pytest.raises(ValueError, match="cl_target"):  # another optimization's checkpoint is not resumed
+        tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, **dict(kw, cl_target=0.1))
     r2 = tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, **kw)
     assert r2["passes"][0]["pass_"] == saved["pass"] + 1
     assert r2["optimized"]["vf"] >= s["optimized"]["vf"] - 1e-9
     # the totals of both runs (the first counted to its last accepted design), and every run's records
     tot = r2["all_runs"]
     assert tot["runs"] == 2 and r2["analyses"] < tot["analyses"] <= s["analyses"] + r2["analyses"]
-    assert s["wall_time_s"] >= tot["wall_time_s"] - r2["wall_time_s"] > 0
+    assert tot["wall_time_s"] - r2["wall_time_s"] == pytest.approx(saved["totals"]["wall_time_s"], rel=1e-9)
+    assert 0 < saved["totals"]["wall_time_s"] <= s["wall_time_s"]
     rows = (out / "history.csv").read_text().splitlines()[1:]
     assert len(rows) > r2["analyses"] and [int(float(r.split(",")[0])) for r in rows] == list(range(1, len(rows) + 1))
     # stopped before any design was accepted: the saved baseline state, not a new baseline flutter analysis

@@ -17,6 +17,7 @@ import csv
 import dataclasses
 import json
 import time
+import zipfile
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -209,14 +210,14 @@ def save_state(path, q: AeroelasticState):
         np.savez(f, **{k: np.asarray(v) for k, v in q._asdict().items()})
 
 
-def load_state(path, state_type=AeroelasticState):
+def load_state(path, state_type=AeroelasticState, field: str = "start_from"):
     """A state saved by `save_state` (an .npz file with the fields of ``state_type``: `AeroelasticState`, or a
-    wing's `WingAeroelasticState`)."""
+    wing's `WingAeroelasticState`); ``field`` names the input in the error."""
     try:
-        d = np.load(path)
-        return state_type(*(jnp.asarray(d[k]) for k in state_type._fields))
-    except (OSError, KeyError, ValueError) as exc:
-        raise ValueError(f"start_from: {str(path)!r} is not a saved {state_type.__name__} ({exc})") from None
+        with np.load(path) as d:
+            return state_type(*(jnp.asarray(d[k]) for k in state_type._fields))
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{field}: {str(path)!r} is not a saved {state_type.__name__} ({exc})") from None
 
 
 CSV_FIELDS = ["key", "mach", "amplitude_deg", "instances", "vf", "omega_ratio", "reduced_frequency", "plunge_b_amplitude",
@@ -241,7 +242,7 @@ class Checkpoint:
 
     def state(self, key):
         p = self.folder / (self._name(key) + ".npz")
-        return load_state(p, self.state_type) if p.exists() else None
+        return load_state(p, self.state_type, "checkpoint") if p.exists() else None
 
     def write(self, key, rec: dict, q):
         rec = dict(rec, key=key)

@@ -256,6 +256,18 @@ TRIM_MAX_STEP_DEG = 1.0
 TRIM_MAX_STEPS = 6
 
 
+def _check_checkpoint_settings(ck: Path, settings: dict):
+    """Refuse to resume another optimization's checkpoint (its settings.json, written by the fresh run)."""
+    path = ck / "settings.json"
+    if not path.exists():
+        return
+    old = json.loads(path.read_text())
+    for k, v in jsonable(settings).items():
+        if k in old and old[k] != v:
+            raise ValueError(f"resume: the checkpoint {ck} is of another optimization ({k} = {old[k]!r} there, "
+                             f"{v!r} asked); run without --resume to start afresh, or give another --out")
+
+
 def _all_runs(prior: dict, analyses: int, wall_time_s: float, records=None) -> dict:
     """The totals of a resumed optimization: this run's analyses and wall time added to the earlier runs' (each
     counted to its last accepted design); with ``records``, the evaluation records of all of them."""
@@ -402,6 +414,10 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         case = dataclasses.replace(case, alpha_mean_deg=float(alpha_deg))
     box = FFDBox(n_chord=ffd_box(ffd).n_chord, tie_edges=True)
     t0 = time.perf_counter()
+    settings = dict(problem=problem, case=case.name, mach=mach, mesh=mesh, alpha_mean_deg=case.alpha_mean_deg,
+                    amplitude_deg=amplitude_deg, instances=instances, ffd=ffd, cl_target=cl_target)
+    if resume and ck is not None:
+        _check_checkpoint_settings(ck, settings)
     saved, baseline_on_disk = None, False
     if resume and ck is not None and (ck / "accepted.json").exists():
         saved = json.loads((ck / "accepted.json").read_text())
@@ -435,25 +451,29 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     # earlier runs of a resumed optimization, counted to their last accepted design: their analyses and wall
     # time, and their records (evaluation numbers then continue, history.csv lists every run's)
     prior = dict(runs=0, analyses=0, wall_time_s=0.0, records=[])
-    if saved is not None and (ck / "totals.json").exists():
-        prior.update(json.loads((ck / "totals.json").read_text()))
+    prior.update((saved or {}).get("totals", {}))
     study.records = list(prior["records"])
     lower = np.r_[np.full(box.n_design, -1.0), ALPHA_RANGE_DEG[0] - case.alpha_mean_deg]
     upper = np.r_[np.full(box.n_design, 1.0), ALPHA_RANGE_DEG[1] - case.alpha_mean_deg]
     if ck is not None:
         ck.mkdir(parents=True, exist_ok=True)
         if saved is None and not baseline_on_disk:
+            # a fresh run: an older optimization's accepted design in this folder must not be resumed with it
+            for stale in ("accepted.json", "accepted_state.npz"):
+                (ck / stale).unlink(missing_ok=True)
             save_state(ck / "baseline_state.npz", q0)
+            with atomic_file(ck / "settings.json") as f:
+                f.write(json.dumps(jsonable(settings), indent=1))
 
     def on_accept(a):
         if ck is None:
             return
         q = study.states[np.asarray(a["x"]).tobytes()][0]
         save_state(ck / "accepted_state.npz", q)
-        (ck / "accepted.json").write_text(json.dumps(dict(x=np.asarray(a["x"]).tolist(), move=a["move"], pass_=a["pass_"],
-                                                         baseline=baseline, **{"pass": a["pass_"]})))
-        with atomic_file(ck / "totals.json") as f:
-            f.write(json.dumps(jsonable(_all_runs(prior, design.analyses, time.perf_counter() - t0, study.records))))
+        totals = _all_runs(prior, design.analyses, time.perf_counter() - t0, study.records)
+        with atomic_file(ck / "accepted.json") as f:  # written last: a resume reads either this pass or the one before
+            f.write(json.dumps(jsonable(dict(x=np.asarray(a["x"]).tolist(), move=a["move"], pass_=a["pass_"],
+                                             baseline=baseline, totals=totals, **{"pass": a["pass_"]}))))
 
     start = None if saved is None else dict(x=saved["x"], move=saved["move"], **{"pass": saved["pass"]})
     z0, trimmed = x0, None
@@ -469,6 +489,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         q_opt, _ = design.solve(x_opt, start_state, start_x=study.x(saved["x"]) if saved else None)
     f_opt = design.functions(x_opt, q_opt)
     final = study._values(f_opt)
+    wall = time.perf_counter() - t0
     summary = dict(analysis="optimize", problem=problem, case=case.name, mach=mach, mesh=mesh,
                    grid=[system.flow.grid.ni, system.flow.grid.nj], alpha_mean_deg=case.alpha_mean_deg,
                    amplitude_deg=amplitude_deg, instances=instances,
@@ -484,8 +505,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                    max_eq_violation=float(np.max(np.abs(final["c_eq"]))),
                    max_ineq_violation=float(np.max(-np.asarray(final["c_ineq"]), initial=0.0)),
                    analyses=design.analyses, evaluations=res.evaluations, passes=res.passes, failures=res.failures,
-                   wall_time_s=time.perf_counter() - t0,
-                   all_runs=_all_runs(prior, design.analyses, time.perf_counter() - t0),
+                   wall_time_s=wall, all_runs=_all_runs(prior, design.analyses, wall),
                    reference=OPTIMIZE_REFERENCE,
                    comparison=[dict(quantity="baseline V_f", ours=baseline["vf"], thesis=OPTIMIZE_REFERENCE["vf_baseline"],
                                     source="Table 7.4")] if problem == "max-vf" else [])

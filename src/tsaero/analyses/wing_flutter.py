@@ -195,7 +195,7 @@ def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "t
     return sol, stages, estimate
 
 
-def _point_summary(system, sol, stages, estimate, mach, wall):
+def _point_summary(system, sol, stages, estimate, mach, wall, density_given: bool = False):
     s = sol.value
     st = system.structure
     vf, om = float(s.vf), float(s.omega_ratio)
@@ -222,7 +222,7 @@ def _point_summary(system, sol, stages, estimate, mach, wall):
                 structure=dict(frequencies_rad_s=list(st.frequencies_rad_s), mass_kg=st.mass_kg,
                                frustum_volume_m3=st.frustum_volume_m3, ref_area_m2=st.ref_area_m2,
                                semichord_m=st.semichord_m, fit_rms=list(st.fit_rms), fit_max=list(st.fit_max)),
-                density_source=flutter_density(mach)[1] if 0.499 <= mach <= 1.141 else "given",
+                density_source="given" if density_given else flutter_density(mach)[1],
                 yates=ref, comparison=comparison,
                 note="Yates's V_f uses the measured ω_α = 239.3 rad/s, ours ω₂ = 239.80 rad/s of the mode table",
                 wall_time_s=wall)
@@ -231,10 +231,11 @@ def _point_summary(system, sol, stages, estimate, mach, wall):
 def wing_flutter(case: str = "agard445.6", mach: float = 0.499, mesh: str = "coarse", modes: int = 4, n: int = 3,
                  amplitude: float = 0.01, start_level: str | None = "tiny", vf: float | None = None,
                  omega_ratio: float | None = None, rtol: float = 1e-9, max_steps: int = 30,
-                 density_slug_ft3: float | None = None, out=None, progress=None) -> Result:
+                 density_slug_ft3: float | None = None, out=None, progress=None, log: bool = True) -> Result:
     """One coupled time-spectral flutter point of the AGARD 445.6 wing (thesis §6.2.2) with `modes` modes, n
-    instances and the first mode's magnitude |η̄₁| = `amplitude`; writes the results folder `out` if given."""
-    progress = progress_printer(progress)
+    instances and the first mode's magnitude |η̄₁| = `amplitude`; writes the results folder `out` if given, and
+    (``log``) every progress message as it comes to ``<out>.checkpoint/progress.log``."""
+    progress = progress_printer(progress, _progress_log(out) if log else None)
     checks.one_of(mesh, WING_MESH_LEVELS, "mesh")
     checks.positive(amplitude, "amplitude")
     if (vf is None) != (omega_ratio is None):
@@ -251,7 +252,8 @@ def wing_flutter(case: str = "agard445.6", mach: float = 0.499, mesh: str = "coa
             with ResultsFolder(out) as rf:
                 rf.json("summary.json", summary)
         return Result(summary, sol.history, None)
-    summary = _point_summary(system, sol, stages, estimate, mach, time.perf_counter() - t0)
+    summary = _point_summary(system, sol, stages, estimate, mach, time.perf_counter() - t0,
+                             density_given=density_slug_ft3 is not None)
     if out is not None:
         write_point_folder(out, system, sol, summary, estimate)
     return Result(summary, sol.history, sol.value)
@@ -294,9 +296,12 @@ def wing_flutter_boundary(case: str = "agard445.6", machs=(0.499, 0.678, 0.901, 
                           rtol: float = 1e-9, max_steps: int = 30, out=None, progress=None) -> Result:
     """The flutter boundary V_f(M), ω/ω_α(M) (§6.2.2, Fig. 6.20). Each point starts from its own k-method estimate
     on the start level (the experiment's Mach steps, up to 0.18, are wide for a continuation, and a point then
-    does not depend on its neighbour); each is written as it finishes: <out>/M<mach>/ and points.csv."""
-    progress = progress_printer(progress)
+    does not depend on its neighbour); each is written as it finishes: <out>/M<mach>/ and points.csv; the progress
+    messages to <out>.checkpoint/progress.log."""
+    progress = progress_printer(progress, _progress_log(out))
     machs = [checks.number(float(m), "mach", 0.0, 5.0) for m in machs]
+    if not machs:
+        raise ValueError("mach: a flutter boundary needs at least one Mach number")
     if any(b <= a for a, b in zip(machs, machs[1:])):
         raise ValueError(f"mach: the boundary's Mach numbers must increase, got {machs}")
     for m in machs:
@@ -307,7 +312,7 @@ def wing_flutter_boundary(case: str = "agard445.6", machs=(0.499, 0.678, 0.901, 
         if progress is not None:
             progress(f"point {j + 1}/{len(machs)}: M = {m}")
         r = wing_flutter(case, m, mesh, modes, n, amplitude, start_level, rtol=rtol, max_steps=max_steps,
-                         out=None if out is None else f"{out}/M{m:.3f}", progress=progress)
+                         out=None if out is None else f"{out}/M{m:.3f}", progress=progress, log=False)
         points.append(r.summary)
         if out is not None:
             _write_boundary(out, case, mesh, modes, points, time.perf_counter() - t0)
@@ -322,36 +327,45 @@ def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.
     coupled). V_f rising with the amplitude is a supercritical LCO branch, falling a subcritical one.
 
     Each converged point goes to ``<out>.checkpoint/`` (its record and state) as it finishes; a rerun with the same
-    case, Mach number, level, modes and instances takes the points found there and continues after the last."""
-    progress = progress_printer(progress)
+    case, Mach number, level, modes, instances and rtol takes the points found there and continues after the last
+    (``wall_time_s`` is this run's; ``resumed_points`` says how many it took); the progress messages, Newton steps
+    included, to its progress.log as they come."""
+    progress = progress_printer(progress, _progress_log(out))
     amplitudes = [checks.positive(float(a), "amplitude") for a in amplitudes]
+    if not amplitudes:
+        raise ValueError("amplitude: an LCO curve needs at least one amplitude")
     if any(b <= a for a, b in zip(amplitudes, amplitudes[1:])):
         raise ValueError(f"amplitude: the LCO amplitudes must increase, got {amplitudes}")
     t0 = time.perf_counter()
     system = wing_system(case, mach, mesh, modes, n, amplitudes[0])
-    settings = dict(case=case, mach=mach, mesh=mesh, modes=modes, instances=n)
+    settings = dict(case=case, mach=mach, mesh=mesh, modes=modes, instances=n, rtol=rtol)
     ck = None if out is None else Checkpoint(str(out).rstrip("/") + ".checkpoint", WingAeroelasticState,
                                              WING_LCO_FIELDS)
     title = f"{case} M={mach} {mesh}, {modes} modes, n={n}"
-    points, prev, stages = [], None, None
+    points, prev, stages, resumed = [], None, None, 0
     for a in amplitudes:
+        if points and not points[-1]["converged"]:
+            break
         key = f"eta{a:.6g}"
         rec = None if ck is None else ck.record(key)
-        done = rec is not None and rec.get("converged") and all(rec.get(k) == v for k, v in settings.items())
+        done = (rec is not None and rec.get("converged") and rec.get("amplitude") == a
+                and all(rec.get(k) == v for k, v in settings.items()))
         if done and (q := ck.state(key)) is not None:
             points.append({k: rec[k] for k in ("amplitude", "converged", "vf", "omega_ratio", "newton_steps")})
-            prev = q
+            prev, resumed = q, resumed + 1
             if progress is not None:
                 progress(f"amplitude |η̄₁| = {a}: already done, V_f {rec['vf']:.5f} (resumed from {ck.folder})")
             continue
-        if points and not points[-1]["converged"]:
-            break
         tp = time.perf_counter()
         if prev is None:
             sol, stages, _ = solve_wing_point(system.at(amplitude=a), start_level, None, rtol, max_steps, progress)
-            point = dict(amplitude=a, converged=sol.converged, vf=float(sol.value.vf),
-                         omega_ratio=float(sol.value.omega_ratio), newton_steps=len(sol.history) - 1,
-                         message=sol.message)
+            if not stages or "vf" not in stages[-1]:
+                # a level's flow-only solve failed: sol is that solve's, its value a flow state, not a coupled one
+                point = dict(amplitude=a, converged=False, message=stages[-1]["message"] if stages else sol.message)
+            else:
+                point = dict(amplitude=a, converged=sol.converged, vf=float(sol.value.vf),
+                             omega_ratio=float(sol.value.omega_ratio), newton_steps=len(sol.history) - 1,
+                             message=sol.message)
         else:
             point, sol = _continued_lco_point(system.at(amplitude=a), prev, points[-1]["amplitude"], rtol, max_steps,
                                               progress)
@@ -370,7 +384,7 @@ def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.
         trend = "supercritical" if ok[-1]["vf"] > ok[0]["vf"] else "subcritical"
     summary = dict(analysis="wing-lco", case=case, mach=mach, mesh=mesh, modes=modes, instances=n, points=points,
                    n_converged=len(ok), branch=trend, converged=len(ok) == len(amplitudes),
-                   first_point_stages=stages, wall_time_s=time.perf_counter() - t0,
+                   resumed_points=resumed, first_point_stages=stages, wall_time_s=time.perf_counter() - t0,
                    checkpoint=None if ck is None else str(ck.folder))
     if out is not None:
         _write_sweep(out, summary, *_lco_table(points), lambda path: plots.wing_lco(path, points, title))
@@ -398,6 +412,12 @@ def _continued_lco_point(sys_a: WingAeroelasticSystem, prev, prev_amplitude: flo
         sys_a, s._replace(flow=jnp.asarray(fo.value)))
     return dict(amplitude=a, converged=sol.converged, vf=float(sol.value.vf), omega_ratio=float(sol.value.omega_ratio),
                 newton_steps=len(sol.history) - 1, message=sol.message), sol
+
+
+def _progress_log(out):
+    """Where a wing command streams its progress messages: beside its results folder, in <out>.checkpoint/ (the
+    folder a `ResultsFolder` replaces as a whole cannot hold a log that grows while it runs)."""
+    return None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / "progress.log"
 
 
 def _lco_table(points):
