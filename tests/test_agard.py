@@ -283,3 +283,36 @@ def test_wing_lco_curve_resumes_from_its_checkpoint_and_rescales_the_last_state(
     calls.clear()
     wf.wing_lco(amplitudes=(0.01, 0.04), out=out, **dict(kw, modes=3))
     assert [c[:2] for c in calls] == [("continued", 0.04)]
+
+
+def test_wing_flutter_boundary_rerun_takes_the_converged_points_of_the_same_settings(tmp_path, monkeypatch):
+    """With a stand-in point solve (V_f = M/2, the second Mach number unconverged the first time): a rerun takes
+    the converged point from its folder and solves only the other; a rerun with other modes solves both."""
+    import importlib
+    import json
+
+    from tsaero.analyses.result import Result
+
+    wf = importlib.import_module("tsaero.analyses.wing_flutter")
+    calls = []
+
+    def point(case, mach, mesh, modes, n, amplitude, start_level, rtol, max_steps, out, progress, log):
+        calls.append((mach, modes))
+        ok = not (mach == 0.678 and len(calls) == 2)
+        summary = dict(case=case, mach=mach, mesh=mesh, modes=modes, instances=n, amplitude_eta1=amplitude, rtol=rtol,
+                       converged=ok, vf=mach / 2, omega_ratio=0.5, wall_time_s=1.0, message="")
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(summary))
+        return Result(summary, [], None)
+
+    monkeypatch.setattr(wf, "wing_flutter", point)
+    out, kw = tmp_path / "boundary", dict(machs=(0.499, 0.678), mesh="tiny", modes=3)
+    r1 = wf.wing_flutter_boundary(out=out, **kw)
+    assert calls == [(0.499, 3), (0.678, 3)] and r1.summary["n_converged"] == 1
+    calls.clear()
+    r2 = wf.wing_flutter_boundary(out=out, **kw)
+    assert calls == [(0.678, 3)] and r2.summary["n_converged"] == 2
+    assert "already done: V_f 0.24950" in (tmp_path / "boundary.checkpoint" / "progress.log").read_text()
+    calls.clear()
+    wf.wing_flutter_boundary(out=out, **dict(kw, modes=4))  # both folders hold converged 3-mode points
+    assert calls == [(0.499, 4), (0.678, 4)]

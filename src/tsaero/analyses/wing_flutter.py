@@ -254,6 +254,7 @@ def wing_flutter(case: str = "agard445.6", mach: float = 0.499, mesh: str = "coa
         return Result(summary, sol.history, None)
     summary = _point_summary(system, sol, stages, estimate, mach, time.perf_counter() - t0,
                              density_given=density_slug_ft3 is not None)
+    summary["rtol"] = rtol
     if out is not None:
         write_point_folder(out, system, sol, summary, estimate)
     return Result(summary, sol.history, sol.value)
@@ -296,8 +297,9 @@ def wing_flutter_boundary(case: str = "agard445.6", machs=(0.499, 0.678, 0.901, 
                           rtol: float = 1e-9, max_steps: int = 30, out=None, progress=None) -> Result:
     """The flutter boundary V_f(M), ω/ω_α(M) (§6.2.2, Fig. 6.20). Each point starts from its own k-method estimate
     on the start level (the experiment's Mach steps, up to 0.18, are wide for a continuation, and a point then
-    does not depend on its neighbour); each is written as it finishes: <out>/M<mach>/ and points.csv; the progress
-    messages to <out>.checkpoint/progress.log."""
+    does not depend on its neighbour); each is written as it finishes: <out>/M<mach>/ and points.csv, and a rerun
+    takes a point whose folder holds a converged one of the same settings; the progress messages go to
+    <out>.checkpoint/progress.log."""
     progress = progress_printer(progress, _progress_log(out))
     machs = [checks.number(float(m), "mach", 0.0, 5.0) for m in machs]
     if not machs:
@@ -311,9 +313,16 @@ def wing_flutter_boundary(case: str = "agard445.6", machs=(0.499, 0.678, 0.901, 
     for j, m in enumerate(machs):
         if progress is not None:
             progress(f"point {j + 1}/{len(machs)}: M = {m}")
-        r = wing_flutter(case, m, mesh, modes, n, amplitude, start_level, rtol=rtol, max_steps=max_steps,
-                         out=None if out is None else f"{out}/M{m:.3f}", progress=progress, log=False)
-        points.append(r.summary)
+        folder = None if out is None else Path(f"{out}/M{m:.3f}")
+        done = _finished_point(folder, dict(case=case, mach=m, mesh=mesh, modes=modes, instances=n,
+                                            amplitude_eta1=amplitude, rtol=rtol))
+        if done is not None:
+            if progress is not None:
+                progress(f"  already done: V_f {done['vf']:.5f}, ω/ω_α {done['omega_ratio']:.5f} ({folder})")
+            points.append(done)
+        else:
+            points.append(wing_flutter(case, m, mesh, modes, n, amplitude, start_level, rtol=rtol, max_steps=max_steps,
+                                       out=folder, progress=progress, log=False).summary)
         if out is not None:
             _write_boundary(out, case, mesh, modes, points, time.perf_counter() - t0)
     return Result(_boundary_summary(case, mesh, modes, points, time.perf_counter() - t0), [], None)
@@ -412,6 +421,16 @@ def _continued_lco_point(sys_a: WingAeroelasticSystem, prev, prev_amplitude: flo
         sys_a, s._replace(flow=jnp.asarray(fo.value)))
     return dict(amplitude=a, converged=sol.converged, vf=float(sol.value.vf), omega_ratio=float(sol.value.omega_ratio),
                 newton_steps=len(sol.history) - 1, message=sol.message), sol
+
+
+def _finished_point(folder, settings: dict):
+    """The summary of a converged flutter point in ``folder`` whose settings are ``settings``, else None."""
+    path = None if folder is None else Path(folder) / "summary.json"
+    if path is None or not path.exists():
+        return None
+    summary = json.loads(path.read_text())
+    same = all(summary.get(k) == v for k, v in jsonable(settings).items())
+    return summary if same and summary.get("converged") else None
 
 
 def _progress_log(out):
