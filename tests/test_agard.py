@@ -260,20 +260,36 @@ def test_wing_lco_curve_resumes_from_its_checkpoint_and_rescales_the_last_state(
     monkeypatch.setattr(wf, "solve_wing_point", first)
     monkeypatch.setattr(wf, "_flow_only", flow_only)
     monkeypatch.setattr(wf, "CoupledNewtonKrylov", Coupled)
+    folders = []
+
+    def write_point(folder, system, sol, stages, wall):
+        folders.append((folder.name, system.amplitude, float(sol.value.vf)))
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / "summary.json").write_text("{}")
+
+    monkeypatch.setattr(wf, "_write_lco_point", write_point)
     out, kw = tmp_path / "lco", dict(mach=0.954, mesh="tiny", modes=4)
     r1 = wf.wing_lco(amplitudes=(0.01, 0.04), out=out, **kw)
     assert [c[:3] for c in calls] == [("first", 0.01), ("continued", 0.04, pytest.approx(0.31))]
     np.testing.assert_allclose(calls[1][3], 0.04)  # η̄ of 0.01 scaled by 0.04/0.01
     assert [p["vf"] for p in r1.summary["points"]] == pytest.approx([0.31, 0.34])
+    assert folders == [("eta0.01", 0.01, pytest.approx(0.31)), ("eta0.04", 0.04, pytest.approx(0.34))]
     calls.clear()
     r2 = wf.wing_lco(amplitudes=(0.01, 0.04, 0.07), out=out, **kw)
     assert [c[:3] for c in calls] == [("continued", 0.07, pytest.approx(0.34))]  # from the saved state of 0.04
+    assert folders[2:] == [("eta0.07", 0.07, pytest.approx(0.37))]  # the resumed points' folders are not rewritten
     np.testing.assert_allclose(calls[0][3], 0.07)
     assert [p["vf"] for p in r2.summary["points"]] == pytest.approx([0.31, 0.34, 0.37])
     assert r2.summary["branch"] == "supercritical" and r2.summary["converged"] and r2.summary["resumed_points"] == 2
     assert "amplitude |η̄₁| = 0.04: already done" in (tmp_path / "lco.checkpoint" / "progress.log").read_text()
     rows = (tmp_path / "lco.checkpoint" / "points.csv").read_text().splitlines()
     assert rows[0].startswith("key,mach,amplitude") and len(rows) == 4
+    import shutil
+
+    shutil.rmtree(out / "eta0.04")  # a resumed point without its folder: written from the saved state, not solved
+    calls.clear()
+    wf.wing_lco(amplitudes=(0.01, 0.04, 0.07), out=out, **kw)
+    assert calls == [] and folders[3:] == [("eta0.04", 0.04, pytest.approx(0.34))]
     calls.clear()
     wf.wing_lco(amplitudes=(0.01, 0.04), out=out, **dict(kw, modes=3))
     assert [c[0] for c in calls] == ["first", "continued"]

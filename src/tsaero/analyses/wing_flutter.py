@@ -40,7 +40,7 @@ from ..io.results import atomic_file, jsonable
 from ..mesh.wing import WING_MESH_LEVELS
 from ..problem import WingProblemDefinition
 from ..solvers.newton import NewtonKrylov
-from ..solvers.solution import SolverError
+from ..solvers.solution import Solution, SolverError
 from ..structure.modal import SLUG_FT3_KG_M3, TABLE_6_10_DENSITIES, agard445_modal
 from . import plots
 from .flow import flow_solver
@@ -288,7 +288,7 @@ def write_point_folder(out, system: WingAeroelasticSystem, sol, summary, estimat
             rows = station_cp(sysl.flow, cp[t], CP_STATIONS)
             plots.wing_cp_stations(rf.path(f"cp_stations_instance{t}.png"), rows, {}, CP_STATIONS,
                                    f"{summary['case']} M={summary['mach']} {summary['mesh']}: instance {t + 1}/"
-                                   f"{system.n} at the flutter point (V_f = {summary['vf']:.4f})")
+                                   f"{system.n}, V_f = {summary['vf']:.4f}, |η̄₁| = {summary['amplitude_eta1']:g}")
         plots.mode_fits(rf.path("mode_shapes.png"), system.structure)
 
 
@@ -364,6 +364,9 @@ def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.
             prev, resumed = q, resumed + 1
             if progress is not None:
                 progress(f"amplitude |η̄₁| = {a}: already done, V_f {rec['vf']:.5f} (resumed from {ck.folder})")
+            if out is not None and not (Path(out) / key / "summary.json").exists():  # its folder from the saved state
+                _write_lco_point(Path(out) / key, system.at(amplitude=a), Solution(q, True, rec.get("message", "")), [],
+                                 rec.get("wall_time_s", 0.0))
             continue
         tp = time.perf_counter()
         if prev is None:
@@ -384,6 +387,9 @@ def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.
                      sol.value if point["converged"] else None)
         if point["converged"]:
             prev = sol.value
+            if out is not None:
+                _write_lco_point(Path(out) / key, system.at(amplitude=a), sol, stages if len(points) == 1 else [],
+                                 time.perf_counter() - tp)
         if out is not None:
             _write_sweep(out, dict(analysis="wing-lco", case=case, mach=mach, points=points, finished=False),
                          *_lco_table(points), lambda path: plots.wing_lco(path, points, title))
@@ -421,6 +427,13 @@ def _continued_lco_point(sys_a: WingAeroelasticSystem, prev, prev_amplitude: flo
         sys_a, s._replace(flow=jnp.asarray(fo.value)))
     return dict(amplitude=a, converged=sol.converged, vf=float(sol.value.vf), omega_ratio=float(sol.value.omega_ratio),
                 newton_steps=len(sol.history) - 1, message=sol.message), sol
+
+
+def _write_lco_point(folder, system: WingAeroelasticSystem, sol, stages, wall):
+    """An LCO point's folder, as a flutter point's (`write_point_folder`: summary, modal motion, wall C_p and a VTK
+    file per instance)."""
+    summary = dict(_point_summary(system, sol, stages, None, system.definition.mach, wall), analysis="wing-lco-point")
+    write_point_folder(folder, system, sol, summary)
 
 
 def _finished_point(folder, settings: dict):
