@@ -465,28 +465,35 @@ def solve_after_two_level(system: AeroelasticSystem, q0: AeroelasticState, solve
 
 def two_level_warm_start(q_prev: AeroelasticState, system: AeroelasticSystem, solver=None, flow_rtol: float = 1e-6,
                          progress=None, direct_cfl: float | None = WARM_START_DIRECT_CFL):
-    """The §3.2 warm start carried out on the next coarser nested grid first (a two-grid correction).
+    """The §3.2 warm start carried out on the next coarser nested grid first (a two-grid correction), and on that
+    grid the same way, down to the coarsest.
 
     The neighbour's solution q_prev is restricted to the coarser grid, the new point is solved there (cheap),
     and the fine start takes (V_f, ω̄, uⁿ) from the coarse solution and the flow
     ζ_prev + P(ζ_c − R ζ_prev): the coarse grid supplies the change from the old point to the new one, the old fine
-    solution keeps the detail the coarse grid cannot represent. The fine point then goes through
-    `solve_after_two_level` (`solve_point`, straight, from WARM_START_DIRECT_CFL). The coarse point is
-    solved straight from the restricted state, pseudo-transient from ``direct_cfl`` (None: flow-only solve first).
-    Returns (state, info); on the coarsest grid, or if the coarse point fails, q_prev unchanged.
+    solution keeps the detail the coarse grid cannot represent. The coarse point's own start is made so from the
+    grid below it (with ``direct_cfl``): on the Isogai M = 0.70 → 0.83 medium point the coarse solve from the
+    restricted state took 27 pseudo-transient steps, from the tiny grid's correction 10 (plus 15 tiny ones), 9.9 →
+    5.5 s. The fine point then goes through `solve_after_two_level` (`solve_point`, straight, from
+    WARM_START_DIRECT_CFL). The coarse point is solved straight from its start, pseudo-transient from
+    ``direct_cfl`` (None: flow-only solve first, from the restricted state). Returns (state, info); on the coarsest
+    grid, or if the coarse point fails, q_prev unchanged.
     """
     coarse = coarser_level(system.definition.mesh)
     if coarse is None:
         return q_prev, dict(method="warm start (single level)")
     rz = restrict_cells(q_prev.flow)
     t0 = time.perf_counter()
+    start, below = q_prev._replace(flow=rz), None
+    if direct_cfl is not None and coarser_level(coarse) is not None:
+        start, below = two_level_warm_start(start, system.at(mesh=coarse), solver, flow_rtol, progress, direct_cfl)
     if progress:
         progress(f"  two-level warm start: the point on {coarse} first")
-    sol, _ = solve_point(system.at(mesh=coarse), q_prev._replace(flow=rz), solver, flow_rtol=flow_rtol,
+    sol, _ = solve_point(system.at(mesh=coarse), start, solver, flow_rtol=flow_rtol,
                          progress=progress, flow_first=direct_cfl is None, direct_cfl=direct_cfl)
     info = dict(method=f"two-level warm start through {coarse}", coarse_converged=bool(sol.converged),
                 coarse_newton_steps=len(sol.history) - 1, coarse_gmres=int(sum(h["gmres"] for h in sol.history)),
-                coarse_vf=float(sol.value.vf), coarse_time_s=time.perf_counter() - t0)
+                coarse_vf=float(sol.value.vf), coarse_time_s=time.perf_counter() - t0, coarse_start=below)
     if not sol.converged:
         return q_prev, dict(info, method="warm start (single level: the coarse point did not converge)")
     qc = sol.value
