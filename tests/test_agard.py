@@ -312,11 +312,12 @@ def test_wing_flutter_boundary_rerun_takes_the_converged_points_of_the_same_sett
     wf = importlib.import_module("tsaero.analyses.wing_flutter")
     calls = []
 
-    def point(case, mach, mesh, modes, n, amplitude, start_level, rtol, max_steps, out, progress, log):
+    def point(case, mach, mesh, modes, n, amplitude, start_level, rtol, max_steps, farfield_blend, out, progress, log):
         calls.append((mach, modes))
         ok = not (mach == 0.678 and len(calls) == 2)
         summary = dict(case=case, mach=mach, mesh=mesh, modes=modes, instances=n, amplitude_eta1=amplitude, rtol=rtol,
-                       converged=ok, vf=mach / 2, omega_ratio=0.5, wall_time_s=1.0, message="")
+                       farfield_blend=farfield_blend, converged=ok, vf=mach / 2, omega_ratio=0.5, wall_time_s=1.0,
+                       message="")
         out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").write_text(json.dumps(summary))
         return Result(summary, [], None)

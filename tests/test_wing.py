@@ -194,3 +194,31 @@ def test_wing_limiter_epsilon_reaches_the_residual_and_is_checked(grid):
     assert dR > 1e-6, dR
     with pytest.raises(ValueError, match="limiter_eps"):
         WingFlowConditions(0.8, limiter_eps=0.0)
+
+
+def test_farfield_blend_is_smooth_across_zero_normal_velocity_and_the_switch_away_from_it():
+    """A face the flow runs along (u_n ≈ 0, the wing's spanwise far field): the hard inflow/outflow switch jumps
+    in the tangential velocity and entropy as u_n changes sign; with farfield_blend the boundary state is smooth
+    there (its derivative in u_n finite and matched by jax.grad), and equal to the switch's where |u_n| ≫ blend·c∞."""
+    from tsaero.flow.euler import farfield_state
+
+    hard, soft = WingFlowConditions(0.954), WingFlowConditions(0.954, farfield_blend=1e-3)
+    W_ref = hard.freestream_primitive()
+    normal, vg = jnp.array([0.0, 0.0, 2.0]), jnp.asarray(0.0)
+
+    def state(cond, un):  # inside: the free stream's sound speed, another entropy and tangential speed; u_n = un
+        W_in = (1.01, 0.95 * 0.954, 0.0, un, 1.01 / 1.4)
+        return jnp.stack(farfield_state(W_in, normal, vg, cond, W_ref))
+
+    eps = 1e-9
+    jump = np.abs(np.asarray(state(hard, eps) - state(hard, -eps)))
+    assert jump[1] > 1e-2 and jump[0] > 1e-3  # u and ρ jump across u_n = 0
+    assert np.max(np.abs(np.asarray(state(soft, eps) - state(soft, -eps)))) < 1e-5
+    d_ad = np.asarray(jax.jacfwd(lambda un: state(soft, un))(0.0))
+    h = 1e-7
+    d_fd = np.asarray((state(soft, h) - state(soft, -h)) / (2 * h))
+    np.testing.assert_allclose(d_ad, d_fd, rtol=1e-5, atol=1e-6)
+    for un in (-0.05, 0.05):  # 50 × blend·c∞ away: the blend is the switch to round-off
+        np.testing.assert_allclose(np.asarray(state(soft, un)), np.asarray(state(hard, un)), rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="farfield_blend"):
+        WingFlowConditions(0.954, farfield_blend=-1e-3)

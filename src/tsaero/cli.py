@@ -107,10 +107,15 @@ _WING = (
     ("--modal-amplitude", dict(default=None, help="wing: prescribed first-mode magnitude |η̄₁| = |η₁|/b (default "
                                                   "0.01; lco: start:stop:step or a comma list)")),
     ("--start-level", dict(default="tiny", help=f"wing: the coarsest nested level of the start ({WING_MESHES})")),
+    ("--farfield-blend", dict(type=float, default=0.0,
+                              help="wing: blend the far field's inflow/outflow choice over |u_n| < this × c∞ (0: a hard "
+                                   "switch, default; 1e-3 removes the coarse 3-mode floor at M = 0.954, in [0, 0.5))")),
 )
 
 
 def _coupled_kw(a) -> dict:
+    if getattr(a, "farfield_blend", 0.0):
+        raise ValueError("farfield_blend: a wing option (the section's far field keeps its hard switch)")
     kw = dict(vf=a.vf, omega_ratio=a.omega_ratio, rtol=1e-10 if a.rtol is None else a.rtol, max_steps=a.max_steps,
               diagonal_correction=a.diag_corr, model=a.model, reynolds=a.reynolds)
     for field, value in (("refresh_every", a.flow_refresh), ("flow_precision", a.flow_precision),
@@ -185,7 +190,8 @@ def _wing_kw(a, sweep: bool = False) -> dict:
     else:
         n = a.instances
     return dict(modes=a.modes, n=n, amplitude=amplitudes if sweep else amplitudes[0], start_level=a.start_level,
-                rtol=1e-9 if a.rtol is None else a.rtol, max_steps=a.max_steps, out=a.out, progress=True)
+                rtol=1e-9 if a.rtol is None else a.rtol, max_steps=a.max_steps, farfield_blend=a.farfield_blend,
+                out=a.out, progress=True)
 
 
 def _flutter(a, api):

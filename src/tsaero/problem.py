@@ -153,11 +153,13 @@ class WingProblemDefinition:
     moment_ref: tuple = (0.25, 0.0, 0.0)
     gcl: bool = False
     order: int = 2
+    farfield_blend: float = 0.0  # see `WingFlowConditions.farfield_blend`
 
     def __post_init__(self):
         get_wing(self.wing)
         check_wing_level(self.mesh)
         checks.number(self.mach, "mach", 0.0, 5.0)
+        checks.number(self.farfield_blend, "farfield_blend", 0.0, 0.5, open_low=False)
         checks.number(self.alpha_deg, "alpha_deg", -20.0, 20.0, open_low=False, open_high=False)
         if len(self.moment_ref) != 3:
             raise ValueError(f"moment_ref: must be a point (x, y, z) in root chords, got {self.moment_ref!r}")
@@ -171,7 +173,8 @@ class WingProblemDefinition:
 
     @property
     def conditions(self) -> WingFlowConditions:
-        return WingFlowConditions(self.mach, float(np.radians(self.alpha_deg)), order=self.order)
+        return WingFlowConditions(self.mach, float(np.radians(self.alpha_deg)), order=self.order,
+                                  farfield_blend=self.farfield_blend)
 
     def time_spectral(self, n: int = 1) -> TimeSpectralWingFlow:
         """The time-spectral wing problem with n instances (n = 1: steady)."""

@@ -90,13 +90,14 @@ def freestream_at_flutter(system: WingAeroelasticSystem, vf: float) -> dict:
 
 
 def wing_system(case: str, mach: float, mesh: str, modes: int, n: int, amplitude: float,
-                density_slug_ft3: float | None = None) -> WingAeroelasticSystem:
+                density_slug_ft3: float | None = None, farfield_blend: float = 0.0) -> WingAeroelasticSystem:
     checks.one_of(case, WING_CASES, "case")
     checks.one_of(modes, (1, 2, 3, 4, 5), "modes")
     rho = flutter_density(mach)[0] if density_slug_ft3 is None else checks.positive(density_slug_ft3, "density")
     structure = agard445_modal(modes)
     mu = structure.mass_ratio(rho * SLUG_FT3_KG_M3)
-    return WingAeroelasticSystem(structure, WingProblemDefinition(case, mach, mesh), n, mu, amplitude)
+    return WingAeroelasticSystem(structure, WingProblemDefinition(case, mach, mesh, farfield_blend=farfield_blend), n, mu,
+                                 amplitude)
 
 
 # A flow-only attempt whose residual has not fallen by 10 % in this many steps at large CFL ends as stalled: the
@@ -231,7 +232,8 @@ def _point_summary(system, sol, stages, estimate, mach, wall, density_given: boo
 def wing_flutter(case: str = "agard445.6", mach: float = 0.499, mesh: str = "coarse", modes: int = 4, n: int = 3,
                  amplitude: float = 0.01, start_level: str | None = "tiny", vf: float | None = None,
                  omega_ratio: float | None = None, rtol: float = 1e-9, max_steps: int = 30,
-                 density_slug_ft3: float | None = None, out=None, progress=None, log: bool = True) -> Result:
+                 density_slug_ft3: float | None = None, farfield_blend: float = 0.0, out=None, progress=None,
+                 log: bool = True) -> Result:
     """One coupled time-spectral flutter point of the AGARD 445.6 wing (thesis §6.2.2) with `modes` modes, n
     instances and the first mode's magnitude |η̄₁| = `amplitude`; writes the results folder `out` if given, and
     (``log``) every progress message as it comes to ``<out>.checkpoint/progress.log``."""
@@ -240,7 +242,7 @@ def wing_flutter(case: str = "agard445.6", mach: float = 0.499, mesh: str = "coa
     checks.positive(amplitude, "amplitude")
     if (vf is None) != (omega_ratio is None):
         raise ValueError("vf, omega_ratio: give both starting values or neither (the k-method estimate)")
-    system = wing_system(case, mach, mesh, modes, n, amplitude, density_slug_ft3)
+    system = wing_system(case, mach, mesh, modes, n, amplitude, density_slug_ft3, farfield_blend)
     t0 = time.perf_counter()
     start = None if vf is None else dict(vf=vf, omega_ratio=omega_ratio)
     sol, stages, estimate = solve_wing_point(system, start_level, start, rtol, max_steps, progress)
@@ -254,7 +256,7 @@ def wing_flutter(case: str = "agard445.6", mach: float = 0.499, mesh: str = "coa
         return Result(summary, sol.history, None)
     summary = _point_summary(system, sol, stages, estimate, mach, time.perf_counter() - t0,
                              density_given=density_slug_ft3 is not None)
-    summary["rtol"] = rtol
+    summary.update(rtol=rtol, farfield_blend=farfield_blend)
     if out is not None:
         write_point_folder(out, system, sol, summary, estimate)
     return Result(summary, sol.history, sol.value)
@@ -294,7 +296,8 @@ def write_point_folder(out, system: WingAeroelasticSystem, sol, summary, estimat
 
 def wing_flutter_boundary(case: str = "agard445.6", machs=(0.499, 0.678, 0.901, 0.954), mesh: str = "coarse",
                           modes: int = 4, n: int = 3, amplitude: float = 0.01, start_level: str | None = "tiny",
-                          rtol: float = 1e-9, max_steps: int = 30, out=None, progress=None) -> Result:
+                          rtol: float = 1e-9, max_steps: int = 30, farfield_blend: float = 0.0, out=None,
+                          progress=None) -> Result:
     """The flutter boundary V_f(M), ω/ω_α(M) (§6.2.2, Fig. 6.20). Each point starts from its own k-method estimate
     on the start level (the experiment's Mach steps, up to 0.18, are wide for a continuation, and a point then
     does not depend on its neighbour); each is written as it finishes: <out>/M<mach>/ and points.csv, and a rerun
@@ -315,14 +318,14 @@ def wing_flutter_boundary(case: str = "agard445.6", machs=(0.499, 0.678, 0.901, 
             progress(f"point {j + 1}/{len(machs)}: M = {m}")
         folder = None if out is None else Path(f"{out}/M{m:.3f}")
         done = _finished_point(folder, dict(case=case, mach=m, mesh=mesh, modes=modes, instances=n,
-                                            amplitude_eta1=amplitude, rtol=rtol))
+                                            amplitude_eta1=amplitude, rtol=rtol, farfield_blend=farfield_blend))
         if done is not None:
             if progress is not None:
                 progress(f"  already done: V_f {done['vf']:.5f}, ω/ω_α {done['omega_ratio']:.5f} ({folder})")
             points.append(done)
         else:
             points.append(wing_flutter(case, m, mesh, modes, n, amplitude, start_level, rtol=rtol, max_steps=max_steps,
-                                       out=folder, progress=progress, log=False).summary)
+                                       farfield_blend=farfield_blend, out=folder, progress=progress, log=False).summary)
         if out is not None:
             _write_boundary(out, case, mesh, modes, points, time.perf_counter() - t0)
     return Result(_boundary_summary(case, mesh, modes, points, time.perf_counter() - t0), [], None)
@@ -330,7 +333,7 @@ def wing_flutter_boundary(case: str = "agard445.6", machs=(0.499, 0.678, 0.901, 
 
 def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.03, 0.05, 0.07, 0.1),
              mesh: str = "coarse", modes: int = 4, n: int = 5, start_level: str | None = "tiny", rtol: float = 1e-9,
-             max_steps: int = 30, out=None, progress=None) -> Result:
+             max_steps: int = 30, farfield_blend: float = 0.0, out=None, progress=None) -> Result:
     """LCO continuation in the first mode's magnitude |η̄₁| (§6.2.3, Figs. 6.27–6.29): the first amplitude as a
     flutter point, each next one from the previous solution with η̄ scaled to the new magnitude (flow-only, then
     coupled). V_f rising with the amplitude is a supercritical LCO branch, falling a subcritical one.
@@ -346,8 +349,8 @@ def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.
     if any(b <= a for a, b in zip(amplitudes, amplitudes[1:])):
         raise ValueError(f"amplitude: the LCO amplitudes must increase, got {amplitudes}")
     t0 = time.perf_counter()
-    system = wing_system(case, mach, mesh, modes, n, amplitudes[0])
-    settings = dict(case=case, mach=mach, mesh=mesh, modes=modes, instances=n, rtol=rtol)
+    system = wing_system(case, mach, mesh, modes, n, amplitudes[0], farfield_blend=farfield_blend)
+    settings = dict(case=case, mach=mach, mesh=mesh, modes=modes, instances=n, rtol=rtol, farfield_blend=farfield_blend)
     ck = None if out is None else Checkpoint(str(out).rstrip("/") + ".checkpoint", WingAeroelasticState,
                                              WING_LCO_FIELDS)
     title = f"{case} M={mach} {mesh}, {modes} modes, n={n}"

@@ -201,7 +201,9 @@ def farfield_state(W_in, normal, vgn, cond: FlowConditions, W_ref=None):
 
     W_ref is the outside state (ρ, u_1 … u_d, p), the free stream unless given (e.g. with the point-vortex
     correction; the 3-D residual always gives it). Where the relative normal Mach number exceeds one, both
-    invariants come from the upwind side (supersonic inflow: all outside; supersonic outflow: all inside).
+    invariants come from the upwind side (supersonic inflow: all outside; supersonic outflow: all inside). The
+    entropy and tangential velocity come from inside where the flow leaves, from outside where it enters; with
+    ``cond.farfield_blend`` > 0 (the wing's option) blended over |u_n| ≲ farfield_blend·c∞ instead of switched.
     """
     g = cond.gamma
     d = normal.shape[0]
@@ -222,9 +224,18 @@ def farfield_state(W_in, normal, vgn, cond: FlowConditions, W_ref=None):
     r_minus = jnp.where(un_in > c_in, un_in - 2.0 * c_in / (g - 1.0), r_minus)
     un_b = 0.5 * (r_plus + r_minus)
     c_b = 0.25 * (g - 1.0) * (r_plus - r_minus)
-    outflow = un_b > 0.0
-    s_b = jnp.where(outflow, p / r**g, pinf / rinf**g)
-    ut = tuple(jnp.where(outflow, vel[m] - dot(vel, n) * n[m], vinf[m] - dot(vinf, n) * n[m]) for m in range(d))
+    blend = getattr(cond, "farfield_blend", 0.0)
+    if blend > 0.0:
+        # the outflow weight rises smoothly over |u_n| ≲ blend·c∞: on a boundary the flow runs along (a wing's
+        # spanwise far field) u_n hovers at 0, and the hard switch's jump in entropy and tangential velocity is a
+        # residual the Jacobian does not see (the AGARD coarse 3-mode floor, benchmarks/README.md)
+        w = 0.5 * (1.0 + jnp.tanh(un_b / (blend * c_inf)))
+        s_b = w * p / r**g + (1.0 - w) * pinf / rinf**g
+        ut = tuple(w * (vel[m] - dot(vel, n) * n[m]) + (1.0 - w) * (vinf[m] - dot(vinf, n) * n[m]) for m in range(d))
+    else:
+        outflow = un_b > 0.0
+        s_b = jnp.where(outflow, p / r**g, pinf / rinf**g)
+        ut = tuple(jnp.where(outflow, vel[m] - dot(vel, n) * n[m], vinf[m] - dot(vinf, n) * n[m]) for m in range(d))
     rho_b = (c_b * c_b / (g * s_b)) ** (1.0 / (g - 1.0))
     p_b = rho_b * c_b * c_b / g
     return (rho_b, *(ut[m] + (un_b + vg) * n[m] for m in range(d)), p_b)

@@ -55,11 +55,14 @@ class WingFlowConditions:
     order: int = 2  # 1: piecewise constant; 2: MUSCL / van Albada
     entropy_fix: float = 0.05  # Harten's δ as a fraction of the Roe-averaged sound speed
     limiter_eps: float = WING_LIMITER_EPS  # van Albada's ε (on primitive differences)
+    # > 0: the far field's inflow/outflow choice blended over |u_n| ≲ farfield_blend·c∞ (`farfield_state`); 0: switched
+    farfield_blend: float = 0.0
 
     def __post_init__(self):
         if is_concrete(self.mach):
             checks.number(self.mach, "mach", 0.0, 5.0)
         checks.number(self.limiter_eps, "limiter_eps", 0.0, 1.0)
+        checks.number(self.farfield_blend, "farfield_blend", 0.0, 0.5, open_low=False)
         if is_concrete(self.alpha_inf):
             checks.number(self.alpha_inf, "alpha_inf", -0.5, 0.5, open_low=False, open_high=False)
         if self.order not in (1, 2):
