@@ -281,6 +281,10 @@ def test_wing_lco_curve_resumes_from_its_checkpoint_and_rescales_the_last_state(
     np.testing.assert_allclose(calls[0][3], 0.07)
     assert [p["vf"] for p in r2.summary["points"]] == pytest.approx([0.31, 0.34, 0.37])
     assert r2.summary["branch"] == "supercritical" and r2.summary["converged"] and r2.summary["resumed_points"] == 2
+    assert r2.summary["turning_between"] == []
+    rise_fall = [dict(amplitude=a, vf=v) for a, v in ((0.01, 0.3264), (0.04, 0.3281), (0.07, 0.3272), (0.1, 0.3260))]
+    assert wf._lco_branch(rise_fall) == ("supercritical", [[0.01, 0.07]])
+    assert wf._lco_branch(rise_fall[1:]) == ("subcritical", [])
     assert "amplitude |η̄₁| = 0.04: already done" in (tmp_path / "lco.checkpoint" / "progress.log").read_text()
     rows = (tmp_path / "lco.checkpoint" / "points.csv").read_text().splitlines()
     assert rows[0].startswith("key,mach,amplitude") and len(rows) == 4

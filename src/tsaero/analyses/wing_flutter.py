@@ -397,16 +397,26 @@ def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.
             _write_sweep(out, dict(analysis="wing-lco", case=case, mach=mach, points=points, finished=False),
                          *_lco_table(points), lambda path: plots.wing_lco(path, points, title))
     ok = [p for p in points if p["converged"]]
-    trend = None
-    if len(ok) >= 2:
-        trend = "supercritical" if ok[-1]["vf"] > ok[0]["vf"] else "subcritical"
+    trend, turns = _lco_branch(ok)
     summary = dict(analysis="wing-lco", case=case, mach=mach, mesh=mesh, modes=modes, instances=n, points=points,
-                   n_converged=len(ok), branch=trend, converged=len(ok) == len(amplitudes),
+                   n_converged=len(ok), branch=trend, turning_between=turns, converged=len(ok) == len(amplitudes),
                    resumed_points=resumed, first_point_stages=stages, wall_time_s=time.perf_counter() - t0,
                    checkpoint=None if ck is None else str(ck.folder))
     if out is not None:
         _write_sweep(out, summary, *_lco_table(points), lambda path: plots.wing_lco(path, points, title))
     return Result(summary, [], None)
+
+
+def _lco_branch(points):
+    """The LCO branch from the converged points in order of amplitude: "supercritical" where V_f rises from the
+    smallest amplitude to the next (the LCO exists above the flutter speed and grows with it), "subcritical" where
+    it falls; and the pairs of amplitudes between which dV_f/d|η̄₁| changes sign (the branch turns there)."""
+    if len(points) < 2:
+        return None, []
+    slopes = [b["vf"] - a["vf"] for a, b in zip(points, points[1:])]
+    turns = [[points[k]["amplitude"], points[k + 2]["amplitude"]] for k in range(len(slopes) - 1)
+             if slopes[k] * slopes[k + 1] < 0]
+    return ("supercritical" if slopes[0] > 0 else "subcritical"), turns
 
 
 # the wing LCO checkpoint's points.csv
