@@ -310,5 +310,6 @@ def wing_lco(path, points, title):
     ax.plot([p["vf"] for p in ok], [p["amplitude"] for p in ok], "o-")
     ax.set_xlabel("V_f")
     ax.set_ylabel("|η̄₁| (first-mode magnitude over b)")
+    ax.xaxis.set_major_locator(plt.MaxNLocator(5))  # V_f spans a few 1e-3: the default ticks overlap
     _axes_grid(ax)
     _save(fig, path, title)
