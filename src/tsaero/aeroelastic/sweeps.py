@@ -247,6 +247,8 @@ class Checkpoint:
     def write(self, key, rec: dict, q):
         rec = dict(rec, key=key)
         if q is not None and rec.get("converged"):
+            # the old record first: a crash before the new one is written must not pair it with the new state
+            (self.folder / (self._name(key) + ".json")).unlink(missing_ok=True)
             save_state(self.folder / (self._name(key) + ".npz"), q)
         with atomic_file(self.folder / (self._name(key) + ".json")) as f:
             f.write(json.dumps(jsonable(rec), indent=1))
@@ -473,8 +475,8 @@ def two_level_warm_start(q_prev: AeroelasticState, system: AeroelasticSystem, so
     ζ_prev + P(ζ_c − R ζ_prev): the coarse grid supplies the change from the old point to the new one, the old fine
     solution keeps the detail the coarse grid cannot represent. The coarse point's own start is made so from the
     grid below it (with ``direct_cfl``): on the Isogai M = 0.70 → 0.83 medium point the coarse solve from the
-    restricted state took 27 pseudo-transient steps, from the tiny grid's correction 10 (plus 15 tiny ones), 9.9 →
-    5.5 s. The fine point then goes through `solve_after_two_level` (`solve_point`, straight, from
+    restricted state took 27 pseudo-transient steps, from the tiny grid's correction 10 (plus 15 tiny ones), 10.4 →
+    5.4 s (benchmarks/README.md). The fine point then goes through `solve_after_two_level` (`solve_point`, straight, from
     WARM_START_DIRECT_CFL). The coarse point is solved straight from its start, pseudo-transient from
     ``direct_cfl`` (None: flow-only solve first, from the restricted state). Returns (state, info); on the coarsest
     grid, or if the coarse point fails, q_prev unchanged.
