@@ -215,14 +215,17 @@ def main(argv=None):
                   f"{r['t_precond']:>7.1f} {r['t_krylov']:>7.1f} | {THESIS['steps'][pc]}, {THESIS['wall_s_4cores'][pc]}")
     for pc, rs in two.items():
         for r in rs:
+            below = r["coarse"].get("coarse_start") or {}
             print(f"two-level {pc:>6} run {r['run']}: {r['coarse']['method']}, coarse point "
                   f"{r['coarse'].get('coarse_newton_steps', 0)} steps "
+                  f"(its start from the grid below: {below.get('coarse_newton_steps', 0)} steps) "
                   f"{r['coarse_wall_s']:.1f} s, fine flow-only {r['flow_only_steps']} steps {r['flow_only_wall_s']:.1f} s, "
                   f"fine Newton {r['newton_steps']} steps / {r['gmres_total']} GMRES / {r['newton_wall_s']:.1f} s, "
                   f"V_f {r['vf']:.4f}, {r['orders_below_single_level_start']:.1f} orders below the single-level start; "
                   f"point total {r['wall_s']:.1f} s")
-    print(f"thesis V_f(0.83) = {THESIS['vf_083']}; target here: ≤ 30 s and ≤ 12 Newton steps (direct, compiled); "
-          f"the first direct run includes JIT compilation")
+    print(f"thesis V_f(0.83) = {THESIS['vf_083']} ({THESIS['wall_s_4cores']['direct']} s on 4 cores); issue 15's target: "
+          f"the whole point ≤ 25 s, its coupled Newton part ≤ 12 s and ≤ 8 steps (compiled); the first run of each "
+          f"includes JIT compilation")
     print(open(out / "profile_direct.txt").read()[:3000] if (out / "profile_direct.txt").exists() else "")
     print(f"results in {out}/")
     return 0
