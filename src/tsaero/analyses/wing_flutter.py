@@ -360,8 +360,7 @@ def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.
             break
         key = f"eta{a:.6g}"
         rec = None if ck is None else ck.record(key)
-        done = (rec is not None and rec.get("converged") and rec.get("amplitude") == a
-                and all(rec.get(k) == v for k, v in settings.items()))
+        done = _converged_with(rec, dict(settings, amplitude=a))
         if done and (q := ck.state(key)) is not None:
             points.append({k: rec[k] for k in ("amplitude", "converged", "vf", "omega_ratio", "newton_steps")})
             prev, resumed = q, resumed + 1
@@ -455,8 +454,14 @@ def _finished_point(folder, settings: dict):
     if path is None or not path.exists():
         return None
     summary = json.loads(path.read_text())
-    same = all(summary.get(k) == v for k, v in jsonable(settings).items())
-    return summary if same and summary.get("converged") else None
+    return summary if _converged_with(summary, settings) else None
+
+
+def _converged_with(record, settings: dict) -> bool:
+    """Whether a point's record (read back from JSON) is a converged one made with exactly these settings: what a
+    rerun may take instead of solving the point again."""
+    return (record is not None and bool(record.get("converged"))
+            and all(record.get(k) == v for k, v in jsonable(settings).items()))
 
 
 def _progress_log(out):
