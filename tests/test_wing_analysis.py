@@ -53,6 +53,26 @@ def test_schwarz_is_exact_with_one_slab_and_its_transpose_is_exact():
         schwarz_factorization(cells, nvar, sweeps=0)
 
 
+def test_schwarz_of_a_complex_frequency_system_and_in_single_precision():
+    """A frequency system J + iλ·diag is complex: its "T" and "H" solves differ, each the exact transpose of the
+    forward one; single-precision slab factors give a preconditioner within float32 round-off of the double one."""
+    cells, nvar = (6, 4, 7), 3
+    A = (star_matrix(cells, nvar) + 1j * sp.diags(np.linspace(1.0, 3.0, 6 * 4 * 7 * nvar))).tocsc()
+    rng = np.random.default_rng(2)
+    v = rng.standard_normal(A.shape[0]) + 1j * rng.standard_normal(A.shape[0])
+    u = rng.standard_normal(A.shape[0]) + 1j * rng.standard_normal(A.shape[0])
+    solve, _ = schwarz_factorization(cells, nvar, axis=2, width=2, overlap=1, sweeps=3)(A)
+    assert abs(u @ solve(v) - solve(u, "T") @ v) < 1e-12 * abs(u @ solve(v))
+    assert abs(np.vdot(u, solve(v)) - np.vdot(solve(u, "H"), v)) < 1e-12 * abs(np.vdot(u, solve(v)))
+    exact, _ = schwarz_factorization(cells, nvar, axis=2, width=7, overlap=0)(A)
+    single, _ = schwarz_factorization(cells, nvar, axis=2, width=7, overlap=0, precision="single")(A)
+    x = single(v)
+    assert x.dtype == np.complex128
+    assert 1e-12 < np.linalg.norm(x - exact(v)) / np.linalg.norm(exact(v)) < 1e-4  # float32 factors, not float64
+    with pytest.raises(ValueError, match="precision"):
+        schwarz_factorization(cells, nvar, precision="half")
+
+
 def test_wing_problem_definition_names_the_field():
     d = WingProblemDefinition("ONERA-M6", 0.8395, "tiny", 3.06)
     flow = d.time_spectral(1)

@@ -104,11 +104,11 @@ class CoupledProblem:
     the block preconditioner of eq. (3.8) (settings: `precond`, `correction` of eq. 3.14, `flow_cfl`)."""
 
     def __init__(self, system: AeroelasticSystem, precond: str = "direct", correction: float = 0.0,
-                 flow_cfl: float | None = None, flow_precision: str = "double", flow_corrections: int = 0,
+                 flow_cfl: float | None = None, flow_precision: str | None = None, flow_corrections: int = 0,
                  flow_time_coupling: str = "spectral"):
         checks.one_of(precond, PRECONDITIONERS, "precond")
         self.system, self.precond, self.correction, self.flow_cfl = system, precond, float(correction), flow_cfl
-        self.flow_precision = check_precision(flow_precision, "flow_precision")
+        self.flow_precision = None if flow_precision is None else check_precision(flow_precision, "flow_precision")
         self.flow_corrections = checks.integer(flow_corrections, "flow_corrections", 0)
         self.flow_time_coupling = check_time_coupling(flow_time_coupling, "flow_time_coupling")
         self.fl = system.flattener()
@@ -160,6 +160,7 @@ class CoupledProblem:
         elif self.seed_flow_block is not None and flow_shift is None:
             Pf, self.seed_flow_block, seeded = self.seed_flow_block, None, True
         else:
+            self.last_flow_block = None  # not alive beside its successor while that is built (memory)
             Pf = self.flow_preconditioner(x, flow_shift)
 
         def apply(v):
@@ -249,7 +250,9 @@ class CoupledNewtonKrylov(NewtonKrylov):
     precond: str = "direct"
     diagonal_correction: float = 0.0
     flow_cfl: float | None = None
-    flow_precision: str = "double"  # of the flow block's LU factors: "single" halves the bytes its solves move
+    # of the flow block's factors: "single" halves the bytes its solves move; None: the flow system's own
+    # (`tsaero.flow.solve.flow_system`: double, WING_FLOW_PRECISION on a wing grid)
+    flow_precision: str | None = None
     # > 0: the flow block's instance-mean Jacobian corrected by that many stationary steps with each instance's own
     # Jacobian (large amplitudes, where the mean is a weak approximation; `corrected_circulant_solver`)
     flow_corrections: int = 0
@@ -260,7 +263,8 @@ class CoupledNewtonKrylov(NewtonKrylov):
     def __post_init__(self):
         super().__post_init__()
         checks.one_of(self.precond, PRECONDITIONERS, "precond")
-        check_precision(self.flow_precision, "flow_precision")
+        if self.flow_precision is not None:
+            check_precision(self.flow_precision, "flow_precision")
         checks.integer(self.flow_corrections, "flow_corrections", 0)
         check_time_coupling(self.flow_time_coupling, "flow_time_coupling")
         checks.number(self.diagonal_correction, "diagonal_correction", 0.0, open_low=False)

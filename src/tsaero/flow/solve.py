@@ -45,7 +45,7 @@ class FlowSystem:
     Schwarz over slabs of spanwise cell layers, one LU per slab (``local_options``: width, overlap, sweeps, axis;
     `tsaero.solvers.jacobian.schwarz_factorization`); "ilu", a threshold incomplete LU (drop_tol, fill_factor).
     ``colouring`` of the Jacobian's seeds (`tsaero.solvers.jacobian.structured_colouring`); None: "lattice" on a
-    3-D grid whose cells around divide by 8, else "product". ``precision`` applies to the "lu" factors.
+    3-D grid whose cells around divide by 8, else "product". ``precision`` applies to the "lu" and "schwarz" factors.
     """
 
     def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str = "nested_dissection",
@@ -130,7 +130,7 @@ class FlowSystem:
         """The factorization (`tsaero.solvers.jacobian`) of ``local_solver`` for this problem's cells."""
         _, nvar, *cells = self.shape
         if self.local_solver == "schwarz":
-            return schwarz_factorization(tuple(cells), nvar, **self.local_options)
+            return schwarz_factorization(tuple(cells), nvar, precision=precision, **self.local_options)
         if self.local_solver == "ilu":
             return ilu_factorization(perm, **self.local_options)
         return lu_factorization(perm, precision)
@@ -194,8 +194,12 @@ def step_fraction_limit(q, dq, gamma, max_change):
 
 _SYSTEMS = weakref.WeakKeyDictionary()
 # The wing grids' stand-in for the first-order Jacobian's inverse: restricted additive Schwarz over one-layer
-# spanwise slabs, three sweeps (its fill stays a slab's; benchmarks/README.md)
+# spanwise slabs, three sweeps (its fill stays a slab's; benchmarks/README.md), the slab factors in single
+# precision: on the medium AGARD grid (n = 3) one flow block held 8.2 GB in double, 5.8 GB of it the slab factors
+# (benchmarks/README.md "AGARD 445.6 on the medium level"); on coarse (M = 0.954, 4 modes) the whole point took the
+# same GMRES iterations at every step and gave the same V_f to 5 digits in double and single.
 WING_LOCAL_SOLVER = ("schwarz", dict(width=1, overlap=0, sweeps=3))
+WING_FLOW_PRECISION = "single"
 # Up to this many cells (the tiny wing level) the global sparse LU is cheap and exact where the slabs are not:
 # measured on the tiny AGARD grid, n = 3: 59 GMRES iterations per linear solve with the slabs
 TINY_WING_CELLS = 4000
@@ -207,8 +211,8 @@ def flow_system(flow: TimeSpectralFlow) -> FlowSystem:
     if flow not in _SYSTEMS:
         if len(flow.shape) == 5 and np.prod(flow.shape[2:]) > TINY_WING_CELLS:
             name, options = WING_LOCAL_SOLVER
-            _SYSTEMS[flow] = FlowSystem(flow, None, seed_batch=8, local_solver=name,
-                                        local_options=options).hold_weakly()
+            _SYSTEMS[flow] = FlowSystem(flow, None, seed_batch=8, local_solver=name, local_options=options,
+                                        precision=WING_FLOW_PRECISION).hold_weakly()
         else:
             _SYSTEMS[flow] = FlowSystem(flow, None).hold_weakly()
     return _SYSTEMS[flow]

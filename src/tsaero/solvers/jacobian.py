@@ -575,31 +575,43 @@ def slab_partition(cells: tuple, axis: int, width: int, overlap: int):
 
 
 def schwarz_factorization(cells: tuple, nvar: int, axis: int = -1, width: int = 4, overlap: int = 1,
-                          sweeps: int = 1):
+                          sweeps: int = 1, precision: str = "double"):
     """Restricted additive Schwarz over slabs of cell layers: one sparse LU (nested dissection inside the slab)
     per overlapping slab, each owning the update of its own layers (Cai & Sarkis' RAS).
 
     ``sweeps`` > 1 repeats x ← x + M⁻¹(v − A x) with the assembled matrix A (a stationary iteration on the slab
     couplings the slabs drop). The transpose solves use Mᵀ = Σ R_extᵀ A_sᵀ⁻¹ R̃_owned and the same sweeps with Aᵀ,
     so a transposed solve is the exact transpose of the forward one. The fill stays that of a slab (a 2-D-like
-    factorization of width + 2·overlap layers) whatever the extent along ``axis``.
+    factorization of width + 2·overlap layers) whatever the extent along ``axis``. ``precision`` of the slab
+    factors (`SparseLU`); the sweeps' products with A stay in double precision. Aᵀ / Aᴴ for the transposed sweeps
+    are formed on the first transposed solve: only an adjoint needs them, and on the medium wing grid each copy of
+    a complex frequency system is 0.5 GB.
     """
     cells = tuple(int(c) for c in cells)
     axis = axis % len(cells)
     if not isinstance(sweeps, (int, np.integer)) or sweeps < 1:
         raise ValueError(f"schwarz sweeps: must be a positive integer, got {sweeps!r}")
+    check_precision(precision)
     n_cells = int(np.prod(cells))
     parts = [(_cell_major(c, nvar, n_cells), np.repeat(owned, nvar)) for c, owned in
              slab_partition(cells, axis, width, overlap)]
 
     def factor(A):
         A = A.tocsr()
-        lus = []
-        for idx, _ in parts:
-            lus.append(thread_owned(spla.splu(A[idx][:, idx].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
-                                              options=dict(SymmetricMode=True))))
-        nnz = sum(lu.nnz for lu in lus)  # see SparseLU.fill_nnz
-        At = {"T": A.T.tocsr(), "H": A.conj().T.tocsr()}
+        lus = [SparseLU(A[idx][:, idx], "NATURAL", precision, diag_pivot_thresh=0.0,
+                        options=dict(SymmetricMode=True)) for idx, _ in parts]
+        nnz = sum(lu.fill_nnz for lu in lus)
+        transposed = {}
+
+        def matrix(trans):
+            if trans == "N":
+                return A
+            if trans not in transposed:  # a real A's conjugate transpose is its transpose: one copy serves both
+                key = "T" if not np.iscomplexobj(A.data) else trans
+                if key not in transposed:
+                    transposed[key] = (A.T if key == "T" else A.conj().T).tocsr()
+                transposed[trans] = transposed[key]
+            return transposed[trans]
 
         def once(v, trans):
             x = np.zeros(v.shape, dtype=np.result_type(v, A.dtype))
@@ -611,10 +623,11 @@ def schwarz_factorization(cells: tuple, nvar: int, axis: int = -1, width: int = 
             return x
 
         def solve(v, trans="N"):
-            M = A if trans == "N" else At[trans]
             x = once(v, trans)
-            for _ in range(sweeps - 1):
-                x = x + once(v - M @ x, trans)
+            if sweeps > 1:
+                M = matrix(trans)
+                for _ in range(sweeps - 1):
+                    x = x + once(v - M @ x, trans)
             return x
 
         return solve, nnz

@@ -134,7 +134,8 @@ class NewtonKrylov:
             if refresh:
                 stats["factorizations"] += 1
                 age, cfl_built = 0, cfl
-            P = problem.preconditioner(u, shift, None if refresh else P)
+                P = None  # dropped before its successor is built: two medium wing blocks would not fit at once
+            P = problem.preconditioner(u, shift, P)
             age += 1
             # a block handed in by the problem (`seeded`: another point's) was not built at this state
             judge_fresh = refresh and not getattr(P, "seeded", False)
@@ -164,6 +165,7 @@ class NewtonKrylov:
                     stats["retries"] = stats.get("retries", 0) + 1
                     stats["t_residual"] += time.perf_counter() - tr
                     tp = time.perf_counter()
+                    P = None
                     P = problem.preconditioner(u, shift, None)
                     stats["factorizations"] += 1
                     age, fresh_rate = 1, None
