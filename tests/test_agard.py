@@ -337,3 +337,19 @@ def test_wing_flutter_boundary_rerun_takes_the_converged_points_of_the_same_sett
     calls.clear()
     wf.wing_flutter_boundary(out=out, **dict(kw, modes=4))  # both folders hold converged 3-mode points
     assert calls == [(0.499, 4), (0.678, 4)]
+
+
+def test_the_wing_coupled_tolerance_grows_as_the_root_of_the_unknowns():
+    """The round-off floor of ‖R‖ is a 2-norm over the unknowns: WING_ATOL up to the coarse grid at n = 5, then
+    ×√(unknowns) — the medium grid's (8× the cells) at n = 3 is √(8·3/5) × WING_ATOL."""
+    from types import SimpleNamespace
+
+    from tsaero.analyses.wing_flutter import WING_ATOL, wing_atol
+
+    def stand_in(cells, n):
+        return SimpleNamespace(flow=SimpleNamespace(shape=(n, 5, *cells)))
+
+    assert wing_atol(stand_in((24, 16, 6), 5)) == WING_ATOL
+    assert wing_atol(stand_in((48, 32, 12), 5)) == WING_ATOL
+    assert wing_atol(stand_in((48, 32, 12), 3)) == WING_ATOL
+    assert np.isclose(wing_atol(stand_in((96, 64, 24), 3)), WING_ATOL * np.sqrt(8 * 3 / 5))

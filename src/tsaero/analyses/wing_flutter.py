@@ -48,8 +48,18 @@ from .result import Result, compare, progress_printer
 from .wing import CP_STATIONS, _level_chain, prolong_cells3d, station_cp, wing_fields
 
 # The round-off floor of the wing's coupled ‖R‖ (5.7e-13 measured on the tiny grid, n = 5; the airfoil's is
-# 5e-14): a warm-started LCO point's rtol·‖R₀‖ can lie below it
+# 5e-14): a warm-started LCO point's rtol·‖R₀‖ can lie below it. The floor is a 2-norm of per-unknown round-off,
+# so it grows as the square root of the unknowns: coarse, n = 5, |η̄₁| = 0.1 ended at 1.8e-12, 3.2× the tiny
+# level's with 8× the cells (√8 = 2.8). WING_ATOL holds up to WING_ATOL_UNKNOWNS (the coarse grid at n = 5) and
+# grows as √(unknowns) above (`wing_atol`): 4.4e-12 on the medium grid at n = 3.
 WING_ATOL = 2e-12
+WING_ATOL_UNKNOWNS = 48 * 32 * 12 * 5 * 5
+
+
+def wing_atol(system: WingAeroelasticSystem) -> float:
+    """The absolute tolerance of a coupled wing solve: WING_ATOL, × √(unknowns / WING_ATOL_UNKNOWNS) above it."""
+    unknowns = int(np.prod(system.flow.shape))
+    return WING_ATOL * max(1.0, float(np.sqrt(unknowns / WING_ATOL_UNKNOWNS)))
 
 
 def yates_flutter() -> dict:
@@ -184,7 +194,7 @@ def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "t
         if progress is not None:
             cb = lambda h: progress(f"  Newton {h['step']:2d}  residual {h['residual']:.3e}  V_f {h.get('vf', 0):.5f}  "  # noqa: E731
                                     f"ω/ω_α {h.get('omega_ratio', 0):.5f}  GMRES {h['gmres']}  t {h['time']:.0f} s")
-        sol = CoupledNewtonKrylov(rtol=rtol, atol=WING_ATOL, max_steps=max_steps, callback=cb).solve(sysl, s)
+        sol = CoupledNewtonKrylov(rtol=rtol, atol=wing_atol(sysl), max_steps=max_steps, callback=cb).solve(sysl, s)
         stages.append(dict(level=lvl, converged=sol.converged, message=sol.message, newton_steps=len(sol.history) - 1,
                            gmres_total=sol.stats.get("gmres_total"), flow_only_steps=len(fo.history) - 1,
                            flow_only_attempts=fo.stats["attempts"],
@@ -435,7 +445,7 @@ def _continued_lco_point(sys_a: WingAeroelasticSystem, prev, prev_amplitude: flo
         return dict(amplitude=a, converged=False, message=f"flow-only: {fo.message}"), fo
     cb = None if progress is None else (lambda h: progress(f"  Newton {h['step']:2d}  residual "  # noqa: E731
                                                            f"{h['residual']:.3e}  V_f {h.get('vf', 0):.5f}"))
-    sol = CoupledNewtonKrylov(rtol=rtol, atol=WING_ATOL, max_steps=max_steps, callback=cb).solve(
+    sol = CoupledNewtonKrylov(rtol=rtol, atol=wing_atol(sys_a), max_steps=max_steps, callback=cb).solve(
         sys_a, s._replace(flow=jnp.asarray(fo.value)))
     return dict(amplitude=a, converged=sol.converged, vf=float(sol.value.vf), omega_ratio=float(sol.value.omega_ratio),
                 newton_steps=len(sol.history) - 1, message=sol.message), sol
