@@ -73,6 +73,35 @@ def test_schwarz_of_a_complex_frequency_system_and_in_single_precision():
         schwarz_factorization(cells, nvar, precision="half")
 
 
+def test_multiplicative_schwarz_is_exact_transposed_and_beats_more_additive_sweeps():
+    """Symmetric multiplicative Schwarz: exact with one slab; its "T" (real) and "H" (complex) solves are the exact
+    transposes; on an M-matrix one symmetric sweep (two slab solves per slab) leaves less error than three
+    additive sweeps."""
+    cells, nvar = (6, 4, 7), 3
+    rng = np.random.default_rng(3)
+    for A in (star_matrix(cells, nvar), (star_matrix(cells, nvar) + 1j * sp.diags(np.linspace(1.0, 3.0, 504))).tocsc()):
+        v = rng.standard_normal(A.shape[0]) + (1j * rng.standard_normal(A.shape[0]) if np.iscomplexobj(A.data) else 0)
+        u = rng.standard_normal(A.shape[0]) + (1j * rng.standard_normal(A.shape[0]) if np.iscomplexobj(A.data) else 0)
+        one, _ = schwarz_factorization(cells, nvar, axis=2, width=7, overlap=0, multiplicative=True)(A)
+        np.testing.assert_allclose(A @ one(v), v, atol=1e-12)
+        for width, overlap, sweeps in ((1, 0, 1), (2, 1, 2)):
+            solve, _ = schwarz_factorization(cells, nvar, axis=2, width=width, overlap=overlap, sweeps=sweeps,
+                                             multiplicative=True)(A)
+            assert abs(u @ solve(v) - solve(u, "T") @ v) < 1e-12 * abs(u @ solve(v))
+            if np.iscomplexobj(A.data):
+                assert abs(np.vdot(u, solve(v)) - np.vdot(solve(u, "H"), v)) < 1e-12 * abs(np.vdot(u, solve(v)))
+    # on an M-matrix (a diffusion-like stencil, weakly diagonally dominant) Gauss–Seidel beats Jacobi
+    # (Stein–Rosenberg), slab by slab as well
+    pat = structured_colouring(nvar, *cells)
+    off = sp.csr_matrix((-rng.uniform(0.5, 1.0, pat.rows.size), (pat.rows, pat.cols)), shape=(504, 504))
+    off.setdiag(0.0)
+    A = (off + sp.diags(1.05 * np.asarray(abs(off).sum(axis=1)).ravel())).tocsc()
+    v = rng.standard_normal(504)
+    err = [np.linalg.norm(A @ schwarz_factorization(cells, nvar, axis=2, width=1, overlap=0, sweeps=s,
+                                                    multiplicative=m)(A)[0](v) - v) for s, m in ((3, False), (1, True))]
+    assert err[1] < err[0]  # with two thirds of the slab solves
+
+
 def test_wing_problem_definition_names_the_field():
     d = WingProblemDefinition("ONERA-M6", 0.8395, "tiny", 3.06)
     flow = d.time_spectral(1)

@@ -280,7 +280,8 @@ def build_parser() -> argparse.ArgumentParser:
         ("--farfield", dict(default="vortex", choices=["vortex", "characteristic"],
                             help="far-field state: free stream with the point-vortex correction (default) or plain")),
         ("--precond", dict(default="schwarz", help="wing: stand-in for the first-order Jacobian's inverse: schwarz "
-                                                   "(spanwise planes + 3 sweeps, default) | lu (global sparse LU) | ilu")),
+                                                   "(spanwise planes, one symmetric multiplicative sweep; default) | "
+                                                   "lu (global sparse LU) | ilu")),
         ("--start-level", dict(default=None, help=f"wing: converge on this coarser level first ({WING_MESHES})")),
         ("--max-steps", dict(type=int, default=80, help="wing: Newton steps at most per level")),
         ("--seed-batch", dict(type=int, default=8, help="wing: colour seeds per vmapped jvp of the preconditioner's "

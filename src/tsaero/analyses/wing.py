@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import checks
 from ..flow.gas import primitive
-from ..flow.solve import LOCAL_SOLVERS, WING_LOCAL_SOLVER, FlowSystem, solve_flow
+from ..flow.solve import LOCAL_SOLVERS, WING_FLOW_PRECISION, WING_LOCAL_SOLVER, FlowSystem, solve_flow
 from ..flow.wing import TimeSpectralWingFlow, WingMotion, modal_motion, steady_wing_motion
 from ..io import ResultsFolder, write_vts
 from ..mesh.wing import WING_MESH_LEVELS, get_wing
@@ -148,7 +148,8 @@ def solve_wing_levels(definition: WingProblemDefinition, n: int, motion_of, star
     for lvl in _level_chain(start_level, definition.mesh):
         flow = definition.at(mesh=lvl).time_spectral(n)
         motion = motion_of(flow)
-        system = FlowSystem(flow, motion, seed_batch=seed_batch, local_solver=precond, local_options=options)
+        system = FlowSystem(flow, motion, seed_batch=seed_batch, local_solver=precond, local_options=options,
+                            precision=WING_FLOW_PRECISION if precond == "schwarz" else "double")
         # The loads at every Newton step (instance means) go into the history: whether C_L has settled is what a
         # user reads off a solve that stalls short of its tolerance.
         system.monitor = lambda u, r, flow=flow, motion=motion: dict(zip(

@@ -193,12 +193,14 @@ def step_fraction_limit(q, dq, gamma, max_change):
 
 
 _SYSTEMS = weakref.WeakKeyDictionary()
-# The wing grids' stand-in for the first-order Jacobian's inverse: restricted additive Schwarz over one-layer
-# spanwise slabs, three sweeps (its fill stays a slab's; benchmarks/README.md), the slab factors in single
-# precision: on the medium AGARD grid (n = 3) one flow block held 8.2 GB in double, 5.8 GB of it the slab factors
-# (benchmarks/README.md "AGARD 445.6 on the medium level"); on coarse (M = 0.954, 4 modes) the whole point took the
-# same GMRES iterations at every step and gave the same V_f to 5 digits in double and single.
-WING_LOCAL_SOLVER = ("schwarz", dict(width=1, overlap=0, sweeps=3))
+# The wing grids' stand-in for the first-order Jacobian's inverse: Schwarz over one-layer spanwise slabs (its fill
+# stays a slab's; benchmarks/README.md), one symmetric multiplicative sweep (block Gauss–Seidel forward and back):
+# on the coarse AGARD flow block (n = 3, M = 0.954) it took 61 / 69 GMRES iterations to 1e-6 at CFL 1e3 / 1e6 where
+# three additive sweeps took 138 / 162, each application no dearer (benchmarks/README.md "AGARD 445.6 on the
+# medium level"). The slab factors in single precision: on the medium AGARD grid (n = 3) one flow block held 8.2 GB
+# in double, 5.8 GB of it the slab factors; on coarse (M = 0.954, 4 modes) the whole point took the same GMRES
+# iterations at every step and gave the same V_f to 5 digits in double and single.
+WING_LOCAL_SOLVER = ("schwarz", dict(width=1, overlap=0, sweeps=1, multiplicative=True))
 WING_FLOW_PRECISION = "single"
 # Up to this many cells (the tiny wing level) the global sparse LU is cheap and exact where the slabs are not:
 # measured on the tiny AGARD grid, n = 3: 59 GMRES iterations per linear solve with the slabs

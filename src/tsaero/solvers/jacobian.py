@@ -575,7 +575,7 @@ def slab_partition(cells: tuple, axis: int, width: int, overlap: int):
 
 
 def schwarz_factorization(cells: tuple, nvar: int, axis: int = -1, width: int = 4, overlap: int = 1,
-                          sweeps: int = 1, precision: str = "double"):
+                          sweeps: int = 1, precision: str = "double", multiplicative: bool = False):
     """Restricted additive Schwarz over slabs of cell layers: one sparse LU (nested dissection inside the slab)
     per overlapping slab, each owning the update of its own layers (Cai & Sarkis' RAS).
 
@@ -586,6 +586,13 @@ def schwarz_factorization(cells: tuple, nvar: int, axis: int = -1, width: int = 
     factors (`SparseLU`); the sweeps' products with A stay in double precision. Aᵀ / Aᴴ for the transposed sweeps
     are formed on the first transposed solve: only an adjoint needs them, and on the medium wing grid each copy of
     a complex frequency system is 0.5 GB.
+
+    ``multiplicative``: symmetric multiplicative Schwarz instead (block symmetric Gauss–Seidel over the slabs):
+    each sweep visits the slabs forward and then backward, each visit x ← x + R_sᵀ A_s⁻¹ R_s (v − A x) with the
+    latest x, so a slab sees its neighbours' updates of the same sweep. A sweep costs two slab solves per slab (the
+    additive one, one) and one product with A's rows; its error factor is about that of four additive sweeps where
+    the slabs couple only to their neighbours. The transpose visits the same sequence (a palindrome) with Aᵀ and
+    the transposed slab solves — the exact transpose again.
     """
     cells = tuple(int(c) for c in cells)
     axis = axis % len(cells)
@@ -622,7 +629,7 @@ def schwarz_factorization(cells: tuple, nvar: int, axis: int = -1, width: int = 
                     x[idx] += lu.solve(np.ascontiguousarray(np.where(owned, v[idx], 0)), trans=trans)
             return x
 
-        def solve(v, trans="N"):
+        def additive(v, trans="N"):
             x = once(v, trans)
             if sweeps > 1:
                 M = matrix(trans)
@@ -630,7 +637,25 @@ def schwarz_factorization(cells: tuple, nvar: int, axis: int = -1, width: int = 
                     x = x + once(v - M @ x, trans)
             return x
 
-        return solve, nnz
+        rows = {}  # each slab's rows of A (or of Aᵀ, Aᴴ): together one more copy of the matrix, made on first use
+        order = list(range(len(parts))) + list(range(len(parts) - 1, -1, -1))
+
+        def slab_rows(trans):
+            if trans not in rows:
+                M = matrix(trans)
+                rows[trans] = [M[idx] for idx, _ in parts]
+            return rows[trans]
+
+        def symmetric(v, trans="N"):
+            B = slab_rows(trans)
+            x = np.zeros(v.shape, dtype=np.result_type(v, A.dtype))
+            for _ in range(sweeps):
+                for s in order:
+                    idx = parts[s][0]
+                    x[idx] += lus[s].solve(np.ascontiguousarray(v[idx] - B[s] @ x), trans=trans)
+            return x
+
+        return (symmetric if multiplicative else additive), nnz
 
     return factor
 
