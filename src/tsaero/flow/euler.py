@@ -230,12 +230,17 @@ def farfield_state(W_in, normal, vgn, cond: FlowConditions, W_ref=None):
         # spanwise far field) u_n hovers at 0, and the hard switch's jump in entropy and tangential velocity is a
         # residual the Jacobian does not see (the AGARD coarse 3-mode floor, benchmarks/README.md)
         w = 0.5 * (1.0 + jnp.tanh(un_b / (blend * c_inf)))
-        s_b = w * p / r**g + (1.0 - w) * pinf / rinf**g
-        ut = tuple(w * (vel[m] - dot(vel, n) * n[m]) + (1.0 - w) * (vinf[m] - dot(vinf, n) * n[m]) for m in range(d))
+
+        def upwind(inside, outside):
+            return w * inside + (1.0 - w) * outside
     else:
         outflow = un_b > 0.0
-        s_b = jnp.where(outflow, p / r**g, pinf / rinf**g)
-        ut = tuple(jnp.where(outflow, vel[m] - dot(vel, n) * n[m], vinf[m] - dot(vinf, n) * n[m]) for m in range(d))
+
+        def upwind(inside, outside):
+            return jnp.where(outflow, inside, outside)
+
+    s_b = upwind(p / r**g, pinf / rinf**g)
+    ut = tuple(upwind(vel[m] - dot(vel, n) * n[m], vinf[m] - dot(vinf, n) * n[m]) for m in range(d))
     rho_b = (c_b * c_b / (g * s_b)) ** (1.0 / (g - 1.0))
     p_b = rho_b * c_b * c_b / g
     return (rho_b, *(ut[m] + (un_b + vg) * n[m] for m in range(d)), p_b)

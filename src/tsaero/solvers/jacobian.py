@@ -613,12 +613,10 @@ def schwarz_factorization(cells: tuple, nvar: int, axis: int = -1, width: int = 
         def matrix(trans):
             if trans == "N":
                 return A
-            if trans not in transposed:  # a real A's conjugate transpose is its transpose: one copy serves both
-                key = "T" if not np.iscomplexobj(A.data) else trans
-                if key not in transposed:
-                    transposed[key] = (A.T if key == "T" else A.conj().T).tocsr()
-                transposed[trans] = transposed[key]
-            return transposed[trans]
+            key = trans if np.iscomplexobj(A.data) else "T"  # a real A's conjugate transpose is its transpose
+            if key not in transposed:
+                transposed[key] = (A.T if key == "T" else A.conj().T).tocsr()
+            return transposed[key]
 
         def once(v, trans):
             x = np.zeros(v.shape, dtype=np.result_type(v, A.dtype))
