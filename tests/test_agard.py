@@ -240,7 +240,7 @@ def test_wing_lco_curve_resumes_from_its_checkpoint_and_rescales_the_last_state(
     wf = importlib.import_module("tsaero.analyses.wing_flutter")  # the module, not the function of that name
     calls = []
 
-    def first(system, start_level, start, rtol, max_steps, progress):
+    def first(system, start_level, start, rtol, max_steps, progress, checkpoint=None):
         calls.append(("first", system.amplitude))
         eta = jnp.full((system.r, system.n), system.amplitude)
         q = WingAeroelasticState(jnp.asarray(0.3 + system.amplitude), jnp.asarray(0.4), eta, jnp.zeros((2, 2)))
@@ -353,3 +353,57 @@ def test_the_wing_coupled_tolerance_grows_as_the_root_of_the_unknowns():
     assert wing_atol(stand_in((48, 32, 12), 5)) == WING_ATOL
     assert wing_atol(stand_in((48, 32, 12), 3)) == WING_ATOL
     assert np.isclose(wing_atol(stand_in((96, 64, 24), 3)), WING_ATOL * np.sqrt(8 * 3 / 5))
+
+
+def test_a_wing_point_rerun_resumes_after_its_last_saved_level(tmp_path, monkeypatch):
+    """The level checkpoint of `solve_wing_point`, with stand-in solves (flow-only adds 1 to the flow, the coupled
+    solve 0.01 to V_f): tiny → coarse writes each level's flow-only state and coupled solution; a rerun solves
+    nothing and returns the same V_f; with the coarse coupled record gone, only the coarse coupled solve runs,
+    from the saved flow-only state; other settings (rtol) solve every stage again."""
+    import importlib
+
+    from tsaero.solvers.solution import Solution
+
+    wf = importlib.import_module("tsaero.analyses.wing_flutter")
+    calls = []
+
+    def steady(sysl):
+        q = jnp.zeros(sysl.flow.shape)
+        return q[:1], q
+
+    def flow_only(sysl, q0, s, rtol, progress, steady_start=None):
+        calls.append(("flow-only", sysl.definition.mesh))
+        return Solution(jnp.asarray(q0) + 1.0, True, "converged", [{}, {}, {}],
+                        dict(attempts=[dict(start="injected state", converged=True)], wall_time=0.0))
+
+    class Coupled:
+        def __init__(self, **kw):
+            pass
+
+        def solve(self, sysl, s):
+            calls.append(("coupled", sysl.definition.mesh, float(s.vf), float(jnp.max(s.flow))))
+            return Solution(s._replace(vf=s.vf + 0.01), True, "converged", [{}, {}], dict(gmres_total=3))
+
+    monkeypatch.setattr(wf, "_steady_level_flow", steady)
+    monkeypatch.setattr(wf, "_flow_only", flow_only)
+    monkeypatch.setattr(wf, "CoupledNewtonKrylov", Coupled)
+    system = wf.wing_system("agard445.6", 0.954, "coarse", 3, 3, 0.01)
+    ck = wf._level_checkpoint(tmp_path / "point")
+    start = dict(vf=0.3, omega_ratio=0.4)
+    sol, stages, _ = wf.solve_wing_point(system, "tiny", start, 1e-9, 5, None, checkpoint=ck)
+    assert [c[:2] for c in calls] == [("flow-only", "tiny"), ("coupled", "tiny"), ("flow-only", "coarse"),
+                                      ("coupled", "coarse")]
+    assert float(sol.value.vf) == pytest.approx(0.32) and calls[3][3] == pytest.approx(2.0)  # injected, +1 again
+    assert sorted(p.name for p in ck.folder.glob("*.npz")) == [
+        "point_coarse-flow-only.npz", "point_coarse.npz", "point_tiny-flow-only.npz", "point_tiny.npz"]
+    calls.clear()
+    sol2, stages2, _ = wf.solve_wing_point(system, "tiny", start, 1e-9, 5, None, checkpoint=ck)
+    assert calls == [] and float(sol2.value.vf) == pytest.approx(0.32) and sol2.converged
+    assert [s["level"] for s in stages2] == ["tiny", "coarse"] and stages2[1]["vf"] == pytest.approx(0.32)
+    (ck.folder / "point_coarse.json").unlink()
+    sol3, stages3, _ = wf.solve_wing_point(system, "tiny", start, 1e-9, 5, None, checkpoint=ck)
+    assert calls == [("coupled", "coarse", pytest.approx(0.31), pytest.approx(2.0))]
+    assert float(sol3.value.vf) == pytest.approx(0.32) and stages3[1]["flow_only_steps"] == 2
+    calls.clear()
+    wf.solve_wing_point(system, "tiny", start, 1e-8, 5, None, checkpoint=ck)
+    assert [c[0] for c in calls] == ["flow-only", "coupled", "flow-only", "coupled"]

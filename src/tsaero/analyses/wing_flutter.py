@@ -151,59 +151,123 @@ def _steady_level_flow(sysl):
     return steady.value, jnp.broadcast_to(jnp.asarray(steady.value), sysl.flow.shape)
 
 
+# the level checkpoint's points.csv (`solve_wing_point`)
+WING_LEVEL_FIELDS = ["key", "level", "stage", "vf", "omega_ratio", "converged", "newton_steps", "flow_only_steps",
+                     "wall_time_s"]
+
+
+def _level_settings(system: WingAeroelasticSystem, start_level, start, rtol) -> dict:
+    """What a saved level of a point must have been solved with for a rerun to take it (`solve_wing_point`)."""
+    d = system.definition
+    return dict(case=d.wing, mach=float(d.mach), modes=system.r, instances=system.n, amplitude_eta1=system.amplitude,
+                mass_ratio=float(system.mass_ratio), farfield_blend=d.farfield_blend, start_level=start_level,
+                start=None if start is None else [float(start["vf"]), float(start["omega_ratio"])], rtol=rtol)
+
+
 def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "tiny", start=None, rtol=1e-9,
-                     max_steps: int = 30, progress=None):
+                     max_steps: int = 30, progress=None, checkpoint: Checkpoint | None = None):
     """The coupled solution on system's level, through the nested levels from `start_level`. ``start``: None (the
     k-method estimate on the start level) or dict(vf, omega_ratio, eta_b) from a neighbouring point. Returns
-    (Solution of the last level, stages, estimate or None)."""
+    (Solution of the last level, stages, estimate or None).
+
+    ``checkpoint``: each level's converged flow-only state and coupled solution are written there as they finish
+    (keys ``<level>-flow-only``, ``<level>``), and a rerun with the same settings (`_level_settings`) starts
+    after the last one found — a medium point spends most of an hour in its last level's flow-only solve, which
+    an interrupted run then does not repeat."""
     chain = _level_chain(start_level, system.definition.mesh)
     stages, estimate, s_prev, sol = [], None, None, None
+    settings = _level_settings(system, start_level, start, rtol)
+
+    def saved(key):
+        rec = None if checkpoint is None else checkpoint.record(key)
+        q = checkpoint.state(key) if _converged_with(rec, settings) else None
+        return (rec, q) if q is not None else (None, None)
+
     for lvl in chain:
         sysl = system.at(mesh=lvl)
         t0 = time.perf_counter()
+        rec, q = saved(lvl)
+        if q is not None:
+            stages.append(rec["stage_record"])
+            estimate = rec.get("estimate", estimate)
+            sol, s_prev = Solution(q, True, rec["stage_record"]["message"]), q
+            if progress is not None:
+                progress(f"level {lvl}: already done, V_f {float(q.vf):.5f}, ω/ω_α {float(q.omega_ratio):.5f} "
+                         f"(resumed from {checkpoint.folder})")
+            continue
         if progress is not None:
             g = sysl.flow.grid
             progress(f"level {lvl} ({g.ni}×{g.nj}×{g.nk} cells, n={system.n}, {system.r} modes)")
-        steady_start = None
-        if s_prev is None:
-            steady_value, q_flow = _steady_level_flow(sysl)
-            if start is None:
-                if progress is not None:
-                    progress("  k-method on the CFD's generalized aerodynamic matrices")
-                estimate = linear_flutter_estimate(sysl, steady_value[0], progress=progress)
-                vf, om = estimate["vf"], estimate["omega_ratio"]
-                eta = harmonic_modal_motion(system.n, system.amplitude, estimate["modal_ratio"], system.phase)
-                if progress is not None:
-                    progress(f"  estimate: V_f = {vf:.4f}, ω/ω_α = {om:.4f}, k = {estimate['k']:.4f}")
-            else:
-                vf, om = float(start["vf"]), float(start["omega_ratio"])
-                eta = first_mode_motion(system.n, system.r, system.amplitude, system.phase) \
-                    if start.get("eta_b") is None else np.asarray(start["eta_b"])
-            s = initial_wing_state(sysl, vf, om, eta_b=eta, flow_state=q_flow)
+        fo_rec, s = saved(f"{lvl}-flow-only")
+        if s is not None:
+            estimate = fo_rec.get("estimate", estimate)
+            fo_steps, fo_attempts = fo_rec["flow_only_steps"], fo_rec["flow_only_attempts"]
+            if progress is not None:
+                progress(f"  flow-only: already done ({fo_steps} steps; resumed from {checkpoint.folder})")
         else:
-            s = initial_wing_state(sysl, float(s_prev.vf), float(s_prev.omega_ratio), eta_b=np.asarray(s_prev.eta_b),
-                                   flow_state=prolong_cells3d(s_prev.flow))
-            steady_start = lambda sysl=sysl: _steady_level_flow(sysl)[1]  # noqa: E731
-        fo = _flow_only(sysl, s.flow, s, 1e-8, progress, steady_start)
-        if not fo.converged:
-            stages.append(dict(level=lvl, converged=False, message=f"flow-only: {fo.message}",
-                               flow_only_attempts=fo.stats["attempts"]))
-            return fo, stages, estimate
-        s = s._replace(flow=jnp.asarray(fo.value))
+            s, steady_start, estimate = _level_start(system, sysl, s_prev, start, estimate, progress)
+            fo = _flow_only(sysl, s.flow, s, 1e-8, progress, steady_start)
+            if not fo.converged:
+                stages.append(dict(level=lvl, converged=False, message=f"flow-only: {fo.message}",
+                                   flow_only_attempts=fo.stats["attempts"]))
+                return fo, stages, estimate
+            s = s._replace(flow=jnp.asarray(fo.value))
+            fo_steps, fo_attempts = len(fo.history) - 1, fo.stats["attempts"]
+            if checkpoint is not None:
+                checkpoint.write(f"{lvl}-flow-only", dict(settings, level=lvl, stage="flow-only", converged=True,
+                                                          flow_only_steps=fo_steps, flow_only_attempts=fo_attempts,
+                                                          estimate=_saved_estimate(estimate),
+                                                          wall_time_s=time.perf_counter() - t0), s)
         cb = None
         if progress is not None:
             cb = lambda h: progress(f"  Newton {h['step']:2d}  residual {h['residual']:.3e}  V_f {h.get('vf', 0):.5f}  "  # noqa: E731
                                     f"ω/ω_α {h.get('omega_ratio', 0):.5f}  GMRES {h['gmres']}  t {h['time']:.0f} s")
         sol = CoupledNewtonKrylov(rtol=rtol, atol=wing_atol(sysl), max_steps=max_steps, callback=cb).solve(sysl, s)
         stages.append(dict(level=lvl, converged=sol.converged, message=sol.message, newton_steps=len(sol.history) - 1,
-                           gmres_total=sol.stats.get("gmres_total"), flow_only_steps=len(fo.history) - 1,
-                           flow_only_attempts=fo.stats["attempts"],
+                           gmres_total=sol.stats.get("gmres_total"), flow_only_steps=fo_steps,
+                           flow_only_attempts=fo_attempts,
                            vf=float(sol.value.vf), omega_ratio=float(sol.value.omega_ratio),
                            wall_time_s=time.perf_counter() - t0))
         if not sol.converged:
             return sol, stages, estimate
+        if checkpoint is not None:
+            checkpoint.write(lvl, dict(settings, level=lvl, stage="coupled", converged=True, vf=stages[-1]["vf"],
+                                       omega_ratio=stages[-1]["omega_ratio"],
+                                       newton_steps=stages[-1]["newton_steps"], flow_only_steps=fo_steps,
+                                       stage_record=stages[-1], estimate=_saved_estimate(estimate),
+                                       wall_time_s=stages[-1]["wall_time_s"]), sol.value)
         s_prev = sol.value
     return sol, stages, estimate
+
+
+def _level_start(system, sysl, s_prev, start, estimate, progress):
+    """A level's starting state before its flow-only solve: on the first level the steady flow with the k-method
+    estimate (or ``start``), on a finer one the coarser level's solution injected. Returns (state, the steady-flow
+    fallback of `_flow_only` or None, estimate)."""
+    if s_prev is not None:
+        s = initial_wing_state(sysl, float(s_prev.vf), float(s_prev.omega_ratio), eta_b=np.asarray(s_prev.eta_b),
+                               flow_state=prolong_cells3d(s_prev.flow))
+        return s, (lambda: _steady_level_flow(sysl)[1]), estimate
+    steady_value, q_flow = _steady_level_flow(sysl)
+    if start is None:
+        if progress is not None:
+            progress("  k-method on the CFD's generalized aerodynamic matrices")
+        estimate = linear_flutter_estimate(sysl, steady_value[0], progress=progress)
+        vf, om = estimate["vf"], estimate["omega_ratio"]
+        eta = harmonic_modal_motion(system.n, system.amplitude, estimate["modal_ratio"], system.phase)
+        if progress is not None:
+            progress(f"  estimate: V_f = {vf:.4f}, ω/ω_α = {om:.4f}, k = {estimate['k']:.4f}")
+    else:
+        vf, om = float(start["vf"]), float(start["omega_ratio"])
+        eta = first_mode_motion(system.n, system.r, system.amplitude, system.phase) \
+            if start.get("eta_b") is None else np.asarray(start["eta_b"])
+    return initial_wing_state(sysl, vf, om, eta_b=eta, flow_state=q_flow), None, estimate
+
+
+def _saved_estimate(estimate):
+    """The k-method estimate as a checkpoint record keeps it: its numbers, not the scan or the complex modal
+    ratios (a resumed point's folder then has no k_method_scan.csv)."""
+    return None if estimate is None else {k: v for k, v in estimate.items() if k not in ("scan", "modal_ratio")}
 
 
 def _point_summary(system, sol, stages, estimate, mach, wall, density_given: bool = False):
@@ -255,7 +319,8 @@ def wing_flutter(case: str = "agard445.6", mach: float = 0.499, mesh: str = "coa
     system = wing_system(case, mach, mesh, modes, n, amplitude, density_slug_ft3, farfield_blend)
     t0 = time.perf_counter()
     start = None if vf is None else dict(vf=vf, omega_ratio=omega_ratio)
-    sol, stages, estimate = solve_wing_point(system, start_level, start, rtol, max_steps, progress)
+    sol, stages, estimate = solve_wing_point(system, start_level, start, rtol, max_steps, progress,
+                                             checkpoint=_level_checkpoint(out))
     if not stages or not stages[-1].get("converged") or "vf" not in stages[-1]:
         summary = dict(analysis="wing-flutter", case=case, mach=mach, mesh=mesh, modes=modes, converged=False,
                        message=stages[-1]["message"] if stages else sol.message, stages=stages,
@@ -290,7 +355,7 @@ def write_point_folder(out, system: WingAeroelasticSystem, sol, summary, estimat
         rf.csv("wall_cp.csv", ["instance", "i", "k", "x", "y", "z", "cp"],
                [(t, i, k, *nodes[t, i, k], cp[t, i, k]) for t in range(system.n) for i in range(cp.shape[1])
                 for k in range(cp.shape[2])])
-        if estimate is not None:
+        if estimate is not None and "scan" in estimate:  # a resumed point's saved estimate has no scan
             rf.csv("k_method_scan.csv", ["k"] + [f"re_branch{j + 1}" for j in range(system.r)]
                    + [f"im_branch{j + 1}" for j in range(system.r)],
                    [(row["k"], *[z.real for z in row["eigenvalues"]], *[z.imag for z in row["eigenvalues"]])
@@ -382,7 +447,8 @@ def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.
             continue
         tp = time.perf_counter()
         if prev is None:
-            sol, stages, _ = solve_wing_point(system.at(amplitude=a), start_level, None, rtol, max_steps, progress)
+            sol, stages, _ = solve_wing_point(system.at(amplitude=a), start_level, None, rtol, max_steps, progress,
+                                              checkpoint=_level_checkpoint(out))
             if not stages or "vf" not in stages[-1]:
                 # a level's flow-only solve failed: sol is that solve's, its value a flow state, not a coupled one
                 point = dict(amplitude=a, converged=False, message=stages[-1]["message"] if stages else sol.message)
@@ -472,6 +538,12 @@ def _converged_with(record, settings: dict) -> bool:
     rerun may take instead of solving the point again."""
     return (record is not None and bool(record.get("converged"))
             and all(record.get(k) == v for k, v in jsonable(settings).items()))
+
+
+def _level_checkpoint(out) -> Checkpoint | None:
+    """Where a wing point keeps its finished levels (`solve_wing_point`): <out>.checkpoint/levels/."""
+    return None if out is None else Checkpoint(Path(str(out).rstrip("/") + ".checkpoint") / "levels",
+                                               WingAeroelasticState, WING_LEVEL_FIELDS)
 
 
 def _progress_log(out):
