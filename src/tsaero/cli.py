@@ -107,9 +107,10 @@ _WING = (
     ("--modal-amplitude", dict(default=None, help="wing: prescribed first-mode magnitude |η̄₁| = |η₁|/b (default "
                                                   "0.01; lco: start:stop:step or a comma list)")),
     ("--start-level", dict(default="tiny", help=f"wing: the coarsest nested level of the start ({WING_MESHES})")),
-    ("--farfield-blend", dict(type=float, default=0.0,
-                              help="wing: blend the far field's inflow/outflow choice over |u_n| < this × c∞ (0: a hard "
-                                   "switch, default; 1e-3 removes the coarse 3-mode floor at M = 0.954, in [0, 0.5))")),
+    ("--farfield-blend", dict(type=float, default=None,
+                              help="wing: blend the far field's inflow/outflow choice over |u_n| < this × c∞, in "
+                                   "[0, 0.5) (default 1e-3: without it the medium point at M = 0.499 and the coarse "
+                                   "3-mode one at 0.954 floor; 0: the hard switch)")),
 )
 
 
@@ -190,8 +191,8 @@ def _wing_kw(a, sweep: bool = False) -> dict:
     else:
         n = a.instances
     return dict(modes=a.modes, n=n, amplitude=amplitudes if sweep else amplitudes[0], start_level=a.start_level,
-                rtol=1e-9 if a.rtol is None else a.rtol, max_steps=a.max_steps, farfield_blend=a.farfield_blend,
-                out=a.out, progress=True)
+                rtol=1e-9 if a.rtol is None else a.rtol, max_steps=a.max_steps, out=a.out, progress=True,
+                **({} if a.farfield_blend is None else dict(farfield_blend=a.farfield_blend)))  # None: the library's
 
 
 def _flutter(a, api):

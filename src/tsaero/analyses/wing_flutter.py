@@ -62,6 +62,14 @@ def wing_atol(system: WingAeroelasticSystem) -> float:
     return WING_ATOL * max(1.0, float(np.sqrt(unknowns / WING_ATOL_UNKNOWNS)))
 
 
+# The far field's inflow/outflow choice of an aeroelastic wing point, blended over |u_n| < 1e-3 c∞
+# (`WingFlowConditions.farfield_blend`): with the hard switch the medium flow-only solve at M = 0.499 held ‖R‖ at
+# 4.5e-10 for 6 steps and the coarse 3-mode one at M = 0.954 at 3.0e-7 for 46 (spanwise far-field cells where
+# u_n ≈ 0); blended, both converge, and the coarse 4-mode point at 0.954 moves by < 1e-5 (0.32640 / 0.41632
+# against 0.32640 / 0.41631). The steady and forced wing commands keep the switch (their verified numbers).
+WING_FARFIELD_BLEND = 1e-3
+
+
 def yates_flutter() -> dict:
     """Yates's experimental flutter points {Mach: dict(mu, vf, omega_ratio)} (tsaero/data/agard445_yates_flutter.csv,
     a copy of shared/reference/agard445/yates_experimental_flutter.csv; its header names the sources)."""
@@ -100,7 +108,8 @@ def freestream_at_flutter(system: WingAeroelasticSystem, vf: float) -> dict:
 
 
 def wing_system(case: str, mach: float, mesh: str, modes: int, n: int, amplitude: float,
-                density_slug_ft3: float | None = None, farfield_blend: float = 0.0) -> WingAeroelasticSystem:
+                density_slug_ft3: float | None = None,
+                farfield_blend: float = WING_FARFIELD_BLEND) -> WingAeroelasticSystem:
     checks.one_of(case, WING_CASES, "case")
     checks.one_of(modes, (1, 2, 3, 4, 5), "modes")
     rho = flutter_density(mach)[0] if density_slug_ft3 is None else checks.positive(density_slug_ft3, "density")
@@ -306,8 +315,8 @@ def _point_summary(system, sol, stages, estimate, mach, wall, density_given: boo
 def wing_flutter(case: str = "agard445.6", mach: float = 0.499, mesh: str = "coarse", modes: int = 4, n: int = 3,
                  amplitude: float = 0.01, start_level: str | None = "tiny", vf: float | None = None,
                  omega_ratio: float | None = None, rtol: float = 1e-9, max_steps: int = 30,
-                 density_slug_ft3: float | None = None, farfield_blend: float = 0.0, out=None, progress=None,
-                 log: bool = True) -> Result:
+                 density_slug_ft3: float | None = None, farfield_blend: float = WING_FARFIELD_BLEND, out=None,
+                 progress=None, log: bool = True) -> Result:
     """One coupled time-spectral flutter point of the AGARD 445.6 wing (thesis §6.2.2) with `modes` modes, n
     instances and the first mode's magnitude |η̄₁| = `amplitude`; writes the results folder `out` if given, and
     (``log``) every progress message as it comes to ``<out>.checkpoint/progress.log``."""
@@ -371,7 +380,7 @@ def write_point_folder(out, system: WingAeroelasticSystem, sol, summary, estimat
 
 def wing_flutter_boundary(case: str = "agard445.6", machs=(0.499, 0.678, 0.901, 0.954), mesh: str = "coarse",
                           modes: int = 4, n: int = 3, amplitude: float = 0.01, start_level: str | None = "tiny",
-                          rtol: float = 1e-9, max_steps: int = 30, farfield_blend: float = 0.0, out=None,
+                          rtol: float = 1e-9, max_steps: int = 30, farfield_blend: float = WING_FARFIELD_BLEND, out=None,
                           progress=None) -> Result:
     """The flutter boundary V_f(M), ω/ω_α(M) (§6.2.2, Fig. 6.20). Each point starts from its own k-method estimate
     on the start level (the experiment's Mach steps, up to 0.18, are wide for a continuation, and a point then
@@ -408,7 +417,7 @@ def wing_flutter_boundary(case: str = "agard445.6", machs=(0.499, 0.678, 0.901, 
 
 def wing_lco(case: str = "agard445.6", mach: float = 0.954, amplitudes=(0.01, 0.03, 0.05, 0.07, 0.1),
              mesh: str = "coarse", modes: int = 4, n: int = 5, start_level: str | None = "tiny", rtol: float = 1e-9,
-             max_steps: int = 30, farfield_blend: float = 0.0, out=None, progress=None) -> Result:
+             max_steps: int = 30, farfield_blend: float = WING_FARFIELD_BLEND, out=None, progress=None) -> Result:
     """LCO continuation in the first mode's magnitude |η̄₁| (§6.2.3, Figs. 6.27–6.29): the first amplitude as a
     flutter point, each next one from the previous solution with η̄ scaled to the new magnitude (flow-only, then
     coupled). V_f rising with the amplitude is a supercritical LCO branch, falling a subcritical one.
