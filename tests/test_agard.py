@@ -400,10 +400,12 @@ def test_a_wing_point_rerun_resumes_after_its_last_saved_level(tmp_path, monkeyp
     sol2, stages2, _ = wf.solve_wing_point(system, "tiny", start, 1e-9, 5, None, checkpoint=ck)
     assert calls == [] and float(sol2.value.vf) == pytest.approx(0.32) and sol2.converged
     assert [s["level"] for s in stages2] == ["tiny", "coarse"] and stages2[1]["vf"] == pytest.approx(0.32)
+    assert all(s["resumed"] for s in stages2) and not any(s.get("resumed") for s in stages)
     (ck.folder / "point_coarse.json").unlink()
     sol3, stages3, _ = wf.solve_wing_point(system, "tiny", start, 1e-9, 5, None, checkpoint=ck)
     assert calls == [("coupled", "coarse", pytest.approx(0.31), pytest.approx(2.0))]
     assert float(sol3.value.vf) == pytest.approx(0.32) and stages3[1]["flow_only_steps"] == 2
+    assert stages3[1]["flow_only_resumed"] and not stages[1]["flow_only_resumed"]
     calls.clear()
     wf.solve_wing_point(system, "tiny", start, 1e-8, 5, None, checkpoint=ck)
     assert [c[0] for c in calls] == ["flow-only", "coupled", "flow-only", "coupled"]

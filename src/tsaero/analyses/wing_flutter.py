@@ -197,7 +197,7 @@ def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "t
         t0 = time.perf_counter()
         rec, q = saved(lvl)
         if q is not None:
-            stages.append(rec["stage_record"])
+            stages.append(dict(rec["stage_record"], resumed=True))  # its wall_time_s is the earlier run's
             estimate = rec.get("estimate", estimate)
             sol, s_prev = Solution(q, True, rec["stage_record"]["message"]), q
             if progress is not None:
@@ -234,7 +234,7 @@ def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "t
         sol = CoupledNewtonKrylov(rtol=rtol, atol=wing_atol(sysl), max_steps=max_steps, callback=cb).solve(sysl, s)
         stages.append(dict(level=lvl, converged=sol.converged, message=sol.message, newton_steps=len(sol.history) - 1,
                            gmres_total=sol.stats.get("gmres_total"), flow_only_steps=fo_steps,
-                           flow_only_attempts=fo_attempts,
+                           flow_only_attempts=fo_attempts, flow_only_resumed=fo_rec is not None,
                            vf=float(sol.value.vf), omega_ratio=float(sol.value.omega_ratio),
                            wall_time_s=time.perf_counter() - t0))
         if not sol.converged:
