@@ -399,6 +399,7 @@ def test_a_wing_point_rerun_resumes_after_its_last_saved_level(tmp_path, monkeyp
     calls.clear()
     sol2, stages2, _ = wf.solve_wing_point(system, "tiny", start, 1e-9, 5, None, checkpoint=ck)
     assert calls == [] and float(sol2.value.vf) == pytest.approx(0.32) and sol2.converged
+    assert sol2.history == [{}, {}]  # the coupled solve's history, saved with its level
     assert [s["level"] for s in stages2] == ["tiny", "coarse"] and stages2[1]["vf"] == pytest.approx(0.32)
     assert all(s["resumed"] for s in stages2) and not any(s.get("resumed") for s in stages)
     (ck.folder / "point_coarse.json").unlink()
@@ -409,3 +410,9 @@ def test_a_wing_point_rerun_resumes_after_its_last_saved_level(tmp_path, monkeyp
     calls.clear()
     wf.solve_wing_point(system, "tiny", start, 1e-8, 5, None, checkpoint=ck)
     assert [c[0] for c in calls] == ["flow-only", "coupled", "flow-only", "coupled"]
+    import json
+
+    estimate = dict(vf=0.3, omega_ratio=0.4, k=0.1, modal_ratio=np.ones(3, complex),
+                    scan=[dict(k=0.5, eigenvalues=[1 + 2j, 3 - 1j])])  # the k-method's, kept with a level
+    back = wf._resumed_estimate(json.loads(json.dumps(wf._saved_estimate(estimate))))
+    assert back["scan"] == [dict(k=0.5, eigenvalues=[1 + 2j, 3 - 1j])] and "modal_ratio" not in back

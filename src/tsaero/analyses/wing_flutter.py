@@ -198,8 +198,8 @@ def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "t
         rec, q = saved(lvl)
         if q is not None:
             stages.append(dict(rec["stage_record"], resumed=True))  # its wall_time_s is the earlier run's
-            estimate = rec.get("estimate", estimate)
-            sol, s_prev = Solution(q, True, rec["stage_record"]["message"]), q
+            estimate = _resumed_estimate(rec.get("estimate")) or estimate
+            sol, s_prev = Solution(q, True, rec["stage_record"]["message"], rec.get("history", [])), q
             if progress is not None:
                 progress(f"level {lvl}: already done, V_f {float(q.vf):.5f}, ω/ω_α {float(q.omega_ratio):.5f} "
                          f"(resumed from {checkpoint.folder})")
@@ -209,8 +209,9 @@ def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "t
             progress(f"level {lvl} ({g.ni}×{g.nj}×{g.nk} cells, n={system.n}, {system.r} modes)")
         fo_rec, s = saved(f"{lvl}-flow-only")
         if s is not None:
-            estimate = fo_rec.get("estimate", estimate)
+            estimate = _resumed_estimate(fo_rec.get("estimate")) or estimate
             fo_steps, fo_attempts = fo_rec["flow_only_steps"], fo_rec["flow_only_attempts"]
+            t0 -= fo_rec["wall_time_s"]  # the level's wall time includes the earlier run's flow-only solve
             if progress is not None:
                 progress(f"  flow-only: already done ({fo_steps} steps; resumed from {checkpoint.folder})")
         else:
@@ -244,6 +245,8 @@ def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "t
                                        omega_ratio=stages[-1]["omega_ratio"],
                                        newton_steps=stages[-1]["newton_steps"], flow_only_steps=fo_steps,
                                        stage_record=stages[-1], estimate=_saved_estimate(estimate),
+                                       history=[{k: v.item() if hasattr(v, "item") else v for k, v in h.items()}
+                                                for h in sol.history],  # jax scalars → numbers for JSON
                                        wall_time_s=stages[-1]["wall_time_s"]), sol.value)
         s_prev = sol.value
     return sol, stages, estimate
@@ -274,9 +277,22 @@ def _level_start(system, sysl, s_prev, start, estimate, progress):
 
 
 def _saved_estimate(estimate):
-    """The k-method estimate as a checkpoint record keeps it: its numbers, not the scan or the complex modal
-    ratios (a resumed point's folder then has no k_method_scan.csv)."""
-    return None if estimate is None else {k: v for k, v in estimate.items() if k not in ("scan", "modal_ratio")}
+    """The k-method estimate as a checkpoint record keeps it (JSON): its numbers and the scan's eigenvalues as
+    [re, im] pairs; not the modal ratios, which only start the first level."""
+    if estimate is None:
+        return None
+    saved = {k: v for k, v in estimate.items() if k not in ("scan", "modal_ratio")}
+    saved["scan"] = [dict(row, eigenvalues=[[z.real, z.imag] for z in row["eigenvalues"]])
+                     for row in estimate.get("scan", [])]
+    return saved
+
+
+def _resumed_estimate(saved):
+    """The estimate of a checkpoint record (`_saved_estimate`), its scan's eigenvalues complex again."""
+    if saved is None:
+        return None
+    return dict(saved, scan=[dict(row, eigenvalues=[complex(re, im) for re, im in row["eigenvalues"]])
+                             for row in saved.get("scan", [])])
 
 
 def _point_summary(system, sol, stages, estimate, mach, wall, density_given: bool = False):
@@ -340,7 +356,9 @@ def wing_flutter(case: str = "agard445.6", mach: float = 0.499, mesh: str = "coa
         return Result(summary, sol.history, None)
     summary = _point_summary(system, sol, stages, estimate, mach, time.perf_counter() - t0,
                              density_given=density_slug_ft3 is not None)
-    summary.update(rtol=rtol, farfield_blend=farfield_blend)
+    summary.update(rtol=rtol, farfield_blend=farfield_blend,
+                   resumed_levels=[s["level"] for s in stages if s.get("resumed")],
+                   levels_wall_time_s=sum(s.get("wall_time_s", 0.0) for s in stages))
     if out is not None:
         write_point_folder(out, system, sol, summary, estimate)
     return Result(summary, sol.history, sol.value)
@@ -364,7 +382,7 @@ def write_point_folder(out, system: WingAeroelasticSystem, sol, summary, estimat
         rf.csv("wall_cp.csv", ["instance", "i", "k", "x", "y", "z", "cp"],
                [(t, i, k, *nodes[t, i, k], cp[t, i, k]) for t in range(system.n) for i in range(cp.shape[1])
                 for k in range(cp.shape[2])])
-        if estimate is not None and "scan" in estimate:  # a resumed point's saved estimate has no scan
+        if estimate is not None:
             rf.csv("k_method_scan.csv", ["k"] + [f"re_branch{j + 1}" for j in range(system.r)]
                    + [f"im_branch{j + 1}" for j in range(system.r)],
                    [(row["k"], *[z.real for z in row["eigenvalues"]], *[z.imag for z in row["eigenvalues"]])
