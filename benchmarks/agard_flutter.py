@@ -5,7 +5,9 @@ Fig. 6.20), with the wall time per point.
 
 Each point starts on the tiny wing level from the k-method on the CFD's generalized aerodynamic matrices, then
 goes level by level to --mesh (flow-only, then coupled Newton–Krylov on each). Writes one results folder per
-point and benchmarks/out/agard_flutter/<mesh>_<modes>modes.json; prints ours beside the experiment.
+point and benchmarks/out/agard_flutter/<mesh>_<modes>modes.json, and <mesh>_<modes>modes.png: V_f and ω/ω_α over M
+of every level a point went through (Fig. 6.20 analogue, with the grid convergence) beside Yates; prints ours beside
+the experiment. A point keeps its finished levels (<folder>.checkpoint/levels/): a rerun takes them.
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ import time
 from pathlib import Path
 
 import tsaero  # noqa: F401
+from tsaero.analyses import plots
 from tsaero.analyses.wing_flutter import wing_flutter, yates_flutter
 from tsaero.io.results import jsonable
 
@@ -43,6 +46,13 @@ def main():
               f"{rows[-1]['wall_time_s']:.0f} s, {'converged' if s['converged'] else 'NOT converged'}", flush=True)
         Path(a.out).mkdir(parents=True, exist_ok=True)
         (Path(a.out) / f"{a.mesh}_{a.modes}modes.json").write_text(json.dumps(jsonable(rows), indent=1))
+    levels = {}
+    for row in rows:
+        for st in row["stages"] or []:
+            levels.setdefault(st["level"], []).append(dict(mach=row["mach"], converged=st.get("converged"),
+                                                           vf=st.get("vf"), omega_ratio=st.get("omega_ratio")))
+    plots.wing_boundary(Path(a.out) / f"{a.mesh}_{a.modes}modes.png", {f"tsaero {lvl}": pts for lvl, pts in levels.items()},
+                        yates, f"AGARD 445.6, {a.modes} modes, n = {a.instances}: levels up to {a.mesh}")
 
 
 if __name__ == "__main__":

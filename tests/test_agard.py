@@ -372,7 +372,7 @@ def test_a_wing_point_rerun_resumes_after_its_last_saved_level(tmp_path, monkeyp
         return q[:1], q
 
     def flow_only(sysl, q0, s, rtol, progress, steady_start=None):
-        calls.append(("flow-only", sysl.definition.mesh))
+        calls.append(("flow-only", sysl.definition.mesh, rtol))
         return Solution(jnp.asarray(q0) + 1.0, True, "converged", [{}, {}, {}],
                         dict(attempts=[dict(start="injected state", converged=True)], wall_time=0.0))
 
@@ -394,6 +394,7 @@ def test_a_wing_point_rerun_resumes_after_its_last_saved_level(tmp_path, monkeyp
     assert [c[:2] for c in calls] == [("flow-only", "tiny"), ("coupled", "tiny"), ("flow-only", "coarse"),
                                       ("coupled", "coarse")]
     assert float(sol.value.vf) == pytest.approx(0.32) and calls[3][3] == pytest.approx(2.0)  # injected, +1 again
+    assert (calls[0][2], calls[2][2]) == (wf.FLOW_ONLY_RTOL, wf.FLOW_ONLY_RTOL_INJECTED)  # looser once injected
     assert sorted(p.name for p in ck.folder.glob("*.npz")) == [
         "point_coarse-flow-only.npz", "point_coarse.npz", "point_tiny-flow-only.npz", "point_tiny.npz"]
     calls.clear()

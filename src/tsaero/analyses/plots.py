@@ -287,13 +287,16 @@ def mode_fits(path, structure):
 
 
 def wing_boundary(path, points, experiment: dict, title):
-    """V_f and ω/ω_α over M of a wing's flutter points beside the experiment ({M: dict(vf, omega_ratio)})."""
+    """V_f and ω/ω_α over M of a wing's flutter points beside the experiment ({M: dict(vf, omega_ratio)});
+    ``points`` one list of points, or {label: points} for several series (grid levels, mode counts)."""
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
-    ok = [p for p in points if p.get("converged")]
+    series = points if isinstance(points, dict) else {"tsaero (Euler, time spectral)": points}
     em = sorted(experiment)
     for ax, key, label in ((axes[0], "vf", "V_f"), (axes[1], "omega_ratio", "ω/ω_α")):
-        ax.plot([p["mach"] for p in ok], [p[key] for p in ok], "o-", label="tsaero (Euler, time spectral)")
+        for name, pts in series.items():
+            ok = sorted((p for p in pts if p.get("converged")), key=lambda p: p["mach"])
+            ax.plot([p["mach"] for p in ok], [p[key] for p in ok], "o-", label=name)
         ax.plot(em, [experiment[m][key] for m in em], "ks", mfc="none", label="Yates (experiment)")
         ax.set_xlabel("M")
         ax.set_ylabel(label)

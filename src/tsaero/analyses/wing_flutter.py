@@ -125,6 +125,14 @@ def wing_system(case: str, mach: float, mesh: str, modes: int, n: int, amplitude
 # did not converge in 100 steps more.
 FLOW_ONLY_STALL_STEPS = 10
 
+# The flow-only solve's relative tolerance before a level's coupled solve: on the first level (from the k-method's
+# motion) to 1e-8; on a finer level, from the injected state, to 1e-3 only — there the coupled solve starts from
+# the coarser level's V_f and ω, and its residual (6.8e-4 on coarse at M = 0.954) is far above what the flow-only
+# steps past 1e-3 remove. Coarse M = 0.954 from the saved tiny level (one core): 1e-8 flow-only 8 steps 94 s +
+# coupled 4 steps 76 s; 1e-3 flow-only 6 steps 44 s + coupled 4 steps 88 s, the same V_f to 1e-10.
+FLOW_ONLY_RTOL = 1e-8
+FLOW_ONLY_RTOL_INJECTED = 1e-3
+
 
 def _flow_only(system, q0, s, rtol, progress, steady=None):
     """The flow at the start's fixed motion, from q0 at CFL 50; if that stalls (seen on the coarse wing at
@@ -216,7 +224,8 @@ def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "t
                 progress(f"  flow-only: already done ({fo_steps} steps; resumed from {checkpoint.folder})")
         else:
             s, steady_start, estimate = _level_start(system, sysl, s_prev, start, estimate, progress)
-            fo = _flow_only(sysl, s.flow, s, 1e-8, progress, steady_start)
+            fo = _flow_only(sysl, s.flow, s, FLOW_ONLY_RTOL if s_prev is None else FLOW_ONLY_RTOL_INJECTED, progress,
+                            steady_start)
             if not fo.converged:
                 stages.append(dict(level=lvl, converged=False, message=f"flow-only: {fo.message}",
                                    flow_only_attempts=fo.stats["attempts"]))
