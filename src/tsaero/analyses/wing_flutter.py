@@ -129,7 +129,8 @@ FLOW_ONLY_STALL_STEPS = 10
 # motion) to 1e-8; on a finer level, from the injected state, to 1e-3 only — there the coupled solve starts from
 # the coarser level's V_f and ω, and its residual (6.8e-4 on coarse at M = 0.954) is far above what the flow-only
 # steps past 1e-3 remove. Coarse M = 0.954 from the saved tiny level (one core): 1e-8 flow-only 8 steps 94 s +
-# coupled 4 steps 76 s; 1e-3 flow-only 6 steps 44 s + coupled 4 steps 88 s, the same V_f to 1e-10.
+# coupled 4 steps 76 s; 1e-3 flow-only 6 steps 44 s + coupled 4 steps 88 s, the same V_f to 1e-10; the medium
+# stage at 0.954: 10 + 4 steps, 3 443 s → 7 + 5 steps, 2 392 s (benchmarks/README.md).
 FLOW_ONLY_RTOL = 1e-8
 FLOW_ONLY_RTOL_INJECTED = 1e-3
 
