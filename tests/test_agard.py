@@ -382,7 +382,8 @@ def test_a_wing_point_rerun_resumes_after_its_last_saved_level(tmp_path, monkeyp
 
         def solve(self, sysl, s):
             calls.append(("coupled", sysl.definition.mesh, float(s.vf), float(jnp.max(s.flow))))
-            return Solution(s._replace(vf=s.vf + 0.01), True, "converged", [{}, {}], dict(gmres_total=3))
+            history = [dict(residual=jnp.asarray(1e-3)), {}]  # a jax scalar, as a traced solver may leave
+            return Solution(s._replace(vf=s.vf + 0.01), True, "converged", history, dict(gmres_total=3))
 
     monkeypatch.setattr(wf, "_steady_level_flow", steady)
     monkeypatch.setattr(wf, "_flow_only", flow_only)
@@ -400,7 +401,7 @@ def test_a_wing_point_rerun_resumes_after_its_last_saved_level(tmp_path, monkeyp
     calls.clear()
     sol2, stages2, _ = wf.solve_wing_point(system, "tiny", start, 1e-9, 5, None, checkpoint=ck)
     assert calls == [] and float(sol2.value.vf) == pytest.approx(0.32) and sol2.converged
-    assert sol2.history == [{}, {}]  # the coupled solve's history, saved with its level
+    assert sol2.history == [dict(residual=1e-3), {}]  # the coupled solve's history, saved with its level
     assert [s["level"] for s in stages2] == ["tiny", "coarse"] and stages2[1]["vf"] == pytest.approx(0.32)
     assert all(s["resumed"] for s in stages2) and not any(s.get("resumed") for s in stages)
     (ck.folder / "point_coarse.json").unlink()

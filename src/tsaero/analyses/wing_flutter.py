@@ -255,9 +255,7 @@ def solve_wing_point(system: WingAeroelasticSystem, start_level: str | None = "t
                                        omega_ratio=stages[-1]["omega_ratio"],
                                        newton_steps=stages[-1]["newton_steps"], flow_only_steps=fo_steps,
                                        stage_record=stages[-1], estimate=_saved_estimate(estimate),
-                                       history=[{k: v.item() if hasattr(v, "item") else v for k, v in h.items()}
-                                                for h in sol.history],  # jax scalars → numbers for JSON
-                                       wall_time_s=stages[-1]["wall_time_s"]), sol.value)
+                                       history=sol.history, wall_time_s=stages[-1]["wall_time_s"]), sol.value)
         s_prev = sol.value
     return sol, stages, estimate
 

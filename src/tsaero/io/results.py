@@ -31,6 +31,8 @@ def jsonable(x):
         return bool(x)
     if isinstance(x, np.ndarray):
         return jsonable(x.tolist())
+    if hasattr(x, "__array__"):  # a jax array (a traced solver's scalar in a history entry): its numbers
+        return jsonable(np.asarray(x))
     return x
 
 
