@@ -178,3 +178,58 @@ def test_time_spectral_lu_is_the_exact_inverse_of_the_whole_system(problem, orde
     single = time_spectral_lu_solver(mats, measure, C, nvar, perm, precision="single")
     err = np.linalg.norm(P @ single(w) - w) / np.linalg.norm(w)
     assert 1e-9 < err < 1e-4  # float32 factors: a few digits, not sixteen
+
+
+@pytest.mark.parametrize("backend", ["pardiso", "superlu"])
+def test_fill_reducing_lu_solves_with_a_and_its_transposes(backend, monkeypatch):
+    """`sparse_lu` with a fill-reducing ordering (PARDISO's own, or SuperLU of A[perm][:, perm]) solves with A, Aᵀ
+    and Aᴴ, real and complex, for real and complex right-hand sides."""
+    if backend == "pardiso":
+        pytest.importorskip("pymklpardiso")
+    monkeypatch.setenv("TSAERO_SPARSE_LU", backend)
+    rng = np.random.default_rng(3)
+    perm = rng.permutation(M)
+    real = _blocks(rng, 0.0)[0]
+    for A in (real, (real + 0.7j * sp.diags(rng.uniform(0.5, 1.5, M))).tocsc()):
+        lu = sparse_lu(A, perm)
+        assert type(lu).__name__ == ("PardisoLU" if backend == "pardiso" else "_PermutedLU")
+        assert lu.fill_nnz >= A.nnz
+        for trans, op in (("N", A), ("T", A.T), ("H", A.conj().T)):
+            for v in (rng.standard_normal(M), rng.standard_normal(M) + 1j * rng.standard_normal(M)):
+                x = lu.solve(v, trans)
+                assert np.linalg.norm(op @ x - v) < 1e-12 * np.linalg.norm(v), (trans, A.dtype, v.dtype)
+    with pytest.raises(ValueError, match="trans"):
+        lu.solve(v, "X")
+
+
+def test_pardiso_reuses_the_analysis_of_a_collected_factorization(monkeypatch):
+    """A collected PARDISO factorization leaves its analysis in the pool; the next factorization of the same
+    pattern (other values) takes it and solves its own matrix exactly; another pattern does not take it."""
+    import gc
+
+    pytest.importorskip("pymklpardiso")
+    monkeypatch.setenv("TSAERO_SPARSE_LU", "pardiso")
+    rng = np.random.default_rng(4)
+    perm = np.arange(M)
+    A = _blocks(rng, 0.0)[0].tocsr()
+    jacobian._ANALYSES.clear()
+    lu = sparse_lu(A, perm)
+    del lu
+    gc.collect()
+    assert len(jacobian._ANALYSES) == 1
+    other = _blocks(rng, 0.0)[0]  # another random pattern
+    kept = sparse_lu(other, perm)
+    assert len(jacobian._ANALYSES) == 1 and kept.fill_nnz >= other.nnz
+    B = A.copy()
+    B.data = B.data * rng.uniform(0.5, 2.0, B.data.size)
+    lu = sparse_lu(B, perm)
+    assert len(jacobian._ANALYSES) == 0
+    v = rng.standard_normal(M)
+    assert np.linalg.norm(B @ lu.solve(v) - v) < 1e-12 * np.linalg.norm(v)
+    jacobian._ANALYSES.clear()
+
+
+def test_sparse_lu_backend_names_the_variable(monkeypatch):
+    monkeypatch.setenv("TSAERO_SPARSE_LU", "mumps")
+    with pytest.raises(ValueError, match="TSAERO_SPARSE_LU"):
+        jacobian.sparse_lu_backend()

@@ -216,3 +216,30 @@ def test_lattice_colouring_is_exact_with_eight_colours():
     np.testing.assert_allclose(Jv, jv, rtol=1e-13, atol=1e-13)
     with pytest.raises(ValueError, match="colouring"):
         StructuredJacobian(f, (1, 3, 6, 4, 5), colouring="lattice")
+
+
+@pytest.mark.parametrize("ni, colours", [(10, 5), (12, 6), (14, 7), (16, 8)])
+def test_2d_lattice_colouring_is_exact(ni, colours):
+    """The 2-D (i + 2j) mod m colouring (m the smallest of 5 … 8 dividing ni) assembles the jvp's Jacobian of an
+    i-periodic star-stencil residual exactly, with m·nvar seeds."""
+    import jax
+
+    from tsaero.solvers.jacobian import StructuredJacobian
+
+    shape = (2, 3, ni, 5)
+
+    def f(q):
+        lap = jnp.roll(q, 1, 2) * jnp.roll(q, -1, 2) - 2 * q
+        pad_j = jnp.pad(q, ((0, 0), (0, 0), (0, 0), (1, 1)))
+        return jnp.sin(q[:, ::-1]) * q + lap * q[:, :1] ** 2 + pad_j[..., 2:] - 3.0 * pad_j[..., :-2] ** 2
+
+    q = jnp.asarray(np.random.default_rng(0).uniform(0.5, 1.5, shape))
+    v = np.random.default_rng(1).standard_normal(shape)
+    jac = StructuredJacobian(f, shape, colouring="lattice")
+    assert jac.pattern.n_seeds == colours * 3
+    mats = jac.matrices(q)
+    jv = np.asarray(jax.jvp(f, (q,), (jnp.asarray(v),))[1])
+    Jv = np.stack([mats[k] @ v[k].reshape(-1) for k in range(shape[0])]).reshape(shape)
+    np.testing.assert_allclose(Jv, jv, rtol=1e-13, atol=1e-13)
+    with pytest.raises(ValueError, match="colouring"):
+        StructuredJacobian(f, (1, 3, 11, 5), colouring="lattice")

@@ -22,6 +22,7 @@ from ..solvers.jacobian import (
     circulant_kronecker_solver,
     corrected_circulant_solver,
     ilu_factorization,
+    lattice_colouring_available,
     lu_factorization,
     schwarz_factorization,
     time_spectral_lu_solver,
@@ -63,8 +64,8 @@ class FlowSystem:
         self.shape = flow.shape
         self.ordering = ordering
         self.max_relative_change = float(max_relative_change)
-        if colouring is None:  # the 8-colour lattice where it applies (3-D, ni % 8 == 0): exact, 3.4× fewer seeds
-            colouring = "lattice" if len(self.shape) == 5 and self.shape[2] % 8 == 0 else "product"
+        if colouring is None:  # the lattice where it applies: exact, fewer seeds (3-D 8 against 27, 2-D 5–8 against 9+)
+            colouring = "lattice" if lattice_colouring_available(self.shape[2:]) else "product"
         self.jacobian = StructuredJacobian(_local_residual, self.shape, seed_batch, colouring)
 
     @property

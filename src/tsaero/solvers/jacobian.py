@@ -124,24 +124,43 @@ class ColouringPattern:
 
 
 COLOURINGS = ("product", "lattice")
+# 2-D lattice colourings (i + 2j) mod m: the star's five cells get 0, ±1, ±2 mod m, distinct for m ≥ 5; i periodic
+# needs m to divide ni
+LATTICE_MODULI_2D = (5, 6, 7, 8)
 
 
+def lattice_colouring_available(cells: tuple) -> bool:
+    """Whether the "lattice" colouring applies to a grid of ``cells`` (i periodic)."""
+    if len(cells) == 2:
+        return any(cells[0] % m == 0 for m in LATTICE_MODULI_2D)
+    return len(cells) == 3 and cells[0] % 8 == 0
+
+
+@lru_cache(maxsize=32)
 def structured_colouring(nvar: int, ni: int, *rest: int, colouring: str = "product") -> ColouringPattern:
     """Distance-2 colouring of the star stencil (the cell and its ±1 neighbours along each axis) on an
     ni × nj (× nk) grid, i periodic.
 
-    "product": colour (i mod p) + p (j mod 3) (+ 3p (k mod 3)), 3p (9p) colours. "lattice" (3-D, ni divisible by
-    8): colour (i + 2j + 3k) mod 8 — the seven cells of a star get the seven distinct colours 0, ±1, ±2, ±3 mod 8,
-    so 8 colours serve where the product needs 27 (3.4× fewer seeds). Either is checked: no row sees a colour twice.
+    "product": colour (i mod p) + p (j mod 3) (+ 3p (k mod 3)), 3p (9p) colours. "lattice": in 3-D (ni divisible
+    by 8) colour (i + 2j + 3k) mod 8 — the seven cells of a star get the seven distinct colours 0, ±1, ±2, ±3 mod
+    8, so 8 colours serve where the product needs 27 (3.4× fewer seeds); in 2-D (i + 2j) mod m with the smallest m
+    of 5 … 8 dividing ni — 6 colours on the Euler O-grids (192 cells around) where the product needs 9. Either is
+    checked: no row sees a colour twice. Cached per grid shape (the check costs 0.3 s on a medium grid); the
+    pattern's arrays are shared, read-only.
     """
     cells = (ni, *rest)
     if colouring not in COLOURINGS:
         raise ValueError(f"colouring must be one of {', '.join(COLOURINGS)}, got {colouring!r}")
     idx = np.meshgrid(*(np.arange(c) for c in cells), indexing="ij")
     if colouring == "lattice":
-        if len(cells) != 3 or ni % 8:
-            raise ValueError(f"colouring: 'lattice' needs a 3-D grid with cells around divisible by 8, got {cells}")
-        colour, ncol = (idx[0] + 2 * idx[1] + 3 * idx[2]) % 8, 8
+        if not lattice_colouring_available(cells):
+            raise ValueError(f"colouring: 'lattice' needs cells around divisible by one of {LATTICE_MODULI_2D} "
+                             f"(2-D) or by 8 (3-D), got {cells}")
+        if len(cells) == 2:
+            ncol = next(m for m in LATTICE_MODULI_2D if ni % m == 0)
+            colour = (idx[0] + 2 * idx[1]) % ncol
+        else:
+            colour, ncol = (idx[0] + 2 * idx[1] + 3 * idx[2]) % 8, 8
     else:
         p = _period(ni)
         colour, ncol = idx[0] % p, p
@@ -278,8 +297,9 @@ class SparseLU:
 
     def __init__(self, A, permc_spec, precision: str = "double", **options):
         self.single = check_precision(precision) == "single"
+        self.complex = np.iscomplexobj(A.data)
         if self.single:
-            A = A.astype(np.complex64 if np.iscomplexobj(A.data) else np.float32)
+            A = A.astype(np.complex64 if self.complex else np.float32)
         self.lu = thread_owned(spla.splu(A.tocsc(), permc_spec=permc_spec, **options))
 
     @property
@@ -291,25 +311,170 @@ class SparseLU:
         return int(self.lu.nnz)
 
     def solve(self, v, trans="N"):
-        dtype = np.result_type(v.dtype, np.float64)
+        if np.iscomplexobj(v) and not self.complex:  # a real factor, a complex right-hand side: its two real parts
+            return self.solve(np.ascontiguousarray(v.real), trans) + 1j * self.solve(np.ascontiguousarray(v.imag), trans)
+        dtype = np.result_type(v.dtype, np.complex128 if self.complex else np.float64)
         if self.single:
-            v = v.astype(np.complex64 if np.iscomplexobj(v) else np.float32)
+            v = v.astype(np.complex64 if np.iscomplexobj(v) or self.complex else np.float32)
         return self.lu.solve(v, trans=trans).astype(dtype, copy=False)
 
 
-def sparse_lu(A, perm=None, precision: str = "double") -> SparseLU:
-    """SuperLU of A: with COLAMD when perm is None, else of A[perm][:, perm] pivoting on the diagonal."""
+class PardisoLU:
+    """Intel oneMKL PARDISO's LU of A (through py-mkl-pardiso; float64 / complex128), with the interface of
+    `SparseLU`: ``solve(v, trans)`` for A, Aᵀ ("T") or Aᴴ ("H") and ``fill_nnz``.
+
+    PARDISO orders A by its own METIS nested dissection (less fill than our cell ordering gives it: 163 against
+    183 MB for the complex CT6 medium system) and pivots within its supernodes, perturbing tiny pivots (none were
+    perturbed on the flow blocks measured). Scaling and weighted matching are off: the first-order flow Jacobians
+    factor without pivoting (SuperLU runs them with diag_pivot_thresh = 0), and matching cost half the analysis.
+    Measured on the CT6 TS1 medium frequency systems (49 152 unknowns, one thread each; benchmarks/README.md
+    "PARDISO for the flow block"): factorization 0.46 / 0.91 s (real / complex) against SuperLU's 0.58 / 1.24 s,
+    0.22 / 0.56 s when the analysis of the same pattern is reused (below); solve 11.4 / 23.6 ms against 18.7 /
+    47.3 ms. Its MKL is sequential and the calls release the GIL, so the frequencies still run in threads
+    (`map_independent`).
+
+    A preconditioner is rebuilt on the same sparsity pattern many times: a collected factorization releases its
+    numbers (PARDISO phase 0) and leaves its analysis in a small pool (`_ANALYSES`), from which the next
+    factorization of that pattern takes it (phase 22 only). A transposed solve needs its own factorization
+    (PARDISO's transpose mode is set before it): made on the first such solve — only an adjoint asks for one."""
+
+    _TRANSPOSE_MODE = {"N": 0, "H": 1, "T": 2}
+
+    def __init__(self, A):
+        A = sp.csr_matrix(A)
+        if not A.has_sorted_indices:
+            A = A.sorted_indices()
+        self.complex = np.iscomplexobj(A.data)
+        self._pattern = (A.indptr.astype(np.int64), A.indices.astype(np.int64))
+        self._data = np.ascontiguousarray(A.data, dtype=np.complex128 if self.complex else np.float64)
+        self._factors = {}
+        # the analyses go back to the pool when this factorization is collected (not `self` in the callback)
+        weakref.finalize(self, _return_analyses, self._factors).atexit = False
+        self._factor("N")
+
+    def _factor(self, trans):
+        mode = self._TRANSPOSE_MODE[trans]
+        key = (self._pattern[0].size - 1, self._data.size, self.complex, mode)
+        entry = _take_analysis(key, self._pattern)
+        if entry is not None:
+            solver = entry[2]
+            solver.refactor_values(self._data)
+        else:
+            lib = _pardiso()
+            solver = lib.PardisoSolver(lib.MTYPE_COMPLEX_NONSYM if self.complex else lib.MTYPE_REAL_NONSYM, 0)
+            # iparm (0-based): 1 = 2 METIS ordering; 10, 12 = 0 no scaling, no weighted matching; 11 the
+            # transpose mode; 17 = −1 report the factors' entries
+            for index, value in ((1, 2), (10, 0), (12, 0), (11, mode), (17, -1)):
+                solver.set_iparm(index, value)
+            solver.set_pattern(ia=self._pattern[0], ja=self._pattern[1], n=key[0])
+            solver.factor(self._data)
+        self._factors[trans] = (key, self._pattern, solver)
+
+    @property
+    def fill_nnz(self) -> int:
+        """Entries of the L and U factors, as PARDISO reports them (iparm[17])."""
+        return int(self._factors["N"][2].get_iparm_value(17))
+
+    def solve(self, v, trans="N"):
+        if trans not in self._TRANSPOSE_MODE:
+            raise ValueError(f"trans: must be one of N, T, H, got {trans!r}")
+        if not self.complex:
+            trans = "T" if trans == "H" else trans
+            if np.iscomplexobj(v):  # a real factor, a complex right-hand side: its two real parts
+                return self.solve(np.ascontiguousarray(v.real), trans) + 1j * self.solve(
+                    np.ascontiguousarray(v.imag), trans)
+        if trans not in self._factors:
+            self._factor(trans)
+        dtype = np.complex128 if self.complex else np.float64
+        return self._factors[trans][2].solve(np.ascontiguousarray(v, dtype=dtype))
+
+
+# Idle PARDISO analyses (their numeric factors released), most recent last; each holds its pattern's ordering
+# and symbolic factorization (tens of MB on a medium grid), so only a few are kept.
+_ANALYSES: list = []
+_ANALYSES_LOCK = threading.Lock()
+MAX_IDLE_ANALYSES = 6
+
+
+def _take_analysis(key, pattern):
+    with _ANALYSES_LOCK:
+        for k in range(len(_ANALYSES) - 1, -1, -1):
+            entry = _ANALYSES[k]
+            if entry[0] == key and all(np.array_equal(a, b) for a, b in zip(entry[1], pattern)):
+                return _ANALYSES.pop(k)
+    return None
+
+
+def _return_analyses(factors: dict):
+    for entry in factors.values():
+        entry[2].run_phase(0)  # release L and U, keep the analysis
+        with _ANALYSES_LOCK:
+            _ANALYSES.append(entry)
+            del _ANALYSES[:-MAX_IDLE_ANALYSES]
+    factors.clear()
+
+
+SPARSE_LU_BACKENDS = ("pardiso", "superlu")
+
+
+@lru_cache(maxsize=1)
+def _pardiso():
+    from pymklpardiso import _mkl_pardiso
+
+    return _mkl_pardiso
+
+
+def sparse_lu_backend() -> str:
+    """The direct solver of the flow blocks' double-precision LU: TSAERO_SPARSE_LU ("pardiso" or "superlu"),
+    default PARDISO where py-mkl-pardiso is installed (Linux x86-64 wheels), else SuperLU."""
+    value = os.environ.get("TSAERO_SPARSE_LU")
+    if value is not None:
+        if value not in SPARSE_LU_BACKENDS:
+            raise ValueError(f"TSAERO_SPARSE_LU: must be one of {', '.join(SPARSE_LU_BACKENDS)}, got {value!r}")
+        if value == "pardiso":
+            _pardiso()  # an ImportError here names the missing package
+        return value
+    try:
+        _pardiso()
+    except ImportError:
+        return "superlu"
+    return "pardiso"
+
+
+class _PermutedLU:
+    """The SuperLU of A[perm][:, perm] (diagonal pivoting), solving with A itself."""
+
+    def __init__(self, A, perm, precision: str):
+        self.perm = perm
+        self.lu = SparseLU(A[perm][:, perm], "NATURAL", precision, diag_pivot_thresh=0.0,
+                           options=dict(SymmetricMode=True))
+
+    @property
+    def fill_nnz(self) -> int:
+        return self.lu.fill_nnz
+
+    def solve(self, v, trans="N"):
+        return _lu_solve(self.lu, self.perm, v, trans)
+
+
+def sparse_lu(A, perm=None, precision: str = "double"):
+    """A sparse LU of A whose ``solve(v, trans)`` solves with A (Aᵀ, Aᴴ): SuperLU with COLAMD and partial
+    pivoting when perm is None; else a fill-reducing factorization pivoting (near) the diagonal — PARDISO for
+    double precision where `sparse_lu_backend` says so, else SuperLU of A[perm][:, perm]."""
     if perm is None:
         return SparseLU(A, "COLAMD", precision)
-    return SparseLU(A[perm][:, perm], "NATURAL", precision, diag_pivot_thresh=0.0, options=dict(SymmetricMode=True))
+    if check_precision(precision) == "double" and sparse_lu_backend() == "pardiso":
+        return PardisoLU(A)
+    return _PermutedLU(A, perm, precision)
 
 
 def _lu_solve(lu: SparseLU, perm, v, trans="N"):
     """A⁻¹v ("N"), A⁻ᵀv ("T") or A⁻ᴴv ("H") from the LU of A[perm][:, perm] (the permutation is symmetric)."""
     if perm is None:
         return lu.solve(v, trans=trans)
-    out = np.empty(v.shape, dtype=np.result_type(v.dtype, np.float64))
-    out[perm] = lu.solve(np.ascontiguousarray(v[perm]), trans=trans)
+    x = lu.solve(np.ascontiguousarray(v[perm]), trans=trans)
+    out = np.empty_like(x)  # complex for a complex factor, whatever v is
+    out[perm] = x
     return out
 
 
@@ -513,12 +678,12 @@ def time_spectral_lu_solver(mats, measure, D, nvar: int, perm=None, timings=None
     if perm is not None:
         cell_rows = np.asarray(perm).reshape(-1, nvar)  # (cells in order, the variables of each)
         full_perm = (cell_rows[:, None, :] + m * np.arange(n)[None, :, None]).reshape(-1)
-    lu = sparse_lu(A.tocsc(), full_perm, precision)
+    lu = sparse_lu(A, full_perm, precision)
     if timings is not None:
         timings.update(factor_s=time.perf_counter() - t0, fill=lu.fill_nnz / A.nnz)
 
     def solve(v, trans="N"):
-        return _lu_solve(lu, full_perm, np.asarray(v, dtype=float).reshape(-1), trans)
+        return lu.solve(np.asarray(v, dtype=float).reshape(-1), trans)
 
     return solve
 
@@ -536,7 +701,7 @@ def lu_factorization(perm=None, precision: str = "double"):
 
     def factor(A):
         lu = sparse_lu(A, perm, precision)
-        return (lambda v, trans="N": _lu_solve(lu, perm, v, trans)), lu.fill_nnz
+        return lu.solve, lu.fill_nnz
 
     return factor
 
