@@ -117,8 +117,7 @@ class CoupledProblem:
         self.seed_flow_block = None  # a block to use at the next rebuild: a nearby design's (`LCODesign`), the last LCO point's
         # the jitted pieces are module-level functions of the system (a pytree: Mach, amplitude, nodes traced), so
         # every problem of one grid level and instance count — each point of a sweep — shares their compilation
-        self._F = partial(_coupled_residual, system)
-        self._jvp = partial(_coupled_jvp, system)
+        self._residual_jvp = partial(_coupled_residual_jvp, system)
         self._vjp = partial(_coupled_vjp, system)
         self._vjp_nodes = partial(_coupled_vjp_nodes, system)
         self._motion = partial(_coupled_motion, system)
@@ -126,14 +125,15 @@ class CoupledProblem:
         self._struct_jac = partial(_structure_jacobian, system)
 
     def residual(self, x):
-        return np.array(self._F(jnp.asarray(x), self.nodes0))
+        # the primal output of the jvp program at v = 0 (`_coupled_residual_jvp`)
+        return np.array(self._residual_jvp(jnp.asarray(x), jnp.asarray(np.zeros(np.shape(x))), self.nodes0)[0])
 
     def linearize(self, x):
         # One jvp through everything per matvec. Measured on the medium grid (quiet machine): 26 ms; splitting off
         # the 2n + 2 motion columns (dense, once per Newton step: 200 ms) leaves a 23 ms flow jvp — a net loss at
         # ~12 matvecs per step; jax.linearize (18 ms per matvec) retraces every Newton step (240 ms).
         xj = jnp.asarray(x)
-        return lambda v: np.array(self._jvp(xj, jnp.asarray(v), self.nodes0))
+        return lambda v: np.array(self._residual_jvp(xj, jnp.asarray(v), self.nodes0)[1])
 
     def admissible(self, x):
         return admissible_state(self.system, self.fl.unflatten(np.asarray(x)))
@@ -209,8 +209,9 @@ def _flat_residual(system: AeroelasticSystem, x, x0):
     return fl.flatten(system.residual(fl.unflatten(x), x0))
 
 
-_coupled_residual = jax.jit(_flat_residual)
-_coupled_jvp = jax.jit(lambda system, x, v, x0: jax.jvp(lambda y: _flat_residual(system, y, x0), (x,), (v,))[1])
+# the residual and the jvp from one program: the jvp computes the primal anyway, and a separate residual program
+# cost its own compilation per grid level (as `tsaero.flow.solve._residual_jvp`)
+_coupled_residual_jvp = jax.jit(lambda system, x, v, x0: jax.jvp(lambda y: _flat_residual(system, y, x0), (x,), (v,)))
 # the adjoint's products: (∂R/∂q)ᵀw and (∂R/∂x₀)ᵀw. Storing the forward pass once per adjoint solve (jax.vjp
 # outside jit, its transpose applied per product) was measured no faster per product and 90 s longer to compile
 # (benchmarks/adjoint_cost.py, tiny grid)

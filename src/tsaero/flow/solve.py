@@ -86,11 +86,13 @@ class FlowSystem:
         return jnp.asarray(np.reshape(np.asarray(u), self.shape))
 
     def residual(self, u):
-        return np.asarray(_residual(self.flow, self._q(u), self.motion, self.nodes0)).reshape(-1)
+        # the primal output of the jvp program at v = 0 (see `_residual_jvp`)
+        r, _ = _residual_jvp(self.flow, self._q(u), jnp.asarray(np.zeros(self.shape)), self.motion, self.nodes0)
+        return np.asarray(r).reshape(-1)
 
     def linearize(self, u):
         q = self._q(u)
-        return lambda v: np.asarray(_jvp(self.flow, q, self._q(v), self.motion, self.nodes0)).reshape(-1)
+        return lambda v: np.asarray(_residual_jvp(self.flow, q, self._q(v), self.motion, self.nodes0)[1]).reshape(-1)
 
     def time_scale(self, u):
         s = np.asarray(_time_scale(self.flow, self._q(u), self.motion, self.nodes0))  # (n, ni, nj)
@@ -138,22 +140,24 @@ class FlowSystem:
         return lu_factorization(perm, precision)
 
     def step_limit(self, u, du):
-        return float(_step_fraction_limit(self.flow, self._q(u), self._q(du), self.max_relative_change))
+        # on the host, as `admissible`: elementwise work that compiled one XLA program per grid level (0.5 s each)
+        q, dq = (np.reshape(np.asarray(x), self.shape) for x in (u, du))
+        return float(step_fraction_limit(mean_flow(self.flow, q), mean_flow(self.flow, dq), self.flow.cond.gamma,
+                                         self.max_relative_change))
 
     def admissible(self, u):
-        return bool(_is_physical(self.flow, self._q(u)))
+        return bool(is_physical(mean_flow(self.flow, np.reshape(np.asarray(u), self.shape)), self.flow.cond.gamma))
 
 
 # The jitted pieces take the flow problem as an argument (a pytree: Mach, angle and nodes traced), so every
 # FlowSystem of one grid level and instance count — each point of a sweep — shares one compilation.
 _geometry = jax.jit(lambda flow, motion, x0: flow.geometry(motion, x0))
-_residual = jax.jit(lambda flow, q, motion, x0: flow.residual(q, motion, x0))
-# A plain jitted jvp: it costs ~2× a residual here, and compiles in half the time `jax.linearize` does.
-_jvp = jax.jit(lambda flow, q, v, motion, x0: jax.jvp(lambda x: flow.residual(x, motion, x0), (q,), (v,))[1])
+# One program gives the residual and the jvp: a plain jitted jvp (~2× a residual's run time here; it compiles in
+# half the time `jax.linearize` does) computes the primal anyway, so the residual is its primal output at v = 0.
+# A separate residual program cost 1.3–1.8 s of XLA compilation per grid level (CT6 TS1, JAX_LOG_COMPILES) for
+# the few evaluations a Newton step makes.
+_residual_jvp = jax.jit(lambda flow, q, v, motion, x0: jax.jvp(lambda x: flow.residual(x, motion, x0), (q,), (v,)))
 _time_scale = jax.jit(lambda flow, q, motion, x0: flow.pseudo_time_scale(q, motion, x0))
-_is_physical = jax.jit(lambda flow, q: is_physical(mean_flow(flow, q), flow.cond.gamma))
-_step_fraction_limit = jax.jit(lambda flow, q, dq, max_change: step_fraction_limit(
-    mean_flow(flow, q), mean_flow(flow, dq), flow.cond.gamma, max_change))
 
 
 def mean_flow(flow, q):
@@ -186,15 +190,17 @@ def is_physical(q, gamma):
 
 
 def step_fraction_limit(q, dq, gamma, max_change):
-    """Largest λ ≤ 1 keeping the linearized relative change of ρ and p in every cell within `max_change`."""
+    """Largest λ ≤ 1 keeping the linearized relative change of ρ and p in every cell within `max_change`; NumPy
+    for a NumPy state (the flow solve's, on the host), jnp inside a jitted march (`tsaero.timeaccurate`)."""
+    xp = np if isinstance(q, np.ndarray) else jnp
     rho, nvar = q[:, 0], q.shape[1]
     vel = tuple(q[:, m] / rho for m in range(1, nvar - 1))
     dmom = tuple(dq[:, m] for m in range(1, nvar - 1))
     kin = dot(vel, vel)
     p = (gamma - 1.0) * (q[:, nvar - 1] - 0.5 * rho * kin)
     dp = (gamma - 1.0) * (dq[:, nvar - 1] - dot(vel, dmom) + 0.5 * kin * dq[:, 0])
-    worst = jnp.maximum(jnp.max(jnp.abs(dq[:, 0]) / rho), jnp.max(jnp.abs(dp) / p))
-    return jnp.minimum(1.0, max_change / jnp.maximum(worst, 1e-300))
+    worst = xp.maximum(xp.max(xp.abs(dq[:, 0]) / rho), xp.max(xp.abs(dp) / p))
+    return xp.minimum(1.0, max_change / xp.maximum(worst, 1e-300))
 
 
 _SYSTEMS = weakref.WeakKeyDictionary()
