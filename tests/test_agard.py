@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tsaero.aeroelastic.newton import _coupled_jvp, _coupled_residual
+from tsaero.aeroelastic.newton import _coupled_residual_jvp
 from tsaero.aeroelastic.wing import (
     WingAeroelasticSystem,
     harmonic_modal_motion,
@@ -127,13 +127,13 @@ def test_coupled_wing_residual_jvp_matches_central_differences(system):
     rng = np.random.default_rng(2)
     x = np.array(fl.flatten(q0))
     x[fl.n_struct:] += 1e-2 * rng.standard_normal(x.size - fl.n_struct)  # a non-uniform flow
-    F = lambda y: np.asarray(_coupled_residual(system, jnp.asarray(y), system.flow.nodes0))  # noqa: E731
+    F = lambda y: np.asarray(_coupled_residual_jvp(system, jnp.asarray(y), jnp.zeros(y.size), system.flow.nodes0)[0])  # noqa: E731,E501
     assert np.isfinite(F(x)).all()
     for block in ("structure", "flow"):
         v = np.zeros_like(x)
         sl = slice(0, fl.n_struct) if block == "structure" else slice(fl.n_struct, None)
         v[sl] = rng.standard_normal(v[sl].size)
-        jv = np.asarray(_coupled_jvp(system, jnp.asarray(x), jnp.asarray(v), system.flow.nodes0))
+        jv = np.asarray(_coupled_residual_jvp(system, jnp.asarray(x), jnp.asarray(v), system.flow.nodes0)[1])
         # the limiter's smoothing makes the flow's FD step-sensitive: the best of two steps
         err = min(np.linalg.norm(jv - (F(x + h * v) - F(x - h * v)) / (2 * h)) for h in (1e-6, 1e-7))
         assert err <= 2e-6 * np.linalg.norm(jv), (block, err / np.linalg.norm(jv))

@@ -165,7 +165,8 @@ def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver
                   coupled.nodes0)
     weight = scales[0] * float(jnp.linalg.norm(dRdm))
     corrector = NewtonKrylov(rtol=corrector_rtol, atol=solver.atol, max_steps=corrector_steps,
-                             globalization="line-search", krylov=solver.krylov, forcing_max=solver.forcing_max,
+                             globalization="line-search", krylov=solver.krylov, krylov_bytes=solver.krylov_bytes,
+                             forcing_max=solver.forcing_max,
                              forcing_min=solver.forcing_min, forcing_ceiling=solver.forcing_ceiling,
                              refresh_every=solver.refresh_every, forcing_damped=solver.forcing_damped,
                              forcing_retry=solver.forcing_retry, callback=solver.callback)

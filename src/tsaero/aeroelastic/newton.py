@@ -240,6 +240,7 @@ class CoupledNewtonKrylov(NewtonKrylov):
     # the cap on 5 of its first 11 Newton steps and stalled at ‖R‖ ≈ 1e-11; with 100 no step of the 2.75° and 3.0°
     # points reached it (at most 189; benchmarks/lco_large_amplitude.py). Solves under 30 iterations are unchanged.
     krylov: tuple = (100, 300)
+    krylov_bytes: float | None = None  # not capped: the wing's LCO points were measured with FGMRES(100)
     forcing_max: float = 0.5
     forcing_min: float = 1e-8
     forcing_ceiling: float | None = None

@@ -81,7 +81,13 @@ class NewtonKrylov:
     forcing_damped: float | None = None
     ew_gamma: float = 0.9
     ew_alpha: float = 2.0
-    krylov: tuple = (30, 90)  # (restart, maximum iterations) of FGMRES
+    # (restart, maximum iterations) of FGMRES. One cycle of 90: CT6 TS1 medium's last Newton steps needed 29 and 53
+    # iterations, restarted every 30 (218 in all); unrestarted 206, the medium stage 14.8–16.0 s against
+    # 17.1–18.4 s (benchmarks/README.md "PARDISO for the flow block").
+    krylov: tuple = (90, 90)
+    # the restart is lowered (to no less than 30) so that FGMRES's two bases of double-precision vectors stay within
+    # this many bytes (None: no cap): 90 vectors of a medium wing state (2.2 M unknowns at n = 3) would be 3.2 GB
+    krylov_bytes: float | None = 1e9
     refresh_every: int = 3
     refresh_krylov_iterations: int = 30
     # rebuild also after a solve that took more than this many iterations per order of magnitude it reduced the
@@ -123,6 +129,7 @@ class NewtonKrylov:
         history = [dict(step=0, residual=rnorm, gmres=0, step_length=None, eta=None, cfl=cfl, time=0.0, **monitor(u, r))]
         stats = dict(matvecs=0, factorizations=0, t_residual=0.0, t_krylov=0.0, t_precond=0.0, rejected=0, backtracks=0)
         P, age, cfl_built, last_krylov, fresh_rate = None, 0, cfl, 0, None
+        restart = self.krylov_restart(u.size)
         message = None
         for step in range(1, self.max_steps + 1):
             if rnorm <= target:
@@ -143,7 +150,7 @@ class NewtonKrylov:
             jv = problem.linearize(u)
             matvec = jv if shift is None else (lambda v, s=shift, j=jv: s * v + j(v))
             tk = time.perf_counter()
-            kr = fgmres(matvec, -r, P, eta, restart=self.krylov[0], maxiter=self.krylov[1])
+            kr = fgmres(matvec, -r, P, eta, restart=restart, maxiter=self.krylov[1])
             stats["t_krylov"] += time.perf_counter() - tk
             stats["matvecs"] += kr.iterations
             rate = self._rate(kr, rnorm)
@@ -172,7 +179,7 @@ class NewtonKrylov:
                     stats["t_precond"] += time.perf_counter() - tp
                     tk = time.perf_counter()
                     eta = self.forcing_retry
-                    kr = fgmres(matvec, -r, P, eta, restart=self.krylov[0], maxiter=self.krylov[1])
+                    kr = fgmres(matvec, -r, P, eta, restart=restart, maxiter=self.krylov[1])
                     stats["t_krylov"] += time.perf_counter() - tk
                     stats["matvecs"] += kr.iterations
                     last_krylov = kr.iterations if kr.converged else 10**9
@@ -223,6 +230,13 @@ class NewtonKrylov:
         stats.update(wall_time=time.perf_counter() - t_start, initial_residual=r0, steps=len(history) - 1,
                      gmres_total=int(sum(h["gmres"] for h in history)))
         return Solution(value=u, converged=converged, message=message, history=history, stats=stats)
+
+    def krylov_restart(self, unknowns: int) -> int:
+        """FGMRES's restart for a system of ``unknowns``: krylov[0], capped by ``krylov_bytes``."""
+        restart = int(self.krylov[0])
+        if self.krylov_bytes is not None:
+            restart = min(restart, max(30, int(self.krylov_bytes // (16 * max(int(unknowns), 1)))))
+        return restart
 
     def _stalled(self, history, target) -> bool:
         n = self.stall_steps
