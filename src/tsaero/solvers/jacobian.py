@@ -410,7 +410,7 @@ def _return_analyses(factors: dict):
         entry[2].run_phase(0)  # release L and U, keep the analysis
         with _ANALYSES_LOCK:
             _ANALYSES.append(entry)
-            del _ANALYSES[:-MAX_IDLE_ANALYSES]
+            del _ANALYSES[: max(len(_ANALYSES) - MAX_IDLE_ANALYSES, 0)]
     factors.clear()
 
 
