@@ -131,7 +131,9 @@ class CoupledProblem:
     def linearize(self, x):
         # One jvp through everything per matvec. Measured on the medium grid (quiet machine): 26 ms; splitting off
         # the 2n + 2 motion columns (dense, once per Newton step: 200 ms) leaves a 23 ms flow jvp — a net loss at
-        # ~12 matvecs per step; jax.linearize (18 ms per matvec) retraces every Newton step (240 ms).
+        # ~12 matvecs per step; jax.linearize (18 ms per matvec) retraces every Newton step (240 ms). Session 35, the
+        # Isogai M = 0.83 medium state: 38 ms against 17.5 ms for the flow's own jvp at frozen motion — the
+        # tangent through the moving grid's metrics; the columns would still cost 8 jvps per step.
         xj = jnp.asarray(x)
         return lambda v: np.array(self._residual_jvp(xj, jnp.asarray(v), self.nodes0)[1])
 

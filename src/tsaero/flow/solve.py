@@ -194,13 +194,14 @@ def step_fraction_limit(q, dq, gamma, max_change):
     for a NumPy state (the flow solve's, on the host), jnp inside a jitted march (`tsaero.timeaccurate`)."""
     xp = np if isinstance(q, np.ndarray) else jnp
     rho, nvar = q[:, 0], q.shape[1]
-    vel = tuple(q[:, m] / rho for m in range(1, nvar - 1))
-    dmom = tuple(dq[:, m] for m in range(1, nvar - 1))
-    kin = dot(vel, vel)
-    p = (gamma - 1.0) * (q[:, nvar - 1] - 0.5 * rho * kin)
-    dp = (gamma - 1.0) * (dq[:, nvar - 1] - dot(vel, dmom) + 0.5 * kin * dq[:, 0])
-    worst = xp.maximum(xp.max(xp.abs(dq[:, 0]) / rho), xp.max(xp.abs(dp) / p))
-    return xp.minimum(1.0, max_change / xp.maximum(worst, 1e-300))
+    with np.errstate(divide="ignore", invalid="ignore"):  # a non-finite step is the caller's to reject, unwarned
+        vel = tuple(q[:, m] / rho for m in range(1, nvar - 1))
+        dmom = tuple(dq[:, m] for m in range(1, nvar - 1))
+        kin = dot(vel, vel)
+        p = (gamma - 1.0) * (q[:, nvar - 1] - 0.5 * rho * kin)
+        dp = (gamma - 1.0) * (dq[:, nvar - 1] - dot(vel, dmom) + 0.5 * kin * dq[:, 0])
+        worst = xp.maximum(xp.max(xp.abs(dq[:, 0]) / rho), xp.max(xp.abs(dp) / p))
+        return xp.minimum(1.0, max_change / xp.maximum(worst, 1e-300))
 
 
 _SYSTEMS = weakref.WeakKeyDictionary()
