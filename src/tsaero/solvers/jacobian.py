@@ -334,7 +334,7 @@ class PardisoLU:
     (`map_independent`).
 
     A preconditioner is rebuilt on the same sparsity pattern many times: a collected factorization releases its
-    numbers (PARDISO phase 0) and leaves its analysis in a small pool (`_ANALYSES`), from which the next
+    numbers (PARDISO phase 0) and leaves its analysis in a small pool (`_ANALYSES`, two kept), from which the next
     factorization of that pattern takes it (phase 22 only). A transposed solve needs its own factorization
     (PARDISO's transpose mode is set before it): made on the first such solve — only an adjoint asks for one."""
 
@@ -389,11 +389,13 @@ class PardisoLU:
         return self._factors[trans][2].solve(np.ascontiguousarray(v, dtype=dtype))
 
 
-# Idle PARDISO analyses (their numeric factors released), most recent last; each holds its pattern's ordering
-# and symbolic factorization (tens of MB on a medium grid), so only a few are kept.
+# Idle PARDISO analyses (their numeric factors released), most recent last. An idle analysis still holds much
+# of its memory (CT6 TS1 medium peak RSS: 1.20 GB keeping none, 1.42 GB keeping 2, 1.78 GB keeping 6, at about
+# the same wall time), so only the two of the level being solved (the real and the complex frequency system) are
+# kept; a finer level's evict a coarser one's.
 _ANALYSES: list = []
 _ANALYSES_LOCK = threading.Lock()
-MAX_IDLE_ANALYSES = 6
+MAX_IDLE_ANALYSES = 2
 
 
 def _take_analysis(key, pattern):
