@@ -16,7 +16,14 @@ from __future__ import annotations
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
+
+
+def array_module(x):
+    """NumPy for a NumPy array (host-side work: no XLA program compiled per shape), jax.numpy otherwise (traced
+    or device arrays)."""
+    return np if isinstance(x, np.ndarray) else jnp
 
 
 class StaticRef:

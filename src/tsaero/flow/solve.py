@@ -15,6 +15,7 @@ import numpy as np
 
 from .. import checks
 from ..mesh import MESH_LEVELS, check_level
+from ..pytree import array_module
 from ..solvers.jacobian import (
     StructuredJacobian,
     block_diagonal_solver,
@@ -81,9 +82,12 @@ class FlowSystem:
         self._flow_ref, self._flow = weakref.ref(self.flow), None
         return self
 
+    def _host(self, u):
+        return np.reshape(np.asarray(u), self.shape)
+
     def _q(self, u):
         # reshaped on the host: an eager jnp reshape compiles once per grid shape
-        return jnp.asarray(np.reshape(np.asarray(u), self.shape))
+        return jnp.asarray(self._host(u))
 
     def residual(self, u):
         # the primal output of the jvp program at v = 0 (see `_residual_jvp`)
@@ -141,12 +145,12 @@ class FlowSystem:
 
     def step_limit(self, u, du):
         # on the host, as `admissible`: elementwise work that compiled one XLA program per grid level (0.5 s each)
-        q, dq = (np.reshape(np.asarray(x), self.shape) for x in (u, du))
+        q, dq = self._host(u), self._host(du)
         return float(step_fraction_limit(mean_flow(self.flow, q), mean_flow(self.flow, dq), self.flow.cond.gamma,
                                          self.max_relative_change))
 
     def admissible(self, u):
-        return bool(is_physical(mean_flow(self.flow, np.reshape(np.asarray(u), self.shape)), self.flow.cond.gamma))
+        return bool(is_physical(mean_flow(self.flow, self._host(u)), self.flow.cond.gamma))
 
 
 # The jitted pieces take the flow problem as an argument (a pytree: Mach, angle and nodes traced), so every
@@ -181,7 +185,7 @@ def check_time_coupling(time_coupling: str, field: str = "time_coupling") -> str
 def is_physical(q, gamma):
     """ρ > 0, p > 0 and finite everywhere in q (n, nvar, ...), 2-D or 3-D; NumPy for a NumPy state (the coupled
     solve's admissibility check on the host: op by op in jnp it compiled four XLA programs per grid shape)."""
-    xp = np if isinstance(q, np.ndarray) else jnp
+    xp = array_module(q)
     rho, nvar = q[:, 0], q.shape[1]
     with np.errstate(divide="ignore", invalid="ignore"):  # a non-finite or ρ = 0 state is reported, not warned
         p = (gamma - 1.0) * (q[:, nvar - 1] - 0.5 * dot(tuple(q[:, m] for m in range(1, nvar - 1)),
@@ -192,7 +196,7 @@ def is_physical(q, gamma):
 def step_fraction_limit(q, dq, gamma, max_change):
     """Largest λ ≤ 1 keeping the linearized relative change of ρ and p in every cell within `max_change`; NumPy
     for a NumPy state (the flow solve's, on the host), jnp inside a jitted march (`tsaero.timeaccurate`)."""
-    xp = np if isinstance(q, np.ndarray) else jnp
+    xp = array_module(q)
     rho, nvar = q[:, 0], q.shape[1]
     with np.errstate(divide="ignore", invalid="ignore"):  # a non-finite step is the caller's to reject, unwarned
         vel = tuple(q[:, m] / rho for m in range(1, nvar - 1))

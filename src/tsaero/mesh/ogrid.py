@@ -13,10 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 
-import jax.numpy as jnp
 import numpy as np
 
 from ..geometry import get_airfoil
+from ..pytree import array_module
 
 # The Table 6.2 family plus a tiny level for tests, coarsest first: the one list of mesh levels.
 MESH_SIZES = {"tiny": (48, 16), "coarse": (96, 32), "medium": (192, 64), "fine": (384, 128)}
@@ -58,7 +58,7 @@ def coarser_level(level: str) -> str | None:
 def cell_areas(nodes):
     """Signed quadrilateral areas (ni, nj) by the cross product of the diagonals: NumPy for a NumPy array (grid
     checks, no XLA compilation per grid shape), jnp otherwise (inside residuals)."""
-    xr = (np if isinstance(nodes, np.ndarray) else jnp).roll(nodes, -1, axis=0)
+    xr = array_module(nodes).roll(nodes, -1, axis=0)
     d1 = xr[:, 1:] - nodes[:, :-1]
     d2 = nodes[:, 1:] - xr[:, :-1]
     return 0.5 * (d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0])

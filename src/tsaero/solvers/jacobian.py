@@ -311,12 +311,17 @@ class SparseLU:
         return int(self.lu.nnz)
 
     def solve(self, v, trans="N"):
-        if np.iscomplexobj(v) and not self.complex:  # a real factor, a complex right-hand side: its two real parts
-            return self.solve(np.ascontiguousarray(v.real), trans) + 1j * self.solve(np.ascontiguousarray(v.imag), trans)
+        if np.iscomplexobj(v) and not self.complex:
+            return _by_real_parts(self.solve, v, trans)
         dtype = np.result_type(v.dtype, np.complex128 if self.complex else np.float64)
         if self.single:
             v = v.astype(np.complex64 if np.iscomplexobj(v) or self.complex else np.float32)
         return self.lu.solve(v, trans=trans).astype(dtype, copy=False)
+
+
+def _by_real_parts(solve, v, trans):
+    """A real factor's solve of a complex right-hand side: its real and imaginary parts, each solved real."""
+    return solve(np.ascontiguousarray(v.real), trans) + 1j * solve(np.ascontiguousarray(v.imag), trans)
 
 
 class PardisoLU:
@@ -380,9 +385,8 @@ class PardisoLU:
             raise ValueError(f"trans: must be one of N, T, H, got {trans!r}")
         if not self.complex:
             trans = "T" if trans == "H" else trans
-            if np.iscomplexobj(v):  # a real factor, a complex right-hand side: its two real parts
-                return self.solve(np.ascontiguousarray(v.real), trans) + 1j * self.solve(
-                    np.ascontiguousarray(v.imag), trans)
+            if np.iscomplexobj(v):
+                return _by_real_parts(self.solve, v, trans)
         if trans not in self._factors:
             self._factor(trans)
         dtype = np.complex128 if self.complex else np.float64
