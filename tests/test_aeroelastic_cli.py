@@ -31,6 +31,13 @@ from tsaero.cli import main, parse_range
     (["flutter", "--mach", "0.8", "--flow-precision", "half"], "--flow-precision"),
     (["flutter", "--mach", "0.8", "--flow-corrections", "-1"], "--flow-corrections"),
     (["lco", "--amplitude-deg", "0.1:1.0:0.5", "--flow-block", "block_jacobi"], "--flow-block"),
+    (["flutter-boundary", "--mach", "0.70:0.72:0.02", "--arclength-step", "0.1"], "--arclength-step"),
+    (["flutter-boundary", "--mach", "0.70:0.72:0.02", "--warm-start", "arclength", "--arclength-min-step", "0"],
+     "--arclength-min-step"),
+    (["flutter-boundary", "--mach", "0.70:0.72:0.02", "--warm-start", "arclength", "--arclength-step", "1",
+      "--arclength-max-step", "0.5"], "--arclength-max-step"),
+    (["flutter-boundary", "--mach", "0.70:0.72:0.02", "--warm-start", "arclength", "--arclength-points", "0"],
+     "--arclength-points"),
 ])
 def test_bad_input_exits_2_naming_the_field(argv, field, capsys, tmp_path):
     rc = main(argv + ["--out", str(tmp_path / "out")])

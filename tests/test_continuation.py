@@ -5,9 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from tsaero.aeroelastic import continuation
 from tsaero.aeroelastic.continuation import _jvp_m, _residual_m, branch_points, mach_arclength, with_mach
 from tsaero.aeroelastic.newton import CoupledNewtonKrylov, _coupled_residual_jvp
-from tsaero.aeroelastic.sweeps import flutter_boundary
+from tsaero.aeroelastic.sweeps import arclength_rescue, check_arclength_options, flutter_boundary
 from tsaero.aeroelastic.system import build_system, initial_state
 from tsaero.cases import THOMAS_LCO
 from tsaero.problem import ProblemDefinition
@@ -53,3 +54,24 @@ def test_arclength_continuation_lands_on_the_fixed_mach_solution():
     assert sol2.converged and float(sol2.value.vf) == pytest.approx(recs[2]["vf"], rel=1e-9)
     with pytest.raises(ValueError, match="points"):
         mach_arclength(_system(0.80), pts, 0.80, solver)
+
+
+def test_arclength_step_controls_are_checked_and_reach_the_continuation(monkeypatch):
+    with pytest.raises(ValueError, match="unknown option"):
+        check_arclength_options(dict(step=0.1))
+    with pytest.raises(ValueError, match="arclength.ds_min"):
+        check_arclength_options(dict(ds_min=-1.0))
+    with pytest.raises(ValueError, match="arclength.ds_max: must be ≥ the first step"):
+        check_arclength_options(dict(ds=1.0, ds_max=0.5))
+    assert check_arclength_options(dict(ds=0.1, ds_min=None, max_points=5)) == dict(ds=0.1, max_points=5)
+    seen = {}
+
+    def stop(system, points, target, solver, progress=None, **options):
+        seen.update(options, points=[m for m, _ in points], target=target)
+        raise continuation.ContinuationError("stopped", [], dict(points=[], folds=[], rejected=[]))
+
+    monkeypatch.setattr(continuation, "mach_arclength", stop)
+    records = [dict(mach=m, converged=c, state=f"q{m}") for m, c in ((0.78, True), (0.79, True), (0.80, False))]
+    sol, info = arclength_rescue(records, _system(0.80), None, options=dict(ds=0.1, max_points=5))
+    assert sol is None and "failed" in info["method"]
+    assert seen == dict(ds=0.1, max_points=5, points=[0.78, 0.79], target=0.80)

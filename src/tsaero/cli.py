@@ -95,6 +95,14 @@ _WARM = ("--warm-start", dict(default="two-level", help="how a point starts from
                               "nested grid first, its change carried up; 'arclength' (flutter-boundary) = 'single', and a "
                               "point that fails is reached by pseudo-arclength continuation in (state, Mach) from the "
                               "last two converged points (steep V_f(M), folds)"))
+# the step controls of --warm-start arclength, in the (M/0.005, V_f/0.05) plane of `continuation.mach_arclength`
+_ARCLENGTH = (
+    ("--arclength-step", dict(type=float, default=None, help="arclength: first step Δs (scaled units; default 0.5)")),
+    ("--arclength-min-step", dict(type=float, default=None, help="arclength: give up below this Δs (default 0.02)")),
+    ("--arclength-max-step", dict(type=float, default=None, help="arclength: largest Δs (default 4)")),
+    ("--arclength-points", dict(type=int, default=None, help="arclength: most continuation points per rescued "
+                                                            "point (default 40)")),
+)
 _cluster = lambda units: (  # noqa: E731
     ("--workers", dict(type=int, default=None, help=f"run the {units} on a local Dask cluster of N single-threaded "
                        "workers (each unit starts cold)")),
@@ -207,13 +215,22 @@ def _flutter(a, api):
 
 
 def _boundary(a, api):
+    flags = dict(ds="arclength_step", ds_min="arclength_min_step", ds_max="arclength_max_step",
+                 max_points="arclength_points")
+    given = [f for f in flags.values() if getattr(a, f) is not None]
+    if given and (a.warm_start != "arclength" or a.case in WING_CASES):
+        raise ValueError(f"{given[0]}: a step control of a section's --warm-start arclength, got --warm-start "
+                         f"{a.warm_start!r} for case {a.case!r}")
+    from .aeroelastic.sweeps import check_arclength_options
+
+    arclength = check_arclength_options({k: getattr(a, f) for k, f in flags.items()}, names=flags)
     if a.case in WING_CASES:
         _section_only(a)
         a.out = a.out if a.out != "results/flutter-boundary" else f"results/flutter-boundary_{a.case}"
         return api.wing_flutter_boundary(a.case, parse_range(a.mach, "mach"), a.mesh, **_wing_kw(a))
     return api.flutter_boundary(a.case, parse_range(a.mach, "mach"), a.mesh, a.amplitude_deg, a.instances, a.precond,
                                 warm_start=a.warm_start, out=a.out, progress=True, workers=a.workers,
-                                scheduler=a.scheduler, **_coupled_kw(a))
+                                scheduler=a.scheduler, arclength=arclength, **_coupled_kw(a))
 
 
 def _lco(a, api):
@@ -346,8 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("flutter-boundary", _boundary, "flutter speed index over a Mach range (transonic dip)", _CASE("isogai"),
         ("--mach", dict(required=True, help="start:stop:step, ascending, e.g. 0.70:0.90:0.01")), _MESH,
         ("--amplitude-deg", dict(type=float, default=None, help="small prescribed pitch magnitude (deg)")),
-        ("--instances", dict(type=int, default=3, help="odd number of time instances")), _WARM, *_COUPLED, *_WING,
-        *_cluster("contiguous Mach segments"), _OUT("flutter-boundary"))
+        ("--instances", dict(type=int, default=3, help="odd number of time instances")), _WARM, *_ARCLENGTH,
+        *_COUPLED, *_WING, *_cluster("contiguous Mach segments"), _OUT("flutter-boundary"))
     add("lco", _lco, "LCO curve |α₁|–V_f by continuation in amplitude", _CASE("thomas-lco"),
         ("--mach", dict(type=float, default=None, help="free-stream Mach number (default: the case's)")),
         ("--amplitude-deg", dict(default=None, help="start:stop:step (deg, > 0), e.g. 0.1:2.0:0.1 (a section)")),

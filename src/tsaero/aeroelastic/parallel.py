@@ -63,14 +63,15 @@ def _host_states(recs):
 
 
 def _boundary_segment(system: AeroelasticSystem, machs, solver, checkpoint_dir, vf, omega_ratio, flow_rtol,
-                      warm_start, log_path):
+                      warm_start, log_path, arclength=None):
     """One Mach segment of a flutter boundary, run on a worker; its records with host (NumPy) states."""
     from .sweeps import flutter_boundary
 
     progress = log_appender(log_path)
     return _host_states(flutter_boundary(system, machs, solver=_worker_solver(solver, progress),
                                          checkpoint_dir=checkpoint_dir, vf=vf, omega_ratio=omega_ratio,
-                                         flow_rtol=flow_rtol, progress=progress, warm_start=warm_start))
+                                         flow_rtol=flow_rtol, progress=progress, warm_start=warm_start,
+                                         arclength=arclength))
 
 
 def cluster_client(workers: int | None = None, scheduler: str | None = None):
@@ -121,7 +122,7 @@ def run_on_cluster(make_tasks, checkpoint_dir, n_points: int, workers: int | Non
 
 def parallel_flutter_boundary(system: AeroelasticSystem, machs, solver, checkpoint_dir, workers: int | None = None,
                               scheduler: str | None = None, vf=None, omega_ratio=None, flow_rtol: float = 1e-6,
-                              warm_start: str = "two-level", progress=None):
+                              warm_start: str = "two-level", progress=None, arclength: dict | None = None):
     """`tsaero.aeroelastic.sweeps.flutter_boundary` split in contiguous Mach segments over a Dask cluster (one
     segment per worker); the records of all segments in Mach order. `checkpoint_dir` is required: it is where the
     workers write their points and logs, and what the progress display counts."""
@@ -133,7 +134,8 @@ def parallel_flutter_boundary(system: AeroelasticSystem, machs, solver, checkpoi
 
     def tasks(n_workers):
         return [(_boundary_segment, (system, seg, solver, ck, vf, omega_ratio, flow_rtol, warm_start,
-                                     ck / f"segment_{k}.log")) for k, seg in enumerate(split_segments(machs, n_workers))]
+                                     ck / f"segment_{k}.log", arclength))
+                for k, seg in enumerate(split_segments(machs, n_workers))]
 
     results = run_on_cluster(tasks, ck, len(machs), workers, scheduler, progress)
     from .sweeps import Checkpoint

@@ -332,15 +332,17 @@ def _run_sweep(keys, make_system, first_start, next_start, solver, checkpoint: C
 
 
 def flutter_boundary(system: AeroelasticSystem, machs, solver=None, checkpoint_dir=None, vf=None, omega_ratio=None,
-                     flow_rtol=1e-6, progress=None, warm_start: str = "two-level"):
+                     flow_rtol=1e-6, progress=None, warm_start: str = "two-level", arclength: dict | None = None):
     """V_f(M) of `system` (small prescribed amplitude) over Mach ascending, warm-started point to point (§6.1.3).
 
     ``warm_start``: "single" is §3.2 as written (the neighbour's state, flow-only, coupled); "two-level" passes
     through the next coarser nested grid first (`two_level_warm_start`); "arclength" is "single", and a point whose
     solve fails is reached by pseudo-arclength continuation in (q, M) from the last two converged points
-    (`continuation.mach_arclength`: the steep rise of V_f(M) past the dip, and folds).
+    (`continuation.mach_arclength`: the steep rise of V_f(M) past the dip, and folds); ``arclength``: its step
+    controls (`mach_arclength`'s keywords: ds, ds_min, ds_max, max_points).
     """
     check_warm_start(warm_start)
+    arclength = check_arclength_options(arclength)
     machs = [float(m) for m in machs]
     if any(b <= a for a, b in zip(machs, machs[1:])):
         raise ValueError(f"mach: the Mach numbers of a flutter boundary must increase, got {machs}")
@@ -353,15 +355,41 @@ def flutter_boundary(system: AeroelasticSystem, machs, solver=None, checkpoint_d
     return _run_sweep([f"{m:.4f}" for m in machs], lambda key: system.at(mach=float(key)),
                       lambda s: first_start(s, vf, omega_ratio, solver, progress), nxt, solver,
                       Checkpoint(checkpoint_dir) if checkpoint_dir else None, flow_rtol, progress,
-                      rescue=(lambda recs, s: arclength_rescue(recs, s, solver, progress))
+                      rescue=(lambda recs, s: arclength_rescue(recs, s, solver, progress, arclength))
                       if warm_start == "arclength" else None, flow_first_next=not two_level,
                       direct_cfl=WARM_START_DIRECT_CFL if two_level else None)
 
 
-def arclength_rescue(records, system: AeroelasticSystem, solver, progress=None):
+ARCLENGTH_OPTIONS = ("ds", "ds_min", "ds_max", "max_points")
+
+
+def check_arclength_options(options: dict | None, field: str = "arclength", names: dict | None = None) -> dict:
+    """The step controls of `continuation.mach_arclength` a sweep passes on (None values dropped): Δs > 0 (the
+    first step, scaled units), 0 < Δs_min ≤ Δs ≤ Δs_max, max_points ≥ 1; unknown keys are refused by name.
+    ``names``: the field each key's error names (the command line's options), default ``field.key``."""
+    options = {k: v for k, v in dict(options or {}).items() if v is not None}
+    unknown = sorted(set(options) - set(ARCLENGTH_OPTIONS))
+    if unknown:
+        raise ValueError(f"{field}: unknown option(s) {', '.join(unknown)}; allowed: {', '.join(ARCLENGTH_OPTIONS)}")
+    name = lambda key: (names or {}).get(key, f"{field}.{key}")  # noqa: E731
+    for key in ("ds", "ds_min", "ds_max"):
+        if key in options:
+            options[key] = checks.positive(options[key], name(key))
+    if "max_points" in options:
+        options["max_points"] = checks.integer(options["max_points"], name("max_points"), 1)
+    ds = options.get("ds", 0.5)
+    if options.get("ds_min", min(0.02, ds)) > ds:
+        raise ValueError(f"{name('ds_min')}: must be ≤ the first step {ds}, got {options['ds_min']}")
+    if options.get("ds_max", max(4.0, ds)) < ds:
+        raise ValueError(f"{name('ds_max')}: must be ≥ the first step {ds}, got {options['ds_max']}")
+    return options
+
+
+def arclength_rescue(records, system: AeroelasticSystem, solver, progress=None, options: dict | None = None):
     """The point of `system` by pseudo-arclength continuation from the last two converged points of `records`
     (the same grid and n): (Solution or None, info or None) — None, None with fewer than two such points; a
-    continuation that fails leaves the point not converged, its info the path it followed and the folds."""
+    continuation that fails leaves the point not converged, its info the path it followed and the folds.
+    ``options``: `mach_arclength`'s step controls (`check_arclength_options`)."""
     from .continuation import ContinuationError, branch_points, mach_arclength
 
     pts = [p for p in branch_points(records) if p[0] < system.mach][-2:]
@@ -371,7 +399,7 @@ def arclength_rescue(records, system: AeroelasticSystem, solver, progress=None):
         progress(f"  pseudo-arclength continuation in Mach from M = {pts[0][0]:.4f}, {pts[1][0]:.4f}")
     t0 = time.perf_counter()
     try:
-        sol, rec = mach_arclength(system, pts, system.mach, solver, progress=progress)
+        sol, rec = mach_arclength(system, pts, system.mach, solver, progress=progress, **(options or {}))
     except ContinuationError as exc:
         if progress:
             progress(f"  arclength continuation failed: {exc}")

@@ -12,6 +12,7 @@ from .. import checks
 from ..aeroelastic.newton import CoupledNewtonKrylov
 from ..aeroelastic.sweeps import (
     PREDICTORS,
+    check_arclength_options,
     check_warm_start,
     first_start,
     lco_curve,
@@ -200,9 +201,10 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
                      max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0,
                      flow_precision: str = "double", flow_corrections: int = 0, out=None,
                      progress=None, workers: int | None = None, scheduler: str | None = None, model: str = "euler",
-                     reynolds: float | None = None) -> Result:
+                     reynolds: float | None = None, arclength: dict | None = None) -> Result:
     """V_f over ascending Mach numbers at a small amplitude (the transonic dip, §6.1.3); each point is written to
-    ``<out>.checkpoint/`` as it finishes and a rerun resumes from there. With ``workers`` (a local Dask cluster of
+    ``<out>.checkpoint/`` as it finishes and a rerun resumes from there. ``arclength``: the step controls of the
+    "arclength" warm start (`tsaero.aeroelastic.sweeps.check_arclength_options`). With ``workers`` (a local Dask cluster of
     that many single-threaded processes) or ``scheduler`` (an existing cluster's address) the Mach list is split in
     contiguous segments, one per worker, each cold-started (`tsaero.aeroelastic.parallel`); same checkpoints."""
     ck = Path(str(out).rstrip("/") + ".checkpoint") if out is not None else None
@@ -212,6 +214,7 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
     amp = case.boundary_amplitude_deg if amplitude_deg is None else amplitude_deg
     system = _system(case, machs[0], mesh, instances, amp, model, reynolds)
     _start_checks(vf, omega_ratio)
+    arclength = check_arclength_options(arclength)
     solver = coupled_solver(precond, rtol, max_steps, refresh_every, diagonal_correction, progress, flow_precision,
                             flow_corrections, model)
     t0 = time.perf_counter()
@@ -220,14 +223,16 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
 
         check_warm_start(warm_start)
         recs = parallel_flutter_boundary(system, machs, solver, ck, workers=workers, scheduler=scheduler, vf=vf,
-                                         omega_ratio=omega_ratio, warm_start=warm_start, progress=progress)
+                                         omega_ratio=omega_ratio, warm_start=warm_start, progress=progress,
+                                         arclength=arclength)
     else:
         recs = _boundary(system, machs, solver=solver, checkpoint_dir=ck, vf=vf, omega_ratio=omega_ratio,
-                         progress=progress, warm_start=warm_start)
+                         progress=progress, warm_start=warm_start, arclength=arclength)
     ok = [r for r in recs if r["converged"]]
     best = min(ok, key=lambda r: r["vf"]) if ok else None
     summary = dict(analysis="flutter-boundary", case=case.name, mesh=mesh, grid=[system.flow.grid.ni, system.flow.grid.nj],
                    amplitude_deg=amp, instances=instances, precond=precond, machs=machs, warm_start=warm_start,
+                   arclength=arclength or None,
                    workers=workers, scheduler=scheduler, **_model_fields(system), converged=len(ok) == len(recs),
                    n_converged=len(ok),
                    min_vf=best["vf"] if best else None, min_vf_mach=best["mach"] if best else None,
