@@ -118,3 +118,17 @@ def test_flutter_and_boundary_cli_on_tiny_mesh(tmp_path):
     s2 = json.loads((out / "summary.json").read_text())
     assert s2["points"][1]["vf"] == s["points"][1]["vf"]
     assert s2["wall_time_s"] < s["wall_time_s"]
+
+
+def test_a_viscous_boundary_is_drawn_beside_the_thesis_viscous_values(monkeypatch, tmp_path):
+    from tsaero.analyses import aeroelastic
+
+    drawn = {}
+    point = dict(omega_ratio=1.3, reduced_frequency=0.12, converged=True, newton_steps=1, gmres_total=1, wall_time_s=0.0)
+    monkeypatch.setattr(aeroelastic, "_boundary", lambda system, machs, **kw: [dict(point, mach=m, vf=1.4) for m in machs])
+    monkeypatch.setattr(aeroelastic.plots, "flutter_boundary",
+                        lambda path, recs, reference, title: drawn.update(reference=reference, title=title))
+    res = aeroelastic.flutter_boundary("isogai", (0.70, 0.72), "tiny", model="rans", out=tmp_path / "b")
+    # the RANS-SA values of §6.1.4 (V_f 1.42 at M = 0.70), not the Euler ones (1.32)
+    assert drawn["reference"]["vf"] == {"0.70": 1.42, "0.72": 1.30} and "rans" in drawn["title"]
+    assert [c["thesis"] for c in res.summary["comparison"]] == [1.42, 1.30]

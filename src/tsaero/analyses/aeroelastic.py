@@ -89,10 +89,15 @@ def _start_checks(vf, omega_ratio):
         checks.positive(omega_ratio, "omega_ratio")
 
 
+def _model_reference(case, model: str = "euler") -> dict:
+    """The thesis's references of a model: the case's own (Euler), or for the viscous models its RANS-SA ones
+    (reference["viscous"]; none for a case without them)."""
+    return case.reference if model == "euler" else case.reference.get("viscous", {})
+
+
 def _thesis_vf(case, mach, model: str = "euler") -> list:
-    """The thesis's V_f at this Mach number: the Euler references, or for the viscous models the RANS-SA ones
-    (the case's reference["viscous"])."""
-    refs = case.reference if model == "euler" else case.reference.get("viscous", {})
+    """The thesis's V_f at this Mach number, from `_model_reference`."""
+    refs = _model_reference(case, model)
     ref = refs.get("vf", {}).get(f"{mach:.2f}")
     label = f"V_f at M = {mach:.2f}" + ("" if model == "euler" else f" ({model})")
     return [compare(label, None, ref, refs.get("source", ""))] if ref else []
@@ -247,8 +252,9 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
                                             "newton_steps", "gmres_total", "wall_time_s"],
                    [(r["mach"], r["vf"], r["omega_ratio"], r["reduced_frequency"], r["converged"], r["newton_steps"],
                      r["gmres_total"], r["wall_time_s"]) for r in recs])
-            plots.flutter_boundary(rf.path("flutter_boundary.png"), recs, case.reference,
-                                   f"{case.name}, {mesh}, n = {instances}, |α₁| = {amp}°")
+            plots.flutter_boundary(rf.path("flutter_boundary.png"), recs, _model_reference(case, model),
+                                   f"{case.name}, {mesh}, n = {instances}, |α₁| = {amp}°" + (
+                                       "" if model == "euler" else f", {model}"))
     return Result(summary, recs)
 
 

@@ -98,6 +98,13 @@ def curve_points(recs, key):
     return np.array([r["vf"] for r in ok]), np.array([r[key] for r in ok])
 
 
+def _grid_of(source: str) -> str:
+    for level in ("coarse", "medium", "fine"):
+        if level in source:
+            return f" ({level})"
+    return ""
+
+
 def flutter_boundary(path, recs, reference, title):
     plt = _plt()
     vf, mach = curve_points(recs, "mach")
@@ -108,8 +115,9 @@ def flutter_boundary(path, recs, reference, title):
     for r in bad:
         ax.axvline(r["mach"], color="r", alpha=0.2)
     ref = (reference or {}).get("vf", {})
-    if ref:
-        ax.plot([float(k) for k in ref], list(ref.values()), "ks", label="thesis §6.1.4 (medium)")
+    if ref:  # the label says where the numbers are from (the Euler ones: medium; the RANS-SA ones: coarse)
+        source = (reference or {}).get("source", "thesis")
+        ax.plot([float(k) for k in ref], list(ref.values()), "ks", label=source.split(" (")[0] + _grid_of(source))
     ax.set_xlabel("Mach number")
     ax.set_ylabel("flutter speed index V_f")
     ax.legend()
