@@ -129,9 +129,15 @@ def _scaled(m, vf, scales):
     return np.array([m / scales[0], vf / scales[1]])
 
 
+# the step controls a sweep may set (`tsaero.aeroelastic.sweeps.check_arclength_options`), at their defaults
+ARCLENGTH_DEFAULTS = dict(ds=0.5, ds_min=0.02, ds_max=4.0, max_points=40)
+
+
 def mach_arclength(system: AeroelasticSystem, points, target_mach: float, solver: CoupledNewtonKrylov | None = None,
-                   ds: float = 0.5, ds_min: float = 0.02, ds_max: float = 4.0, scales=(0.005, 0.05),
-                   max_points: int = 40, corrector_rtol: float = 1e-6, corrector_steps: int = 12, grow_steps: int = 6,
+                   ds: float = ARCLENGTH_DEFAULTS["ds"], ds_min: float = ARCLENGTH_DEFAULTS["ds_min"],
+                   ds_max: float = ARCLENGTH_DEFAULTS["ds_max"], scales=(0.005, 0.05),
+                   max_points: int = ARCLENGTH_DEFAULTS["max_points"], corrector_rtol: float = 1e-6,
+                   corrector_steps: int = 12, grow_steps: int = 6,
                    ptc_cfl: float | None = 10.0, on_point=None, progress=None):
     """Follow the branch through two converged points ``points = [(M₀, q₀), (M₁, q₁)]`` (M₁ > M₀, the same grid and
     n as `system`) to `target_mach` by pseudo-arclength steps (see the module docstring), then solve the point at

@@ -360,27 +360,26 @@ def flutter_boundary(system: AeroelasticSystem, machs, solver=None, checkpoint_d
                       direct_cfl=WARM_START_DIRECT_CFL if two_level else None)
 
 
-ARCLENGTH_OPTIONS = ("ds", "ds_min", "ds_max", "max_points")
-
-
 def check_arclength_options(options: dict | None, field: str = "arclength", names: dict | None = None) -> dict:
     """The step controls of `continuation.mach_arclength` a sweep passes on (None values dropped): Δs > 0 (the
     first step, scaled units), 0 < Δs_min ≤ Δs ≤ Δs_max, max_points ≥ 1; unknown keys are refused by name.
     ``names``: the field each key's error names (the command line's options), default ``field.key``."""
+    from .continuation import ARCLENGTH_DEFAULTS
+
     options = {k: v for k, v in dict(options or {}).items() if v is not None}
-    unknown = sorted(set(options) - set(ARCLENGTH_OPTIONS))
+    unknown = sorted(set(options) - set(ARCLENGTH_DEFAULTS))
     if unknown:
-        raise ValueError(f"{field}: unknown option(s) {', '.join(unknown)}; allowed: {', '.join(ARCLENGTH_OPTIONS)}")
+        raise ValueError(f"{field}: unknown option(s) {', '.join(unknown)}; allowed: {', '.join(ARCLENGTH_DEFAULTS)}")
     name = lambda key: (names or {}).get(key, f"{field}.{key}")  # noqa: E731
     for key in ("ds", "ds_min", "ds_max"):
         if key in options:
             options[key] = checks.positive(options[key], name(key))
     if "max_points" in options:
         options["max_points"] = checks.integer(options["max_points"], name("max_points"), 1)
-    ds = options.get("ds", 0.5)
-    if options.get("ds_min", min(0.02, ds)) > ds:
+    ds = options.get("ds", ARCLENGTH_DEFAULTS["ds"])
+    if options.get("ds_min", min(ARCLENGTH_DEFAULTS["ds_min"], ds)) > ds:
         raise ValueError(f"{name('ds_min')}: must be ≤ the first step {ds}, got {options['ds_min']}")
-    if options.get("ds_max", max(4.0, ds)) < ds:
+    if options.get("ds_max", max(ARCLENGTH_DEFAULTS["ds_max"], ds)) < ds:
         raise ValueError(f"{name('ds_max')}: must be ≥ the first step {ds}, got {options['ds_max']}")
     return options
 

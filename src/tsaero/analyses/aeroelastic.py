@@ -209,9 +209,10 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
                      reynolds: float | None = None, arclength: dict | None = None) -> Result:
     """V_f over ascending Mach numbers at a small amplitude (the transonic dip, §6.1.3); each point is written to
     ``<out>.checkpoint/`` as it finishes and a rerun resumes from there. ``arclength``: the step controls of the
-    "arclength" warm start (`tsaero.aeroelastic.sweeps.check_arclength_options`). With ``workers`` (a local Dask cluster of
-    that many single-threaded processes) or ``scheduler`` (an existing cluster's address) the Mach list is split in
-    contiguous segments, one per worker, each cold-started (`tsaero.aeroelastic.parallel`); same checkpoints."""
+    "arclength" warm start (`tsaero.aeroelastic.sweeps.check_arclength_options`). With ``workers`` (a local Dask
+    cluster of that many single-threaded processes) or ``scheduler`` (an existing cluster's address) the Mach list
+    is split in contiguous segments, one per worker, each cold-started (`tsaero.aeroelastic.parallel`); same
+    checkpoints."""
     ck = Path(str(out).rstrip("/") + ".checkpoint") if out is not None else None
     progress = progress_printer(progress, None if ck is None else ck / "progress.log")
     case = resolve_case(case, "section")
