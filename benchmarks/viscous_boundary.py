@@ -1,0 +1,96 @@
+"""Isogai case A: the viscous flutter boundary beside the inviscid one on the same level (thesis Fig. 6.13), each
+warm-started point to point from M = 0.70 through the transonic dip and the steep rise past it.
+
+    PYTHONPATH=src python benchmarks/viscous_boundary.py --mesh coarse
+
+Each model's boundary is computed by `tsaero.flutter_boundary` into <out>/<model>_<mesh>/ (its checkpoints make a
+rerun resume; a folder with a summary.json is read, not recomputed): RANS-SA with the arclength warm start (a point
+the neighbour's warm start cannot reach is found by pseudo-arclength continuation in (state, Mach), Δs ≤ 1),
+Euler with the single-level warm start. Prints V_f and ω/ω_α per Mach number for both models beside the thesis's
+values, and writes <out>/viscous_boundary_<mesh>.csv and .png.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import tsaero
+from tsaero.cases import ISOGAI
+
+MACHS = "0.70,0.72,0.74,0.76,0.78,0.80,0.82,0.83,0.84,0.845,0.85,0.852,0.854,0.856,0.858,0.86"
+# the viscous rise past the dip is steep (V_f × 3 within 0.006 in Mach on the coarse RANS grid): steps no larger than
+# this in the continuation's (M/0.005, V_f/0.05) plane (benchmarks/README.md "Isogai viscous flutter boundary")
+ARCLENGTH = dict(ds=0.5, ds_max=1.0, ds_min=0.01, max_points=80)
+
+
+def boundary_of(model, mesh, machs, out):
+    folder = out / f"{model}_{mesh}"
+    if (folder / "summary.json").exists():
+        return json.loads((folder / "summary.json").read_text())
+    kw = dict(warm_start="arclength", arclength=ARCLENGTH) if model == "rans" else dict(warm_start="single")
+    return tsaero.flutter_boundary(ISOGAI, machs, mesh, 0.5, 3, model=model, out=folder, progress=True, **kw).summary
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--mesh", default="coarse")
+    ap.add_argument("--mach", default=MACHS, help="comma list, ascending")
+    ap.add_argument("--out", default=str(Path(__file__).parent / "out" / "viscous_boundary"))
+    args = ap.parse_args()
+    out = Path(args.out)
+    machs = [float(m) for m in args.mach.split(",")]
+    summaries = {m: boundary_of(m, args.mesh, machs, out) for m in ("euler", "rans")}
+    thesis = {"euler": ISOGAI.reference["vf"], "rans": ISOGAI.reference["viscous"]["vf"]}
+    by_mach = {m: {round(p["mach"], 6): p for p in s["points"] if p["converged"]} for m, s in summaries.items()}
+    rows = []
+    for mach in machs:
+        row = dict(mach=mach)
+        for m in ("euler", "rans"):
+            p = by_mach[m].get(round(mach, 6))
+            row[f"vf_{m}"] = None if p is None else p["vf"]
+            row[f"omega_ratio_{m}"] = None if p is None else p["omega_ratio"]
+            row[f"vf_thesis_{m}"] = thesis[m].get(f"{mach:.2f}") if abs(mach - round(mach, 2)) < 1e-9 else None
+        rows.append(row)
+
+        def fmt(x, w=".5f"):
+            return "—" if x is None else format(x, w)
+        print(f"M = {mach:.3f}  V_f Euler {fmt(row['vf_euler'])} (thesis {fmt(row['vf_thesis_euler'], '.2f')})  "
+              f"RANS {fmt(row['vf_rans'])} (thesis {fmt(row['vf_thesis_rans'], '.2f')})  ω/ω_α Euler "
+              f"{fmt(row['omega_ratio_euler'], '.4f')}  RANS {fmt(row['omega_ratio_rans'], '.4f')}", flush=True)
+    for m, s in summaries.items():
+        print(f"{m}: {s['n_converged']} of {len(s['points'])} points converged, minimum V_f {s['min_vf']:.5f} at "
+              f"M = {s['min_vf_mach']}, {s['wall_time_s']:.0f} s")
+    out.mkdir(parents=True, exist_ok=True)
+    table = out / f"viscous_boundary_{args.mesh}.csv"
+    with open(table, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for m, style, name, grid in (("euler", "--", "Euler", "medium"), ("rans", "-", "RANS-SA", "coarse")):
+        pts = sorted(by_mach[m].items())
+        ax.plot([k for k, _ in pts], [p["vf"] for _, p in pts], style, marker="o", ms=4, label=f"tsaero, {name}")
+        ref = thesis[m]
+        ax.plot([float(k) for k in ref], list(ref.values()), "s" if m == "euler" else "D", color="k",
+                mfc="none" if m == "euler" else "k", label=f"thesis, {name} (§6.1.4, {grid})")
+    ax.set_xlabel("Mach number")
+    ax.set_ylabel("flutter speed index V_f")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"Isogai case A, {args.mesh} level, n = 3, |α₁| = 0.5°: viscous beside inviscid (Fig. 6.13)",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out / f"viscous_boundary_{args.mesh}.png", dpi=120)
+    print(f"written {table} and {table.with_suffix('.png')}")
+
+
+if __name__ == "__main__":
+    main()
