@@ -20,8 +20,9 @@ import tsaero
 from tsaero.cases import ISOGAI
 
 MACHS = "0.70,0.72,0.74,0.76,0.78,0.80,0.82,0.83,0.84,0.845,0.85,0.852,0.854,0.856,0.858,0.86"
-# the viscous rise past the dip is steep (V_f × 3 within 0.006 in Mach on the coarse RANS grid): steps no larger than
-# this in the continuation's (M/0.005, V_f/0.05) plane (benchmarks/README.md "Isogai viscous flutter boundary")
+# the continuation's step controls of the measured run (the viscous rise past the dip is steep: V_f × 3 within 0.006
+# in Mach on the coarse RANS grid); the defaults passed this Mach list too (benchmarks/README.md "Isogai viscous
+# flutter boundary")
 ARCLENGTH = dict(ds=0.5, ds_max=1.0, ds_min=0.01, max_points=80)
 
 
