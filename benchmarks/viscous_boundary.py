@@ -7,17 +7,18 @@ Each model's boundary is computed by `tsaero.flutter_boundary` into <out>/<model
 rerun resume; a folder with a summary.json is read, not recomputed): RANS-SA with the arclength warm start (a point
 the neighbour's warm start cannot reach is found by pseudo-arclength continuation in (state, Mach), Δs ≤ 1),
 Euler with the single-level warm start. Prints V_f and ω/ω_α per Mach number for both models beside the thesis's
-values, and writes <out>/viscous_boundary_<mesh>.csv and .png.
+values, and writes <out>/figure_<mesh>/: summary.json, viscous_boundary.csv and viscous_boundary.png.
 """
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 from pathlib import Path
 
 import tsaero
+from tsaero.analyses import plots
 from tsaero.cases import ISOGAI
+from tsaero.io.results import ResultsFolder
 
 MACHS = "0.70,0.72,0.74,0.76,0.78,0.80,0.82,0.83,0.84,0.845,0.85,0.852,0.854,0.856,0.858,0.86"
 # the continuation's step controls of the measured run (the viscous rise past the dip is steep: V_f × 3 within 0.006
@@ -32,6 +33,14 @@ def boundary_of(model, mesh, machs, out):
         return json.loads((folder / "summary.json").read_text())
     kw = dict(warm_start="arclength", arclength=ARCLENGTH) if model == "rans" else dict(warm_start="single")
     return tsaero.flutter_boundary(ISOGAI, machs, mesh, 0.5, 3, model=model, out=folder, progress=True, **kw).summary
+
+
+def _line(row) -> str:
+    """One Mach number: each model's V_f (the thesis's where it has one) and ω/ω_α; "—" where none converged."""
+    cell = lambda x, spec: "—" if x is None else format(x, spec)  # noqa: E731
+    return "  ".join([f"M = {row['mach']:.3f}"] + [
+        f"{name} V_f {cell(row[f'vf_{m}'], '.5f')} (thesis {cell(row[f'vf_thesis_{m}'], '.2f')}), "
+        f"ω/ω_α {cell(row[f'omega_ratio_{m}'], '.4f')}" for m, name in (("euler", "Euler"), ("rans", "RANS"))])
 
 
 def main():
@@ -54,43 +63,23 @@ def main():
             row[f"omega_ratio_{m}"] = None if p is None else p["omega_ratio"]
             row[f"vf_thesis_{m}"] = thesis[m].get(f"{mach:.2f}") if abs(mach - round(mach, 2)) < 1e-9 else None
         rows.append(row)
-
-        def fmt(x, w=".5f"):
-            return "—" if x is None else format(x, w)
-        print(f"M = {mach:.3f}  V_f Euler {fmt(row['vf_euler'])} (thesis {fmt(row['vf_thesis_euler'], '.2f')})  "
-              f"RANS {fmt(row['vf_rans'])} (thesis {fmt(row['vf_thesis_rans'], '.2f')})  ω/ω_α Euler "
-              f"{fmt(row['omega_ratio_euler'], '.4f')}  RANS {fmt(row['omega_ratio_rans'], '.4f')}", flush=True)
+        print(_line(row), flush=True)
     for m, s in summaries.items():
         print(f"{m}: {s['n_converged']} of {len(s['points'])} points converged, minimum V_f {s['min_vf']:.5f} at "
               f"M = {s['min_vf_mach']}, {s['wall_time_s']:.0f} s")
-    out.mkdir(parents=True, exist_ok=True)
-    table = out / f"viscous_boundary_{args.mesh}.csv"
-    with open(table, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.5, 4.5))
-    for m, style, name, grid in (("euler", "--", "Euler", "medium"), ("rans", "-", "RANS-SA", "coarse")):
-        pts = sorted(by_mach[m].items())
-        ax.plot([k for k, _ in pts], [p["vf"] for _, p in pts], style, marker="o", ms=4, label=f"tsaero, {name}")
-        ref = thesis[m]
-        ax.plot([float(k) for k in ref], list(ref.values()), "s" if m == "euler" else "D", color="k",
-                mfc="none" if m == "euler" else "k", label=f"thesis, {name} (§6.1.4, {grid})")
-    ax.set_xlabel("Mach number")
-    ax.set_ylabel("flutter speed index V_f")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(f"Isogai case A, {args.mesh} level, n = 3, |α₁| = 0.5°: viscous beside inviscid (Fig. 6.13)",
-                 fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out / f"viscous_boundary_{args.mesh}.png", dpi=120)
-    print(f"written {table} and {table.with_suffix('.png')}")
+    curves = {f"tsaero, {name}": tuple(zip(*sorted((k, p["vf"]) for k, p in by_mach[m].items())))
+              for m, name in (("euler", "Euler"), ("rans", "RANS-SA"))}
+    refs = {"thesis, Euler (§6.1.4, medium)": thesis["euler"], "thesis, RANS-SA (§6.1.4, coarse)": thesis["rans"]}
+    with ResultsFolder(out / f"figure_{args.mesh}") as rf:
+        rf.json("summary.json", dict(mesh=args.mesh, machs=machs, rows=rows, thesis=thesis,
+                                     models={m: {k: s[k] for k in ("n_converged", "min_vf", "min_vf_mach",
+                                                                   "wall_time_s", "warm_start", "arclength")
+                                                 if k in s} for m, s in summaries.items()}))
+        rf.csv("viscous_boundary.csv", list(rows[0]), [list(r.values()) for r in rows])
+        plots.flutter_boundaries(rf.path("viscous_boundary.png"), curves, refs,
+                                 f"Isogai case A, {args.mesh} level, n = 3, |α₁| = 0.5°: viscous beside inviscid "
+                                 "(Fig. 6.13)")
+    print(f"written {out / f'figure_{args.mesh}'}/ (summary.json, viscous_boundary.csv, viscous_boundary.png)")
 
 
 if __name__ == "__main__":

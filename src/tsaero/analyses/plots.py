@@ -126,6 +126,23 @@ def flutter_boundary(path, recs, reference, title):
     _save(fig, path)
 
 
+def flutter_boundaries(path, curves: dict, references: dict, title):
+    """Several boundaries V_f(M) on one plot (the viscous beside the inviscid, Fig. 6.13): ``curves`` label →
+    (Mach numbers, V_f) of converged points; ``references`` label → {"M": V_f} of the thesis's values."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for (label, (mach, vf)), style in zip(curves.items(), ("--", "-", ":", "-.")):
+        ax.plot(mach, vf, style, marker="o", ms=4, label=label)
+    for (label, ref), marker in zip(references.items(), ("s", "D", "^", "v")):
+        ax.plot([float(k) for k in ref], list(ref.values()), marker, color="k", mfc="none", label=label)
+    ax.set_xlabel("Mach number")
+    ax.set_ylabel("flutter speed index V_f")
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=9)
+    _axes_grid(ax)
+    _save(fig, path)
+
+
 def lco_curves(path_alpha, path_omega, curves: dict, title, time_accurate=()):
     """|α₁| and ω/ω_α against V_f per harmonic count (Fig. 6.7); ``time_accurate``: points (dicts with vf,
     amplitude_deg, omega_ratio) of time-accurate runs, drawn as stars."""
