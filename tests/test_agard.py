@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tsaero.aeroelastic.newton import _coupled_residual_jvp
+from tsaero.aeroelastic.newton import _coupled_residual_jvp, coupled_residual
 from tsaero.aeroelastic.wing import (
     WingAeroelasticSystem,
     harmonic_modal_motion,
@@ -127,7 +127,7 @@ def test_coupled_wing_residual_jvp_matches_central_differences(system):
     rng = np.random.default_rng(2)
     x = np.array(fl.flatten(q0))
     x[fl.n_struct:] += 1e-2 * rng.standard_normal(x.size - fl.n_struct)  # a non-uniform flow
-    F = lambda y: np.asarray(_coupled_residual_jvp(system, jnp.asarray(y), jnp.zeros(y.size), system.flow.nodes0)[0])  # noqa: E731,E501
+    F = lambda y: np.asarray(coupled_residual(system, y, system.flow.nodes0))  # noqa: E731
     assert np.isfinite(F(x)).all()
     for block in ("structure", "flow"):
         v = np.zeros_like(x)

@@ -7,7 +7,7 @@ import pytest
 
 from tsaero.aeroelastic import continuation
 from tsaero.aeroelastic.continuation import _jvp_m, _residual_m, branch_points, mach_arclength, with_mach
-from tsaero.aeroelastic.newton import CoupledNewtonKrylov, _coupled_residual_jvp
+from tsaero.aeroelastic.newton import CoupledNewtonKrylov, coupled_residual
 from tsaero.aeroelastic.sweeps import arclength_rescue, check_arclength_options, flutter_boundary
 from tsaero.aeroelastic.system import build_system, initial_state
 from tsaero.cases import THOMAS_LCO
@@ -26,7 +26,7 @@ def test_with_mach_changes_only_the_mach_number_and_its_residual_derivative_matc
     q = initial_state(s, 0.7, 0.65, 0.1 + 0.2j)
     x = fl.flatten(q._replace(flow=q.flow * (1 + 0.01 * np.random.default_rng(0).standard_normal(q.flow.shape))))
     # the replaced system is the one `at` would build: the same residual
-    r_at = np.asarray(_coupled_residual_jvp(s.at(mach=0.81), x, jnp.zeros_like(x), s.flow.nodes0)[0])
+    r_at = np.asarray(coupled_residual(s.at(mach=0.81), x, s.flow.nodes0))
     assert np.allclose(np.asarray(_residual_m(s, x, jnp.float64(0.81), s.flow.nodes0)), r_at, rtol=0, atol=1e-13)
     zero = jnp.zeros_like(x)
     d = np.asarray(_jvp_m(s, x, jnp.float64(0.80), zero, jnp.float64(1.0), s.flow.nodes0))

@@ -125,8 +125,7 @@ class CoupledProblem:
         self._struct_jac = partial(_structure_jacobian, system)
 
     def residual(self, x):
-        # the primal output of the jvp program at v = 0 (`_coupled_residual_jvp`)
-        return np.array(self._residual_jvp(jnp.asarray(x), jnp.asarray(np.zeros(np.shape(x))), self.nodes0)[0])
+        return np.array(coupled_residual(self.system, x, self.nodes0))
 
     def linearize(self, x):
         # One jvp through everything per matvec. Measured on the medium grid (quiet machine): 26 ms; splitting off
@@ -214,6 +213,12 @@ def _flat_residual(system: AeroelasticSystem, x, x0):
 # the residual and the jvp from one program: the jvp computes the primal anyway, and a separate residual program
 # cost its own compilation per grid level (as `tsaero.flow.solve._residual_jvp`)
 _coupled_residual_jvp = jax.jit(lambda system, x, v, x0: jax.jvp(lambda y: _flat_residual(system, y, x0), (x,), (v,)))
+
+
+def coupled_residual(system, x, x0):
+    """The flat coupled residual R(x), eq. (3.1): the primal output of the jvp program at v = 0."""
+    x = jnp.asarray(x)
+    return _coupled_residual_jvp(system, x, jnp.zeros_like(x), x0)[0]
 # the adjoint's products: (∂R/∂q)ᵀw and (∂R/∂x₀)ᵀw. Storing the forward pass once per adjoint solve (jax.vjp
 # outside jit, its transpose applied per product) was measured no faster per product and 90 s longer to compile
 # (benchmarks/adjoint_cost.py, tiny grid)
