@@ -64,6 +64,8 @@ def _add(p, *specs):
 
 
 _MESH = ("--mesh", dict(default="coarse", help=MESHES))
+_LATTICE = ("--ffd-lattice", dict(default="box", help="box (Bernstein basis over a ±0.1 c rectangle) | body-fitted "
+                                                      "(cubic B-splines, rows 0.01 c off the surface; Fig. 7.3)"))
 _OUT = lambda d: ("--out", dict(default=f"results/{d}", help="results folder"))  # noqa: E731
 _MODEL = (
     ("--model", dict(default="euler", choices=["euler", "rans", "laminar"],
@@ -251,13 +253,13 @@ def _lco(a, api):
 def _adjoint(a, api):
     return api.adjoint(a.case, a.mach, a.mesh, a.amplitude_deg, a.instances, a.functions, a.ffd,
                        verify_fd=a.verify_fd, rtol=a.rtol, warm_start_from=a.warm_start_from, start_from=a.start_from,
-                       out=a.out, progress=True)
+                       out=a.out, progress=True, ffd_lattice=a.ffd_lattice)
 
 
 def _optimize(a, api):
     return api.optimize(a.problem, a.case, a.mach, a.alpha, a.amplitude_deg, a.instances, a.mesh, a.ffd, a.cl,
                         max_passes=a.max_passes, move=a.move, warm_start_from=a.warm_start_from, resume=a.resume,
-                        out=a.out, progress=True, trim=a.trim)
+                        out=a.out, progress=True, trim=a.trim, ffd_lattice=a.ffd_lattice)
 
 
 SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction", "yplus_max"),
@@ -384,7 +386,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("--amplitude-deg", dict(type=float, default=0.1, help="prescribed pitch magnitude |α₁| (deg, > 0)")),
         ("--instances", dict(type=int, default=3, help="odd number of time instances n = 2H+1 ≥ 3")),
         ("--functions", dict(default="vf,cl_mean", help="comma list of vf, cl_mean, cd_mean")),
-        ("--ffd", dict(type=int, default=8, help="FFD control points (even: a lower and an upper row)")),
+        ("--ffd", dict(type=int, default=8, help="FFD control points (even: a lower and an upper row)")), _LATTICE,
         ("--verify-fd", dict(default=None, metavar="H1,H2,…", help="check against central differences of converged "
                              "coupled solves at these steps, e.g. 1e-5,1e-6,1e-7,1e-8")),
         ("--rtol", dict(type=float, default=1e-8, help="relative residual of the adjoint solves")),
@@ -400,7 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("--amplitude-deg", dict(type=float, default=1.0, help="prescribed pitch magnitude |α₁| (deg, > 0)")),
         ("--instances", dict(type=int, default=3, help="odd number of time instances n = 2H+1 ≥ 3")),
         ("--mesh", dict(default="medium", help=MESHES)),
-        ("--ffd", dict(type=int, default=16, help="FFD control points (even; LE and TE pairs tied)")),
+        ("--ffd", dict(type=int, default=16, help="FFD control points (even; LE and TE pairs tied)")), _LATTICE,
         ("--cl", dict(type=float, default=0.3, help="mean C_l constraint (eq. 7.3)")),
         ("--max-passes", dict(type=int, default=30, help="move-limit passes of SLSQP (5 iterations each)")),
         ("--move", dict(type=float, default=0.1, help="initial move limit in scaled variables (0.01 c per FFD unit, "

@@ -39,6 +39,7 @@ class ShapeDesign:
     tie_edges: bool
     displacements: tuple
     dalpha_deg: float = 0.0
+    ffd_lattice: str = "box"
 
     def __post_init__(self):
         box = self.box()
@@ -48,7 +49,7 @@ class ShapeDesign:
         checks.number(self.dalpha_deg, "dalpha_deg")
 
     def box(self) -> FFDBox:
-        return FFDBox(n_chord=self.ffd_points // 2, tie_edges=self.tie_edges)
+        return FFDBox(n_chord=self.ffd_points // 2, tie_edges=self.tie_edges, lattice=self.ffd_lattice)
 
     def nodes(self, nodes0, pivot_x: float) -> np.ndarray:
         grid = DesignGrid(np.asarray(nodes0), self.box(), pivot_x=pivot_x)

@@ -14,7 +14,7 @@ import numpy as np
 from .. import checks
 from ..aeroelastic.adjoint import FUNCTIONALS
 from ..aeroelastic.design import DesignFailure, LCODesign
-from ..geometry.ffd import FFDBox
+from ..geometry.ffd import FFD_LATTICES, FFDBox
 from ..io import ResultsFolder
 from ..io.results import atomic_file, jsonable, log_appender
 from ..mesh import cell_areas
@@ -45,12 +45,14 @@ def parse_steps(steps) -> list[float]:
     return vals
 
 
-def ffd_box(n_points: int, tie_edges: bool = False) -> FFDBox:
-    """The FFD lattice of `n_points` control points (two rows) around the unit-chord section."""
+def ffd_box(n_points: int, tie_edges: bool = False, lattice: str = "box") -> FFDBox:
+    """The FFD lattice of `n_points` control points (two rows) around the unit-chord section: "box" (Bernstein
+    basis over a ±0.1 c rectangle) or "body-fitted" (cubic B-splines, rows 0.01 c off the surface; Fig. 7.3)."""
     checks.integer(n_points, "ffd", 4)
     if n_points % 2:
         raise ValueError(f"ffd: the lattice has a lower and an upper row, so the number of points must be even, got {n_points}")
-    return FFDBox(n_chord=n_points // 2, tie_edges=tie_edges)
+    checks.one_of(lattice, FFD_LATTICES, "ffd_lattice")
+    return FFDBox(n_chord=n_points // 2, tie_edges=tie_edges, lattice=lattice)
 
 
 def finite_difference_check(design: LCODesign, x, q, names, steps, progress=None) -> dict:
@@ -103,7 +105,7 @@ def _fd_rows(design, grads, fd, steps):
 def adjoint(case="thomas-lco", mach: float | None = 0.825, mesh: str = "medium", amplitude_deg: float = 0.1,
             instances: int = 3, functions=("vf", "cl_mean"), ffd: int = 8, verify_fd=None, rtol: float = 1e-8,
             primal_rtol: float = 1e-10, warm_start_from: float | None = None, start_from=None, out=None,
-            progress=None) -> Result:
+            progress=None, ffd_lattice: str = "box") -> Result:
     """Coupled-adjoint gradients at one LCO point (eqs. 4.3, 4.6, 4.11, 4.14) and, with ``verify_fd`` (a list of
     steps), their check against central differences of converged coupled solves (Table 7.2)."""
     progress = progress_printer(progress)
@@ -111,7 +113,7 @@ def adjoint(case="thomas-lco", mach: float | None = 0.825, mesh: str = "medium",
     steps = None if verify_fd is None else parse_steps(verify_fd)
     checks.number(rtol, "rtol", 0.0, 1e-2)
     case = resolve_case(case, "section")
-    box = ffd_box(ffd)
+    box = ffd_box(ffd, lattice=ffd_lattice)
     if start_from is None:
         primal = flutter(case, mach=mach, mesh=mesh, amplitude_deg=amplitude_deg, instances=instances,
                          rtol=primal_rtol, warm_start_from=warm_start_from, progress=progress)
@@ -124,7 +126,8 @@ def adjoint(case="thomas-lco", mach: float | None = 0.825, mesh: str = "medium",
     system = _system(case, mach, mesh, instances, amplitude_deg)
     summary = dict(analysis="adjoint", case=case.name, mach=system.mach, mesh=mesh,
                    grid=[system.flow.grid.ni, system.flow.grid.nj], amplitude_deg=amplitude_deg, instances=instances,
-                   ffd_points=ffd, functions=list(names), variables=None, converged=False, reference=ADJOINT_REFERENCE,
+                   ffd_points=ffd, ffd_lattice=ffd_lattice, functions=list(names), variables=None, converged=False,
+                   reference=ADJOINT_REFERENCE,
                    comparison=[], primal=primal_rec)
     if not primal_rec["converged"]:
         summary["message"] = f"primal not converged: {primal_rec['message']}"
@@ -214,7 +217,7 @@ def load_design(design):
     try:
         d = json.loads(path.read_text())
         shape = ShapeDesign(int(d["ffd_points"]), bool(d["tie_edges"]), tuple(float(v) for v in d["displacements"]),
-                            float(d["dalpha_deg"]))
+                            float(d["dalpha_deg"]), d.get("ffd_lattice", "box"))
     except (OSError, KeyError, ValueError, TypeError) as exc:
         raise ValueError(f"design: {str(path)!r} is not a design file written by optimize ({exc})") from None
     return shape, d.get("alpha_mean_deg")
@@ -384,7 +387,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
              amplitude_deg: float = 1.0, instances: int = 3, mesh: str = "medium", ffd: int = 16,
              cl_target: float = 0.3, max_passes: int = 30, pass_iterations: int = 5, move: float = 0.1,
              warm_start_from: float | None = None, resume: bool = False, out=None, progress=None,
-             inject_failure_at: int | None = None, trim: bool = False) -> Result:
+             inject_failure_at: int | None = None, trim: bool = False, ffd_lattice: str = "box") -> Result:
     """LCO-speed shape optimization of a typical section (§7.1.3): "max-vf" maximizes V_f (Table 7.3), "min-cd"
     minimizes the mean C_d with V_f ≥ the baseline's, both s.t. mean C_l = `cl_target`, S ≥ S₀ (max-vf also
     S ≤ 10 S₀; min-cd thickness ≥ 0.75 of the baseline's at 10 stations), |Δy| ≤ 0.01 c at 2·(ffd/2) FFD points
@@ -412,10 +415,11 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     if alpha_deg is not None:
         checks.number(alpha_deg, "alpha", *ALPHA_RANGE_DEG, open_low=False)
         case = dataclasses.replace(case, alpha_mean_deg=float(alpha_deg))
-    box = FFDBox(n_chord=ffd_box(ffd).n_chord, tie_edges=True)
+    box = ffd_box(ffd, tie_edges=True, lattice=ffd_lattice)
     t0 = time.perf_counter()
     settings = dict(problem=problem, case=case.name, mach=mach, mesh=mesh, alpha_mean_deg=case.alpha_mean_deg,
-                    amplitude_deg=amplitude_deg, instances=instances, ffd=ffd, cl_target=cl_target)
+                    amplitude_deg=amplitude_deg, instances=instances, ffd=ffd, ffd_lattice=ffd_lattice,
+                    cl_target=cl_target)
     if resume and ck is not None:
         _check_checkpoint_settings(ck, settings)
     saved, baseline_on_disk = None, False
@@ -546,6 +550,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
             write_vts(rf.path("optimized_grid.vts"), np.asarray(nodes_opt), dict(area=np.asarray(cell_areas(nodes_opt))))
             save_state(rf.path("optimized_state.npz"), q_opt)
             rf.json("design.json", dict(case=case.name, mach=mach, mesh=mesh, alpha_mean_deg=case.alpha_mean_deg,
-                                        ffd_points=ffd, tie_edges=True, displacements=x_opt[:-1].tolist(),
+                                        ffd_points=ffd, tie_edges=True, ffd_lattice=ffd_lattice,
+                                        displacements=x_opt[:-1].tolist(),
                                         dalpha_deg=float(x_opt[-1]), vf=f_opt["vf"]))
     return Result(summary, study.records, q_opt)

@@ -309,6 +309,7 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
     summary = dict(
         analysis="simulate", case=case.name, airfoil=case.airfoil, alpha_mean_deg=case.alpha_mean_deg,
         design=None if shape is None else dict(ffd_points=shape.ffd_points, tie_edges=shape.tie_edges,
+                                               ffd_lattice=shape.ffd_lattice,
                                                displacements=list(shape.displacements), dalpha_deg=shape.dalpha_deg),
         mach=definition.mach, vf=vf, mesh=mesh, grid=[flow.grid.ni, flow.grid.nj], model=model,
         reynolds=definition.reynolds if definition.viscous else None,

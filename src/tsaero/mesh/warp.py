@@ -81,6 +81,7 @@ class DesignGrid:
 
     def __post_init__(self):
         wall = np.asarray(self.nodes0)[:, 0]
+        object.__setattr__(self, "ffd", self.ffd.fitted(wall))  # a body-fitted lattice's rows on this wall
         object.__setattr__(self, "_wall_dy", jnp.asarray(self.ffd.basis(wall) @ self.ffd.expansion()))
 
     def surface(self, design):
