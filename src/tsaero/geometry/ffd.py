@@ -11,7 +11,8 @@ Bernstein pair (1 − t, t). Two lattices (``lattice``):
 - ``"box"``: a rectangle [x_min, x_max] × [y_min, y_max], N_i the Bernstein polynomials of degree n − 1 in s and
   t = (y − y_min)/(y_max − y_min). Global: every control point moves the whole chord.
 - ``"body-fitted"`` (the thesis's Fig. 7.3 lattice): the rows follow the section, each control point a
-  ``margin`` above the upper / below the lower surface at its station, N_i the clamped uniform cubic B-splines in
+  ``margin`` above the upper / below the lower surface at its station (a row lifted where the spline between
+  stations would come nearer the surface than half the margin), N_i the clamped uniform cubic B-splines in
   s (local: a point moves about a third of the chord), and t = (y − y_l(s))/(y_u(s) − y_l(s)) between the rows
   y_k(s) = Σ N_i(s) Y_ik. The upper surface then follows the upper row almost alone (t ≈ 0.9 at the thickest
   station of a 10 % section, 0.75 in the ±0.1 c box), so the box's bound |ΔY| ≤ 0.01 c moves it nearly 0.01 c
@@ -114,8 +115,14 @@ class FFDBox:
             return self
         lower, upper = _surface_sides(surface)
         x = self.stations()
-        heights = (tuple(float(v) for v in lower(x) - self.margin), tuple(float(v) for v in upper(x) + self.margin))
-        return dataclasses.replace(self, row_heights=heights)
+        y_lower, y_upper = lower(x) - self.margin, upper(x) + self.margin
+        # the spline between the stations cuts the corners of a curved surface (by 0.0008 c with 5 control points,
+        # by the whole margin with 4): lift a row by its shortfall where it comes nearer than half the margin
+        xs = np.linspace(self.x_min, self.x_max, 2001)
+        Ns = self.chord_basis((xs - self.x_min) / (self.x_max - self.x_min))
+        y_lower -= max(0.0, np.max(Ns @ y_lower - lower(xs)) + 0.5 * self.margin)
+        y_upper += max(0.0, np.max(upper(xs) - Ns @ y_upper) + 0.5 * self.margin)
+        return dataclasses.replace(self, row_heights=(tuple(map(float, y_lower)), tuple(map(float, y_upper))))
 
     @property
     def n_design(self) -> int:
