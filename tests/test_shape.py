@@ -166,3 +166,13 @@ def test_an_optimized_design_file_keeps_its_lattice(tmp_path, tiny):
     assert old.ffd_lattice == "box" and new.ffd_lattice == "body-fitted"
     moved = [np.asarray(shape.nodes(tiny.nodes, 0.25))[:, 0] - np.asarray(tiny.nodes)[:, 0] for shape in (old, new)]
     assert 1.8 * np.abs(moved[0]).max() < np.abs(moved[1]).max() <= 1.0
+
+
+@pytest.mark.parametrize("lattice", FFD_LATTICES)
+def test_control_points_move_by_the_expanded_design(tiny, lattice):
+    box = DesignGrid(tiny.nodes, FFDBox(n_chord=5, tie_edges=True, lattice=lattice)).ffd
+    x = np.linspace(-0.01, 0.01, box.n_design)
+    p0, p1 = box.control_points(), box.control_points(x)
+    np.testing.assert_array_equal(p0[:, 0], p1[:, 0])
+    np.testing.assert_allclose(p1[:, 1] - p0[:, 1], box.expansion() @ x, rtol=0, atol=1e-15)
+    assert np.all(p0[:5, 1] < p0[5:, 1]) and p0[0, 0] == box.x_min and p0[4, 0] == box.x_max

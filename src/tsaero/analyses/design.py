@@ -538,7 +538,9 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
             plots.optimization_history(rf.path("history.png"), study.records, cl_target, title)
             xw = np.asarray(design.grid.surface(np.zeros(box.n_design)))
             xo = np.asarray(design.grid.surface(x_opt[:-1]))
-            plots.geometry_comparison(rf.path("geometry.png"), xw, xo, title)
+            lattice = design.grid.ffd  # fitted to the wall where body-fitted
+            plots.geometry_comparison(rf.path("geometry.png"), xw, xo, title,
+                                      lattice=(lattice.control_points(), lattice.control_points(x_opt[:-1])))
             rf.csv("geometry.csv", ["x_baseline", "y_baseline", "x_optimized", "y_optimized"],
                    np.hstack([xw, xo]).tolist())
             xm, _ = wall_x(system.flow)

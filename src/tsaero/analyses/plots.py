@@ -220,13 +220,18 @@ def optimization_history(path, records, cl_target, title):
     _save(fig, path, title)
 
 
-def geometry_comparison(path, wall_baseline, wall_optimized, title):
-    """Baseline and optimized sections (Fig. 7.5), y stretched to show the change."""
+def geometry_comparison(path, wall_baseline, wall_optimized, title, lattice=None):
+    """Baseline and optimized sections (Fig. 7.5), y stretched to show the change; with ``lattice`` (the FFD
+    control points before and after, each (2·n_chord, 2) [lower row, upper row]) its two rows as well (Fig. 7.3)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 3.5))
     for w, lab, st in ((wall_baseline, "baseline", "k-"), (wall_optimized, "optimized", "b-")):
         c = np.vstack([w, w[:1]])
         ax.plot(c[:, 0], c[:, 1], st, lw=1, label=lab)
+    for pts, st, lab in zip(lattice or (), ("ko--", "bo--"), ("FFD control points", None)):
+        n = len(pts) // 2
+        ax.plot(pts[:n, 0], pts[:n, 1], st, lw=0.5, ms=3, label=lab)
+        ax.plot(pts[n:, 0], pts[n:, 1], st, lw=0.5, ms=3)
     ax.set_xlabel("x/c")
     ax.set_ylabel("y/c")
     ax.legend()

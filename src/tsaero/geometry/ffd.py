@@ -141,6 +141,18 @@ class FFDBox:
         T[interior, 2 + np.arange(len(interior))] = 1.0
         return T
 
+    def control_points(self, design=None) -> np.ndarray:
+        """(2·n_chord, 2): the control points [lower row, upper row], moved by `design` (n_design,) if given."""
+        if self.lattice == "body-fitted":
+            if self.row_heights is None:
+                raise ValueError("ffd box: a body-fitted lattice needs its rows fitted to the section (FFDBox.fitted)")
+            y = np.r_[self.row_heights[0], self.row_heights[1]]
+        else:
+            y = np.r_[np.full(self.n_chord, self.y_min), np.full(self.n_chord, self.y_max)]
+        if design is not None:
+            y = y + self.expansion() @ np.asarray(design, float)
+        return np.stack([np.tile(self.stations(), 2), y], axis=1)
+
     def chord_basis(self, s) -> np.ndarray:
         """(m, n_chord): N_i(s), the lattice's chordwise weights."""
         if self.lattice == "body-fitted":
