@@ -125,3 +125,14 @@ def test_design_analysis_falls_back_to_pseudo_transient_and_design_continuation(
     assert "continuation in the design" in info["method"] and info["substeps"][-1]["converged"], info
     assert float(q.vf) == pytest.approx(float(ref.vf), rel=1e-9)
     assert float(q.omega_ratio) == pytest.approx(float(ref.omega_ratio), rel=1e-9)
+
+
+def test_a_checkpoint_of_the_box_lattice_is_not_resumed_with_the_body_fitted_one(tmp_path):
+    """Checkpoints written before the lattice was a setting have no ``ffd_lattice``: they were box runs, and
+    resuming one with the (default) body-fitted lattice would continue its designs on another shape basis."""
+    from tsaero.analyses.design import _check_checkpoint_settings
+
+    (tmp_path / "settings.json").write_text(json.dumps(dict(problem="max-vf", mesh="medium", ffd=16)))
+    _check_checkpoint_settings(tmp_path, dict(problem="max-vf", mesh="medium", ffd=16, ffd_lattice="box"))
+    with pytest.raises(ValueError, match="ffd_lattice"):
+        _check_checkpoint_settings(tmp_path, dict(problem="max-vf", mesh="medium", ffd=16, ffd_lattice="body-fitted"))

@@ -64,8 +64,9 @@ def _add(p, *specs):
 
 
 _MESH = ("--mesh", dict(default="coarse", help=MESHES))
-_LATTICE = ("--ffd-lattice", dict(default="box", help="box (Bernstein basis over a ±0.1 c rectangle) | body-fitted "
-                                                      "(cubic B-splines, rows 0.01 c off the surface; Fig. 7.3)"))
+_LATTICE = lambda default: ("--ffd-lattice", dict(  # noqa: E731
+    default=default, help=f"box (Bernstein basis over a ±0.1 c rectangle) | body-fitted (cubic B-splines, rows 0.01 c "
+                          f"off the surface; the thesis's Fig. 7.3 lattice); default {default}"))
 _OUT = lambda d: ("--out", dict(default=f"results/{d}", help="results folder"))  # noqa: E731
 _MODEL = (
     ("--model", dict(default="euler", choices=["euler", "rans", "laminar"],
@@ -386,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("--amplitude-deg", dict(type=float, default=0.1, help="prescribed pitch magnitude |α₁| (deg, > 0)")),
         ("--instances", dict(type=int, default=3, help="odd number of time instances n = 2H+1 ≥ 3")),
         ("--functions", dict(default="vf,cl_mean", help="comma list of vf, cl_mean, cd_mean")),
-        ("--ffd", dict(type=int, default=8, help="FFD control points (even: a lower and an upper row)")), _LATTICE,
+        ("--ffd", dict(type=int, default=8, help="FFD control points (even: a lower and an upper row)")), _LATTICE("box"),
         ("--verify-fd", dict(default=None, metavar="H1,H2,…", help="check against central differences of converged "
                              "coupled solves at these steps, e.g. 1e-5,1e-6,1e-7,1e-8")),
         ("--rtol", dict(type=float, default=1e-8, help="relative residual of the adjoint solves")),
@@ -402,7 +403,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("--amplitude-deg", dict(type=float, default=1.0, help="prescribed pitch magnitude |α₁| (deg, > 0)")),
         ("--instances", dict(type=int, default=3, help="odd number of time instances n = 2H+1 ≥ 3")),
         ("--mesh", dict(default="medium", help=MESHES)),
-        ("--ffd", dict(type=int, default=16, help="FFD control points (even; LE and TE pairs tied)")), _LATTICE,
+        ("--ffd", dict(type=int, default=16, help="FFD control points (even; LE and TE pairs tied)")), _LATTICE("body-fitted"),
         ("--cl", dict(type=float, default=0.3, help="mean C_l constraint (eq. 7.3)")),
         ("--max-passes", dict(type=int, default=30, help="move-limit passes of SLSQP (5 iterations each)")),
         ("--move", dict(type=float, default=0.1, help="initial move limit in scaled variables (0.01 c per FFD unit, "

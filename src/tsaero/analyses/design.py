@@ -265,6 +265,7 @@ def _check_checkpoint_settings(ck: Path, settings: dict):
     if not path.exists():
         return
     old = json.loads(path.read_text())
+    old.setdefault("ffd_lattice", "box")  # written before the body-fitted lattice existed
     for k, v in jsonable(settings).items():
         if k in old and old[k] != v:
             raise ValueError(f"resume: the checkpoint {ck} is of another optimization ({k} = {old[k]!r} there, "
@@ -387,11 +388,13 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
              amplitude_deg: float = 1.0, instances: int = 3, mesh: str = "medium", ffd: int = 16,
              cl_target: float = 0.3, max_passes: int = 30, pass_iterations: int = 5, move: float = 0.1,
              warm_start_from: float | None = None, resume: bool = False, out=None, progress=None,
-             inject_failure_at: int | None = None, trim: bool = False, ffd_lattice: str = "box") -> Result:
+             inject_failure_at: int | None = None, trim: bool = False, ffd_lattice: str = "body-fitted") -> Result:
     """LCO-speed shape optimization of a typical section (§7.1.3): "max-vf" maximizes V_f (Table 7.3), "min-cd"
     minimizes the mean C_d with V_f ≥ the baseline's, both s.t. mean C_l = `cl_target`, S ≥ S₀ (max-vf also
     S ≤ 10 S₀; min-cd thickness ≥ 0.75 of the baseline's at 10 stations), |Δy| ≤ 0.01 c at 2·(ffd/2) FFD points
-    with the leading- and trailing-edge pairs tied, 0° ≤ α ≤ 10°. SLSQP with move limits
+    with the leading- and trailing-edge pairs tied, 0° ≤ α ≤ 10°; ``ffd_lattice`` "body-fitted" (the thesis's
+    Fig. 7.3: on the coarse max-vf × 1.615 where the Bernstein "box" reached × 1.155, benchmarks/README.md) or
+    "box". SLSQP with move limits
     (`tsaero.solvers.optimize`); the accepted designs are checkpointed in ``<out>.checkpoint/`` and ``resume``
     continues from the last one. With ``trim`` a fresh run first moves α alone onto the lift target
     (`_trim_lift`; off by default: it helped on the tiny grid and cost passes on the coarse max-vf, see
