@@ -13,7 +13,8 @@ Bernstein pair (1 − t, t). Two lattices (``lattice``):
 - ``"body-fitted"`` (the thesis's Fig. 7.3 lattice): the rows follow the section, each control point a
   ``margin`` above the upper / below the lower surface at its station (a row lifted where the spline between
   stations would come nearer the surface than half the margin), N_i the clamped uniform cubic B-splines in
-  s (local: a point moves about a third of the chord), and t = (y − y_l(s))/(y_u(s) − y_l(s)) between the rows
+  s (local: with 8 points an interior N_i lives on four of the five knot spans and peaks at 0.58–0.67, a
+  Bernstein one of degree 7 at 0.29–0.40), and t = (y − y_l(s))/(y_u(s) − y_l(s)) between the rows
   y_k(s) = Σ N_i(s) Y_ik. The upper surface then follows the upper row almost alone (t ≈ 0.9 at the thickest
   station of a 10 % section, 0.75 in the ±0.1 c box), so the box's bound |ΔY| ≤ 0.01 c moves it nearly 0.01 c
   where the box lattice reaches a quarter of that. Its rows are fitted to a surface (`FFDBox.fitted`), done by
