@@ -136,3 +136,24 @@ def test_a_checkpoint_of_the_box_lattice_is_not_resumed_with_the_body_fitted_one
     _check_checkpoint_settings(tmp_path, dict(problem="max-vf", mesh="medium", ffd=16, ffd_lattice="box"))
     with pytest.raises(ValueError, match="ffd_lattice"):
         _check_checkpoint_settings(tmp_path, dict(problem="max-vf", mesh="medium", ffd=16, ffd_lattice="body-fitted"))
+
+
+def test_start_design_is_read_in_this_runs_angle_and_lattice(tmp_path):
+    """A coarse optimum as the medium run's start: Δα re-referred to this run's mean angle; a design of another
+    lattice or point count, or outside the box, is refused by name before any analysis."""
+    from tsaero.analyses.design import _start_design, ffd_box
+
+    d = dict(alpha_mean_deg=3.0, ffd_points=8, tie_edges=True, ffd_lattice="body-fitted",
+             displacements=[0.01, -0.01, 0.002, 0.0, -0.003, 0.004], dalpha_deg=1.5)
+    (tmp_path / "design.json").write_text(json.dumps(d))
+    box = ffd_box(8, tie_edges=True, lattice="body-fitted")
+    x = _start_design(tmp_path, box, 8, alpha_mean_deg=3.5)
+    np.testing.assert_allclose(x, d["displacements"] + [1.0], rtol=0, atol=1e-15)  # 3.0 + 1.5 = 3.5 + 1.0
+    with pytest.raises(ValueError, match=r"start_design: .* \(body-fitted, edges tied\); this run has 8 \(box"):
+        _start_design(tmp_path, ffd_box(8, tie_edges=True, lattice="box"), 8, 3.5)
+    (tmp_path / "design.json").write_text(json.dumps(dict(d, dalpha_deg=8.0)))
+    with pytest.raises(ValueError, match="outside the design box"):
+        _start_design(tmp_path, box, 8, 3.5)
+    (tmp_path / "design.json").write_text(json.dumps(d))
+    with pytest.raises(ValueError, match="start_design: a run from a given design does not trim"):
+        tsaero.optimize("max-vf", "isogai", mach=0.6, mesh="tiny", ffd=8, start_design=tmp_path, trim=True)

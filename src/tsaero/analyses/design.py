@@ -259,6 +259,22 @@ TRIM_MAX_STEP_DEG = 1.0
 TRIM_MAX_STEPS = 6
 
 
+def _start_design(source, box: FFDBox, ffd: int, alpha_mean_deg: float) -> np.ndarray:
+    """The design x (FFD y in chords, Δα in deg about `alpha_mean_deg`) of an optimize run's design.json, checked
+    against this run's lattice."""
+    shape, alpha_file = load_design(source)
+    if (shape.ffd_points, shape.tie_edges, shape.ffd_lattice) != (ffd, box.tie_edges, box.lattice):
+        raise ValueError(f"start_design: {str(source)!r} is a design of {shape.ffd_points} FFD points "
+                         f"({shape.ffd_lattice}{', edges tied' if shape.tie_edges else ''}); this run has {ffd} "
+                         f"({box.lattice}, edges tied)")
+    x = np.r_[shape.displacements, shape.dalpha_deg + (alpha_mean_deg if alpha_file is None else alpha_file)
+              - alpha_mean_deg]
+    if np.any(np.abs(x[:-1]) > FFD_BOUND * (1 + 1e-9)) or not ALPHA_RANGE_DEG[0] <= alpha_mean_deg + x[-1] <= ALPHA_RANGE_DEG[1]:
+        raise ValueError(f"start_design: {str(source)!r} lies outside the design box (|Δy| ≤ {FFD_BOUND} c, "
+                         f"{ALPHA_RANGE_DEG[0]}° ≤ α ≤ {ALPHA_RANGE_DEG[1]}°)")
+    return x
+
+
 def _check_checkpoint_settings(ck: Path, settings: dict):
     """Refuse to resume another optimization's checkpoint (its settings.json, written by the fresh run)."""
     path = ck / "settings.json"
@@ -388,7 +404,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
              amplitude_deg: float = 1.0, instances: int = 3, mesh: str = "medium", ffd: int = 16,
              cl_target: float = 0.3, max_passes: int = 30, pass_iterations: int = 5, move: float = 0.1,
              warm_start_from: float | None = None, resume: bool = False, out=None, progress=None,
-             inject_failure_at: int | None = None, trim: bool = False, ffd_lattice: str = "body-fitted") -> Result:
+             inject_failure_at: int | None = None, trim: bool = False, ffd_lattice: str = "body-fitted",
+             start_design=None) -> Result:
     """LCO-speed shape optimization of a typical section (§7.1.3): "max-vf" maximizes V_f (Table 7.3), "min-cd"
     minimizes the mean C_d with V_f ≥ the baseline's, both s.t. mean C_l = `cl_target`, S ≥ S₀ (max-vf also
     S ≤ 10 S₀; min-cd thickness ≥ 0.75 of the baseline's at 10 stations), |Δy| ≤ 0.01 c at 2·(ffd/2) FFD points
@@ -399,7 +416,10 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     continues from the last one. With ``trim`` a fresh run first moves α alone onto the lift target
     (`_trim_lift`; off by default: it helped on the tiny grid and cost passes on the coarse max-vf, see
     benchmarks/README.md); its trimmed airfoil is also the lift-matched baseline that the thesis's Table 7.4 starts
-    from (C̄_l 0.30003 at 3.77°), so max-vf then reports ``vf_ratio_lift_matched`` beside ``vf_ratio``."""
+    from (C̄_l 0.30003 at 3.77°), so max-vf then reports ``vf_ratio_lift_matched`` beside ``vf_ratio``.
+    ``start_design`` (an optimize results folder or its design.json, e.g. the same problem's optimum on a coarser
+    grid): a fresh run's optimizer starts there instead of at the baseline, whose analysis still gives the
+    baseline values; the first design is reached from the baseline state by the design continuation."""
     import dataclasses
 
     from ..aeroelastic.sweeps import load_state, save_state
@@ -419,6 +439,9 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         checks.number(alpha_deg, "alpha", *ALPHA_RANGE_DEG, open_low=False)
         case = dataclasses.replace(case, alpha_mean_deg=float(alpha_deg))
     box = ffd_box(ffd, tie_edges=True, lattice=ffd_lattice)
+    x_start = None if start_design is None else _start_design(start_design, box, ffd, case.alpha_mean_deg)
+    if x_start is not None and trim:
+        raise ValueError("start_design: a run from a given design does not trim the baseline's lift first (trim)")
     t0 = time.perf_counter()
     settings = dict(problem=problem, case=case.name, mach=mach, mesh=mesh, alpha_mean_deg=case.alpha_mean_deg,
                     amplitude_deg=amplitude_deg, instances=instances, ffd=ffd, ffd_lattice=ffd_lattice,
@@ -483,7 +506,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                                              baseline=baseline, totals=totals, **{"pass": a["pass_"]}))))
 
     start = None if saved is None else dict(x=saved["x"], move=saved["move"], **{"pass": saved["pass"]})
-    z0, trimmed = x0, None
+    z0, trimmed = x0 if x_start is None else x_start / study.scale, None
     if saved is None and trim:  # the last record is the trimmed design's (the baseline's if no move was needed)
         z0 = _trim_lift(study, x0, lower, upper, progress)
         trimmed = dict(analyses=len(study.records) - 1, alpha_deg=case.alpha_mean_deg + float(z0[-1]),
@@ -507,7 +530,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                    optimized=dict(vf=f_opt["vf"], cl_mean=f_opt["cl_mean"], cd_mean=f_opt["cd_mean"],
                                   area_ratio=f_opt["area"] / baseline["area"], alpha_deg=case.alpha_mean_deg + x_opt[-1],
                                   x=x_opt.tolist()),
-                   lift_trim=trimmed,
+                   lift_trim=trimmed, start_design=None if x_start is None else dict(source=str(start_design),
+                                                                                    x=x_start.tolist()),
                    vf_ratio=f_opt["vf"] / baseline["vf"], cd_ratio=f_opt["cd_mean"] / baseline["cd_mean"],
                    max_eq_violation=float(np.max(np.abs(final["c_eq"]))),
                    max_ineq_violation=float(np.max(-np.asarray(final["c_ineq"]), initial=0.0)),
