@@ -147,6 +147,22 @@ def test_analyse_response_growth_and_periodic():
     assert r["state"] == "decaying" and r["damping"] == pytest.approx(0.02 / 0.6, rel=0.05)
 
 
+def test_analyse_response_counts_a_two_hump_cycle_once():
+    """A large transonic LCO's pitch has strong higher harmonics (two local maxima a period about a mean offset:
+    the optimized section at 0.95 V_f, benchmarks/README.md). Pairing every local maximum with the next minimum
+    called such a settled 2.4° LCO "decaying" at 3.1 ω_α; a cycle is mean crossing to mean crossing."""
+    tau = np.arange(0, 150, 0.08)
+    w = 1.03
+    grow = 1 - 0.6 * np.exp(-0.08 * tau)  # from 0.4 of the final height to a settled LCO
+    alpha = np.radians(-3.35 + 2.4 * grow * (np.sin(w * tau) + 0.35 * np.sin(3 * w * tau + 0.4)))
+    r = analyse_response(tau, alpha)
+    assert r["state"] == "periodic" and r["frequency_ratio"] == pytest.approx(w, rel=2e-3)
+    assert r["alpha1_deg"] == pytest.approx(2.4, rel=5e-3)
+    assert len(r["peak_tau"]) == pytest.approx(150 * w / (2 * np.pi), abs=2)  # one height per period
+    r = analyse_response(tau[tau < 40], alpha[tau < 40])  # still rising: growing, not decaying
+    assert r["state"] == "growing" and r["growth_rate"] > 0
+
+
 # ---------------------------------------------------------------- forced motion: time accurate vs time spectral
 @pytest.fixture(scope="module")
 def tiny_forced():

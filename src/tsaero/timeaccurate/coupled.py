@@ -104,26 +104,44 @@ class AeroelasticMarcher:
         return self.history
 
 
-def peaks(t, y):
-    """Times and values of the local maxima of y (parabolic refinement through 3 points); y may be negative."""
-    t, y = np.asarray(t), np.asarray(y)
-    out_t, out_y = [], []
-    for i in range(1, len(y) - 1):
-        if y[i] >= y[i - 1] and y[i] > y[i + 1]:
-            d = y[i - 1] - 2 * y[i] + y[i + 1]
-            s = 0.5 * (y[i - 1] - y[i + 1]) / d if d != 0 else 0.0
-            out_t.append(t[i] + s * (t[i + 1] - t[i]))
-            out_y.append(y[i] - 0.25 * (y[i - 1] - y[i + 1]) * s)
-    return np.asarray(out_t), np.asarray(out_y)
+def response_cycles(tau, y, band: float = 0.25):
+    """The cycles of an oscillation about its (unknown) mean: (start τ of each whole cycle, its end τ, the τ of
+    its maximum, its half peak-to-trough height). A cycle runs from one upward crossing of the mean level to the
+    next, the mean being that of the last third of the record, and a crossing counts only once the signal has
+    been below mean − h and then reaches mean + h (h = `band` × the last third's half range): so a waveform with
+    strong higher harmonics — two humps a cycle, as a large-amplitude transonic LCO has — is one cycle per
+    period, not one per local maximum."""
+    tau, y = np.asarray(tau, float), np.asarray(y, float)
+    last = y[len(y) - max(len(y) // 3, 2):]
+    mean, h = last.mean(), band * 0.5 * (last.max() - last.min())
+    if h <= 0:
+        return np.zeros((0, 4))
+    ups, below, cross = [], False, None
+    for i in range(1, len(y)):
+        if y[i] < mean - h:
+            below, cross = True, None
+        elif below and cross is None and y[i - 1] < mean <= y[i]:
+            cross = tau[i - 1] + (mean - y[i - 1]) / (y[i] - y[i - 1]) * (tau[i] - tau[i - 1])
+        if below and cross is not None and y[i] > mean + h:
+            ups.append(cross)
+            below, cross = False, None
+    rows = []
+    for t0, t1 in zip(ups[:-1], ups[1:]):
+        m = (tau >= t0) & (tau <= t1)
+        if m.sum() >= 4:
+            k = np.argmax(np.where(m, y, -np.inf))
+            rows.append((t0, t1, tau[k], 0.5 * (y[m].max() - y[m].min())))
+    return np.asarray(rows).reshape(-1, 4)
 
 
 def analyse_response(tau, alpha, periodic_tol: float = 0.01, cycles: int = 4):
     """Growth/decay while transient, first harmonic once periodic (τ = ω_α t; α in rad).
 
-    - Envelope: half the peak-to-trough height of each cycle; the growth rate σ (per unit τ) is the slope of log(peak) over the
-      last `cycles` peaks, and the damping estimate ζ = −σ/ω.
-    - Periodic: the last `cycles` peaks agree within `periodic_tol` (relative) — then the first harmonic over
-      those whole cycles (from the first to the last of those peaks) gives |α₁| and ω/ω_α.
+    - Envelope: half the peak-to-trough height of each cycle (`response_cycles`: mean crossing to mean crossing,
+      so higher harmonics do not split a cycle); the growth rate σ (per unit τ) is the slope of log(height) over
+      the last `cycles` cycles, the frequency ω/ω_α their mean period's, and the damping estimate ζ = −σ/ω.
+    - Periodic: the last `cycles` heights agree within `periodic_tol` (relative) — then the first harmonic over
+      those whole cycles gives |α₁|.
     - state: "periodic", "growing", "decaying", or "undetermined" (too few cycles).
     """
     tau, alpha = np.asarray(tau, float), np.asarray(alpha, float)
@@ -131,34 +149,25 @@ def analyse_response(tau, alpha, periodic_tol: float = 0.01, cycles: int = 4):
                frequency_ratio=None, peak_tau=[], peak_alpha_deg=[])
     if len(tau) < 8:
         return res
-    # half the peak-to-trough height of each cycle: independent of the (unknown) mean offset
-    pt_max, py_max = peaks(tau, alpha)
-    pt_min, py_min = peaks(tau, -alpha)
-    pt, py = [], []
-    for t_, y_ in zip(pt_max, py_max):
-        nxt = np.nonzero(pt_min > t_)[0]
-        if len(nxt):
-            pt.append(t_)
-            py.append(0.5 * (y_ + py_min[nxt[0]]))
-    pt, py = np.asarray(pt), np.asarray(py)
-    res["peak_tau"], res["peak_alpha_deg"] = pt.tolist(), np.degrees(py).tolist()
-    if len(pt) < 3:
+    cyc = response_cycles(tau, alpha)
+    res["peak_tau"], res["peak_alpha_deg"] = cyc[:, 2].tolist(), np.degrees(cyc[:, 3]).tolist()
+    if len(cyc) < 3:
         return res
-    n = min(cycles, len(pt))
-    tt, yy = pt[-n:], py[-n:]
-    omega_ratio = 2 * np.pi / np.mean(np.diff(tt))  # τ = ω_α t
-    sigma = float(np.polyfit(tt, np.log(np.maximum(yy, 1e-300)), 1)[0])
+    last = cyc[-min(cycles, len(cyc)):]
+    yy = last[:, 3]
+    omega_ratio = 2 * np.pi / np.mean(last[:, 1] - last[:, 0])  # τ = ω_α t
+    sigma = float(np.polyfit(0.5 * (last[:, 0] + last[:, 1]), np.log(np.maximum(yy, 1e-300)), 1)[0])
     res.update(growth_rate=sigma, damping=-sigma / omega_ratio, frequency_ratio=float(omega_ratio))
     spread = (yy.max() - yy.min()) / max(yy.mean(), 1e-300)
-    periodic = len(pt) >= cycles and spread <= periodic_tol
-    # first harmonic over whole cycles between the first and last retained peaks
-    m = (tau >= tt[0]) & (tau <= tt[-1])
+    periodic = len(cyc) >= cycles and spread <= periodic_tol
+    # first harmonic over the retained whole cycles: a least-squares fit of the mean and three harmonics, which
+    # the samples' partial end intervals do not bias as a quadrature would
+    m = (tau >= last[0, 0]) & (tau <= last[-1, 1])
     if m.sum() > 8:
-        ts, xs = tau[m], alpha[m]
-        T = ts[-1] - ts[0]
-        e = np.exp(-1j * omega_ratio * ts)
-        c = np.trapezoid(xs * e, ts) * 2.0 / T
-        res["alpha1_deg"] = float(np.degrees(abs(c)))
+        ts = tau[m] - tau[m][0]
+        basis = [np.ones_like(ts)] + [f(k * omega_ratio * ts) for k in (1, 2, 3) for f in (np.cos, np.sin)]
+        coef = np.linalg.lstsq(np.stack(basis, axis=1), alpha[m], rcond=None)[0]
+        res["alpha1_deg"] = float(np.degrees(np.hypot(coef[1], coef[2])))
     res["periodic"] = bool(periodic)
     res["state"] = "periodic" if periodic else ("growing" if sigma > 0 else "decaying")
     res["peak_spread"] = float(spread)
