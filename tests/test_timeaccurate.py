@@ -158,7 +158,7 @@ def test_analyse_response_counts_a_two_hump_cycle_once():
     r = analyse_response(tau, alpha)
     assert r["state"] == "periodic" and r["frequency_ratio"] == pytest.approx(w, rel=2e-3)
     assert r["alpha1_deg"] == pytest.approx(2.4, rel=5e-3)
-    assert len(r["peak_tau"]) == pytest.approx(150 * w / (2 * np.pi), abs=2)  # one height per period
+    assert len(r["peak_tau"]) == pytest.approx(2 * 150 * w / (2 * np.pi), abs=3)  # one cycle per half period
     r = analyse_response(tau[tau < 40], alpha[tau < 40])  # still rising: growing, not decaying
     assert r["state"] == "growing" and r["growth_rate"] > 0
 

@@ -105,28 +105,28 @@ class AeroelasticMarcher:
 
 
 def response_cycles(tau, y, band: float = 0.25):
-    """The cycles of an oscillation about its (unknown) mean: (start τ of each whole cycle, its end τ, the τ of
-    its maximum, its half peak-to-trough height). A cycle runs from one upward crossing of the mean level to the
-    next, the mean being that of the last third of the record, and a crossing counts only once the signal has
-    been below mean − h and then reaches mean + h (h = `band` × the last third's half range): so a waveform with
-    strong higher harmonics — two humps a cycle, as a large-amplitude transonic LCO has — is one cycle per
-    period, not one per local maximum."""
+    """The whole cycles of an oscillation about its (unknown) mean, one starting at every crossing of the mean
+    level (up or down, so they overlap by half a period): (start τ, end τ, τ of the maximum, half the
+    peak-to-trough height) of each. The mean is that of the last third of the record, and a crossing counts only
+    once the signal has passed mean ∓ h and then reaches mean ± h (h = `band` × the last third's half range): so
+    a waveform with strong higher harmonics — two humps a cycle, as a large-amplitude transonic LCO has — gives
+    one cycle per period, not one per local maximum."""
     tau, y = np.asarray(tau, float), np.asarray(y, float)
     last = y[len(y) - max(len(y) // 3, 2):]
     mean, h = last.mean(), band * 0.5 * (last.max() - last.min())
     if h <= 0:
         return np.zeros((0, 4))
-    ups, below, cross = [], False, None
+    crossings, side, cross = [], 0, None  # side: −1 below mean − h, +1 above mean + h
     for i in range(1, len(y)):
-        if y[i] < mean - h:
-            below, cross = True, None
-        elif below and cross is None and y[i - 1] < mean <= y[i]:
+        if (y[i - 1] - mean) * (y[i] - mean) <= 0 and y[i] != y[i - 1]:
             cross = tau[i - 1] + (mean - y[i - 1]) / (y[i] - y[i - 1]) * (tau[i] - tau[i - 1])
-        if below and cross is not None and y[i] > mean + h:
-            ups.append(cross)
-            below, cross = False, None
+        now = 1 if y[i] > mean + h else (-1 if y[i] < mean - h else 0)
+        if now and now != side:
+            if side and cross is not None:
+                crossings.append(cross)
+            side, cross = now, None
     rows = []
-    for t0, t1 in zip(ups[:-1], ups[1:]):
+    for t0, t1 in zip(crossings[:-2], crossings[2:]):
         m = (tau >= t0) & (tau <= t1)
         if m.sum() >= 4:
             k = np.argmax(np.where(m, y, -np.inf))
@@ -138,10 +138,11 @@ def analyse_response(tau, alpha, periodic_tol: float = 0.01, cycles: int = 4):
     """Growth/decay while transient, first harmonic once periodic (τ = ω_α t; α in rad).
 
     - Envelope: half the peak-to-trough height of each cycle (`response_cycles`: mean crossing to mean crossing,
-      so higher harmonics do not split a cycle); the growth rate σ (per unit τ) is the slope of log(height) over
-      the last `cycles` cycles, the frequency ω/ω_α their mean period's, and the damping estimate ζ = −σ/ω.
-    - Periodic: the last `cycles` heights agree within `periodic_tol` (relative) — then the first harmonic over
-      those whole cycles gives |α₁|.
+      so higher harmonics do not split a cycle; one every half period); the growth rate σ (per unit τ) is the
+      slope of log(height) over the last `cycles` periods, the frequency ω/ω_α their mean period's, and the
+      damping estimate ζ = −σ/ω.
+    - Periodic: the heights over the last `cycles` periods agree within `periodic_tol` (relative) — then the
+      first harmonic over them gives |α₁|.
     - state: "periodic", "growing", "decaying", or "undetermined" (too few cycles).
     """
     tau, alpha = np.asarray(tau, float), np.asarray(alpha, float)
@@ -151,15 +152,15 @@ def analyse_response(tau, alpha, periodic_tol: float = 0.01, cycles: int = 4):
         return res
     cyc = response_cycles(tau, alpha)
     res["peak_tau"], res["peak_alpha_deg"] = cyc[:, 2].tolist(), np.degrees(cyc[:, 3]).tolist()
-    if len(cyc) < 3:
+    if len(cyc) < 3:  # two periods
         return res
-    last = cyc[-min(cycles, len(cyc)):]
+    last = cyc[-min(2 * cycles - 1, len(cyc)):]  # `cycles` periods of half-period-spaced cycles
     yy = last[:, 3]
     omega_ratio = 2 * np.pi / np.mean(last[:, 1] - last[:, 0])  # τ = ω_α t
     sigma = float(np.polyfit(0.5 * (last[:, 0] + last[:, 1]), np.log(np.maximum(yy, 1e-300)), 1)[0])
     res.update(growth_rate=sigma, damping=-sigma / omega_ratio, frequency_ratio=float(omega_ratio))
     spread = (yy.max() - yy.min()) / max(yy.mean(), 1e-300)
-    periodic = len(cyc) >= cycles and spread <= periodic_tol
+    periodic = len(cyc) >= 2 * cycles - 1 and spread <= periodic_tol
     # first harmonic over the retained whole cycles: a least-squares fit of the mean and three harmonics, which
     # the samples' partial end intervals do not bias as a quadrature would
     m = (tau >= last[0, 0]) & (tau <= last[-1, 1])
