@@ -66,6 +66,16 @@ def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     for f in ("summary.json", "history.csv", "history.png", "geometry.png", "cp_instances.png", "optimized_grid.vts"):
         assert (out / f).stat().st_size > 0
     saved = json.loads((tmp_path / "opt.checkpoint" / "accepted.json").read_text())
+    # `lco --design --start-from`: the optimized section's LCO at the design amplitude is the optimizer's V_f (a lost
+    # shape, lattice or angle would give another); a state of another grid is refused by name
+    accepted = tmp_path / "opt.checkpoint" / "accepted_state.npz"
+    curve = tsaero.lco("isogai", 0.6, (kw["amplitude_deg"],), (1,), "tiny", design=out, start_from=accepted)
+    point = curve.summary["curves"]["1"][0]
+    assert point["converged"] and point["vf"] == pytest.approx(s["optimized"]["vf"], rel=1e-6)
+    assert curve.summary["design"]["ffd_lattice"] == "body-fitted"
+    assert curve.summary["alpha_mean_deg"] == pytest.approx(json.loads((out / "design.json").read_text())["alpha_mean_deg"])
+    with pytest.raises(ValueError, match="start_from: the state's flow has cells"):
+        tsaero.lco("isogai", 0.6, (0.5,), (1,), "coarse", design=out, start_from=accepted)
     with pytest.raises(ValueError, match="cl_target"):  # another optimization's checkpoint is not resumed
         tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, **dict(kw, cl_target=0.1))
     r2 = tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, **kw)

@@ -239,6 +239,9 @@ def _boundary(a, api):
 def _lco(a, api):
     if a.case in WING_CASES:
         _section_only(a)
+        for flag, value in (("--design", a.design), ("--start-from", a.start_from)):
+            if value is not None:
+                raise ValueError(f"{flag}: applies to the typical-section cases, not the wing {a.case!r}")
         a.out = a.out if a.out != "results/lco" else f"results/lco_{a.case}"
         kw = _wing_kw(a, sweep=True)
         kw["amplitudes"] = kw.pop("amplitude")
@@ -248,7 +251,7 @@ def _lco(a, api):
     return api.lco(a.case, a.mach, parse_range(a.amplitude_deg, "amplitude_deg"),
                    _int_list("1" if a.harmonics is None else a.harmonics, "harmonics"), a.mesh, a.precond, out=a.out,
                    progress=True, workers=a.workers, scheduler=a.scheduler, predictor=a.predictor,
-                   flow_block=a.flow_block, **_coupled_kw(a))
+                   flow_block=a.flow_block, design=a.design, start_from=a.start_from, **_coupled_kw(a))
 
 
 def _adjoint(a, api):
@@ -379,6 +382,11 @@ def build_parser() -> argparse.ArgumentParser:
                                                  "first-order Jacobian, one LU; default up to 3 instances, and up "
                                                  "to 7 on the medium Euler grid) or spectral (their mean, with "
                                                  "--flow-corrections; default otherwise)")),
+        ("--design", dict(default=None, metavar="DIR|design.json", help="section: the LCO curve of an optimized "
+                          "section, the design.json of a `tsaero optimize` results folder (its shape, angle)")),
+        ("--start-from", dict(default=None, metavar="STATE.npz", help="section: start the first curve from this "
+                              "converged state on the same mesh (a sweep point, or an optimize run's "
+                              "<out>.checkpoint/accepted_state.npz), rescaled to the first amplitude")),
         *_COUPLED, *_WING, *_cluster("harmonic counts' curves"), _OUT("lco"))
     add("adjoint", _adjoint, "coupled-adjoint gradients of V_f, mean C_l, mean C_d w.r.t. FFD shape variables and "
         "the angle of attack at an LCO point, with a finite-difference check (Tables 7.1–7.2)", _CASE("thomas-lco"),

@@ -16,6 +16,7 @@ from ..aeroelastic.sweeps import (
     check_warm_start,
     first_start,
     lco_curve,
+    load_state,
     point_record,
     solve_after_two_level,
     solve_point,
@@ -66,14 +67,14 @@ def coupled_solver(precond: str = "direct", rtol: float = 1e-10, max_steps: int 
 
 
 def _system(case, mach, mesh, instances, amplitude_deg, model: str = "euler",
-            reynolds: float | None = None) -> AeroelasticSystem:
+            reynolds: float | None = None, shape=None) -> AeroelasticSystem:
     """The coupled system of a case; ``model`` "rans"/"laminar" at ``reynolds`` per chord (default: the case's),
-    held fixed as V_f changes (`tsaero.cases.Case.reynolds`)."""
+    held fixed as V_f changes (`tsaero.cases.Case.reynolds`); ``shape`` a `ShapeDesign`'s grid."""
     checks.odd_instances(instances)
     checks.positive(amplitude_deg, "amplitude_deg")
     if mach is not None:
         checks.mach(mach)
-    definition = ProblemDefinition.from_case(case, mach, mesh, model=model, reynolds=reynolds)
+    definition = ProblemDefinition.from_case(case, mach, mesh, model=model, reynolds=reynolds, shape=shape)
     return build_system(case.section, definition, instances, np.radians(amplitude_deg))
 
 
@@ -300,15 +301,39 @@ def lco_flow_block(instances: int, flow_block: str | None = None, unknowns: int 
     return "full" if large else "spectral"
 
 
+def _lco_start(start_from, system: AeroelasticSystem):
+    """(the saved state or None, its label) for `lco`'s ``start_from``, checked against the system's grid."""
+    if start_from is None:
+        return None, None
+    label = str(start_from) if isinstance(start_from, (str, Path)) else "state"
+    if isinstance(start_from, (str, Path)):
+        if not Path(start_from).is_file():
+            raise ValueError(f"start_from: no such state file {label!r}")
+        start_from = load_state(start_from)
+    cells = tuple(np.shape(start_from.flow)[1:])
+    if cells != tuple(system.flow.shape[1:]):
+        raise ValueError(f"start_from: the state's flow has cells {cells}, this grid {tuple(system.flow.shape[1:])} "
+                         f"(a state of the same mesh level)")
+    return start_from, label
+
+
 def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), harmonics=(1,), mesh: str = "coarse",
         precond: str = "direct", vf: float | None = None, omega_ratio: float | None = None, rtol: float = 1e-10,
         max_steps: int = 40, refresh_every: int | None = None, diagonal_correction: float = 0.0,
         flow_precision: str | None = None, flow_corrections: int = LCO_FLOW_CORRECTIONS, out=None,
         progress=None, workers: int | None = None, scheduler: str | None = None, model: str = "euler",
-        reynolds: float | None = None, predictor: str = "secant", flow_block: str | None = None) -> Result:
+        reynolds: float | None = None, predictor: str = "secant", flow_block: str | None = None, design=None,
+        start_from=None) -> Result:
     """LCO curves |α₁|–V_f by continuation in amplitude (§6.1.2), one per harmonic count H (n = 2H + 1); a higher
     H starts from the first converged point of the lower one; ``predictor``: the start of each continued point
-    (`tsaero.aeroelastic.sweeps.amplitude_predictor`). Checkpoints in ``<out>.checkpoint/H<h>/``. With
+    (`tsaero.aeroelastic.sweeps.amplitude_predictor`). Checkpoints in ``<out>.checkpoint/H<h>/``.
+
+    ``design``: an optimized section (`ShapeDesign`, or an `optimize` results folder / design.json, whose mean angle
+    replaces the case's), e.g. to see whether the LCO its optimizer raised is supercritical — the amplitude growing
+    with V_f — or lies on a branch that folds back to a larger LCO at a lower speed. ``start_from``: a converged
+    state (an `AeroelasticState` or its .npz: a sweep point, optimize's accepted_state.npz) on the same grid, as the
+    first curve's start, resampled to its instances and rescaled to the first amplitude; its V_f and ω̄ replace
+    the linear estimate, which an optimized section's need not be near. With
     ``workers`` / ``scheduler`` (a Dask cluster, `tsaero.aeroelastic.parallel`) the harmonic counts run at once,
     each from its own cold start. ``flow_block`` (`lco_flow_block`; None: by the instance count) with, for "full",
     the settings LCO_FULL_BLOCK where ``flow_precision`` / ``refresh_every`` are None (else "double" / 10);
@@ -319,7 +344,14 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
     Hs = sorted(checks.integer(h, "harmonics", 1) for h in harmonics)
     _start_checks(vf, omega_ratio)
     checks.one_of(predictor, PREDICTORS, "predictor")
-    systems = {H: _system(case, mach, mesh, 2 * H + 1, amps[0], model, reynolds) for H in Hs}
+    from .design import design_case
+
+    case, shape, design_record = design_case(case, design)
+    systems = {H: _system(case, mach, mesh, 2 * H + 1, amps[0], model, reynolds, shape) for H in Hs}
+    start, start_label = _lco_start(start_from, systems[Hs[0]])
+    if start is not None and (workers is not None or scheduler is not None):
+        raise ValueError("start_from: a saved start is for the serial sweep (workers/scheduler start each harmonic "
+                         "count cold)")
 
     def solver_for(H):
         block = lco_flow_block(2 * H + 1, flow_block, int(np.prod(systems[H].flow.shape[1:])))
@@ -331,7 +363,7 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
 
     solvers = {H: solver_for(H) for H in Hs}  # before any curve: a bad flow_block is named first
     t0 = time.perf_counter()
-    curves, start, system = {}, None, None
+    curves, system = {}, None
     if workers is not None or scheduler is not None:
         from ..aeroelastic.parallel import parallel_lco
 
@@ -350,7 +382,8 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
             if first_ok is not None:
                 start = first_ok["state"]
     summary = dict(analysis="lco", case=case.name, mesh=mesh, grid=[system.flow.grid.ni, system.flow.grid.nj],
-                   mach=system.mach, amplitudes_deg=amps, harmonics=Hs, precond=precond, predictor=predictor,
+                   mach=system.mach, alpha_mean_deg=case.alpha_mean_deg, design=design_record,
+                   start_from=start_label, amplitudes_deg=amps, harmonics=Hs, precond=precond, predictor=predictor,
                    flow_block={str(H): solvers[H].flow_time_coupling for H in Hs},
                    **_model_fields(system), workers=workers, scheduler=scheduler,
                    converged=all(r["converged"] for rs in curves.values() for r in rs),

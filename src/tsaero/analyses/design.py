@@ -3,6 +3,7 @@ FFD shape variables and the angle of attack at a converged LCO point, their chec
 converged coupled solves (Table 7.2), and the adjoint's cost beside the primal's (Table 7.1)."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -221,6 +222,20 @@ def load_design(design):
     except (OSError, KeyError, ValueError, TypeError) as exc:
         raise ValueError(f"design: {str(path)!r} is not a design file written by optimize ({exc})") from None
     return shape, d.get("alpha_mean_deg")
+
+
+def design_case(case, design):
+    """(case, ShapeDesign or None, the summary's design record or None) for an analysis of an optimized section:
+    the case with the design's mean angle of attack (design.json's) in place of its own."""
+    if design is None:
+        return case, None, None
+    shape, alpha_mean = load_design(design)
+    if alpha_mean is not None:
+        case = dataclasses.replace(case, alpha_mean_deg=float(alpha_mean))
+    record = dict(ffd_points=shape.ffd_points, tie_edges=shape.tie_edges, ffd_lattice=shape.ffd_lattice,
+                  displacements=list(shape.displacements), dalpha_deg=shape.dalpha_deg,
+                  source=None if not isinstance(design, (str, Path)) else str(design))
+    return case, shape, record
 
 
 def gradient_table(summary: dict) -> str:

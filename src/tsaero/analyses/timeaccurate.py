@@ -259,15 +259,9 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
     design.json an `optimize` run writes, whose mean angle then replaces the case's) marched on its own grid.
     """
     case = resolve_case(case, "section")
-    shape = None
-    if design is not None:
-        from .design import load_design
+    from .design import design_case
 
-        shape, alpha_mean = load_design(design)
-        if alpha_mean is not None:
-            import dataclasses
-
-            case = dataclasses.replace(case, alpha_mean_deg=alpha_mean)
+    case, shape, design_record = design_case(case, design)
     section = case.section
     state, label = start_from, None
     if isinstance(start_from, (str, Path)):
@@ -308,9 +302,7 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
     ref = case.reference.get("simulate", {})
     summary = dict(
         analysis="simulate", case=case.name, airfoil=case.airfoil, alpha_mean_deg=case.alpha_mean_deg,
-        design=None if shape is None else dict(ffd_points=shape.ffd_points, tie_edges=shape.tie_edges,
-                                               ffd_lattice=shape.ffd_lattice,
-                                               displacements=list(shape.displacements), dalpha_deg=shape.dalpha_deg),
+        design=design_record,
         mach=definition.mach, vf=vf, mesh=mesh, grid=[flow.grid.ni, flow.grid.nj], model=model,
         reynolds=definition.reynolds if definition.viscous else None,
         structure={k: getattr(section, k) for k in ("a", "x_alpha", "r_alpha2", "omega_h_ratio", "mu", "omega_alpha_rad_s")},
