@@ -69,16 +69,22 @@ def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     # `lco --design --start-from`: the optimized section's LCO at the design amplitude is the optimizer's V_f (a lost
     # shape, lattice or angle would give another); a state of another grid is refused by name
     accepted = tmp_path / "opt.checkpoint" / "accepted_state.npz"
-    curve = tsaero.lco("isogai", 0.6, (kw["amplitude_deg"],), (1,), "tiny", design=out, start_from=accepted)
+    curve = tsaero.lco("isogai", 0.6, (kw["amplitude_deg"],), (1, 2), "tiny", design=out, start_from=accepted)
     point = curve.summary["curves"]["1"][0]
     assert point["converged"] and point["vf"] == pytest.approx(s["optimized"]["vf"], rel=1e-6)
+    # the optimum's harmonic check (n + 2 = 5 instances) is that LCO curve's H = 2 point
+    check = s["harmonic_check"]
+    assert check["converged"] and check["instances"] == 5 and check["vf_n"] == s["optimized"]["vf"]
+    assert check["vf"] == pytest.approx(curve.summary["curves"]["2"][0]["vf"], rel=1e-6)
+    assert check["truncated"] == (abs(check["vf"] / check["vf_n"] - 1) > 0.01)
     assert curve.summary["design"]["ffd_lattice"] == "body-fitted"
     assert curve.summary["alpha_mean_deg"] == pytest.approx(json.loads((out / "design.json").read_text())["alpha_mean_deg"])
     with pytest.raises(ValueError, match="start_from: the state's flow has cells"):
         tsaero.lco("isogai", 0.6, (0.5,), (1,), "coarse", design=out, start_from=accepted)
     with pytest.raises(ValueError, match="cl_target"):  # another optimization's checkpoint is not resumed
         tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, **dict(kw, cl_target=0.1))
-    r2 = tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, **kw)
+    r2 = tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, check_harmonics=False, **kw)
+    assert r2["harmonic_check"] is None
     assert r2["passes"][0]["pass_"] == saved["pass"] + 1
     assert r2["optimized"]["vf"] >= s["optimized"]["vf"] - 1e-9
     # the totals of both runs (the first counted to its last accepted design), and every run's records
@@ -92,7 +98,8 @@ def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     (tmp_path / "opt.checkpoint" / "accepted.json").unlink()
     baseline_written = (tmp_path / "opt.checkpoint" / "baseline_state.npz").stat().st_mtime_ns
     said = []
-    r3 = tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, progress=said.append, **kw)
+    r3 = tsaero.optimize("max-vf", "isogai", max_passes=1, resume=True, progress=said.append, check_harmonics=False,
+                         **kw)
     assert any("resuming from the baseline state" in m for m in said)
     assert not any(m.startswith("M = ") for m in said)  # the baseline `flutter` analysis prints its Mach number
     assert abs(r3["baseline"]["vf"] - s["baseline"]["vf"]) <= 1e-9

@@ -263,7 +263,8 @@ def _adjoint(a, api):
 def _optimize(a, api):
     return api.optimize(a.problem, a.case, a.mach, a.alpha, a.amplitude_deg, a.instances, a.mesh, a.ffd, a.cl,
                         max_passes=a.max_passes, move=a.move, warm_start_from=a.warm_start_from, resume=a.resume,
-                        out=a.out, progress=True, trim=a.trim, ffd_lattice=a.ffd_lattice, start_design=a.start_design)
+                        out=a.out, progress=True, trim=a.trim, ffd_lattice=a.ffd_lattice, start_design=a.start_design,
+                        check_harmonics=not a.no_harmonic_check)
 
 
 SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction", "yplus_max"),
@@ -422,6 +423,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="start the optimizer at the angle that trims the mean C_l (α alone), not the baseline's")),
         ("--start-design", dict(default=None, metavar="RESULTS", help="start the optimizer at another optimize run's "
                                 "design (its results folder or design.json; e.g. the coarse grid's optimum)")),
+        ("--no-harmonic-check", dict(action="store_true", help="skip solving the optimum again with n + 2 "
+                                     "instances (the check that its V_f holds with one more harmonic)")),
         ("--resume", dict(action="store_true", help="continue from <out>.checkpoint/")), _OUT("optimize"))
     from .eigen import cli as eig_cli
 

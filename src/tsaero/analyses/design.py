@@ -341,6 +341,46 @@ def _trim_lift(study, z, lower, upper, progress=None):
     return z
 
 
+HARMONIC_CHECK_TOL = 0.01  # |V_f(n + 2) / V_f(n) − 1| above which the optimum's V_f is called truncated
+
+
+def harmonic_check(case, mach, mesh, instances: int, amplitude_deg: float, box: FFDBox, x, q, solver,
+                   progress=None) -> dict:
+    """V_f of the optimized design x with two more time instances (n + 2, one more harmonic) at the same
+    amplitude, from its converged state q trigonometrically resampled: the optimizer maximizes the n-instance
+    V_f, and a section it has made strongly nonlinear can have its V_f inflated by the truncation — the coarse
+    body-fitted max-vf optimum's 1° V_f is 1.0515 with n = 3, 0.9911 with 5 and 0.9667 with 7, while the
+    baseline's moves by 0.1 % (benchmarks/README.md). Returns {instances, vf, relative_difference, truncated,
+    converged, message, wall_time_s}; a failed solve is reported, not raised."""
+    from ..aeroelastic.motion import magnitude_phase
+    from ..aeroelastic.sweeps import resample_instances, rescale_amplitude
+
+    t0 = time.perf_counter()
+    n = instances + 2
+    system = _system(case, mach, mesh, n, amplitude_deg)
+    design = LCODesign(system, box, solver)
+    start = resample_instances(q, n)
+    start = rescale_amplitude(start, np.radians(amplitude_deg) / float(magnitude_phase(start.alpha)[0]))
+    rec = dict(instances=n, vf_n=float(q.vf), vf=None, relative_difference=None, truncated=None, converged=False,
+               message="", tolerance=HARMONIC_CHECK_TOL)
+    try:
+        q2, info = design.solve(np.asarray(x, float), start)
+    except DesignFailure as exc:
+        rec.update(message=f"not converged: {exc}", wall_time_s=time.perf_counter() - t0)
+        if progress:
+            progress(f"harmonic check (n = {n}): {rec['message']}")
+        return rec
+    rel = float(q2.vf) / float(q.vf) - 1.0
+    rec.update(vf=float(q2.vf), relative_difference=rel, truncated=bool(abs(rel) > HARMONIC_CHECK_TOL),
+               converged=True, message=info["message"], newton_steps=info["newton_steps"],
+               wall_time_s=time.perf_counter() - t0)
+    if progress:
+        progress(f"harmonic check: V_f {float(q.vf):.6f} with n = {instances}, {float(q2.vf):.6f} with n = {n} "
+                 f"({rel:+.2%})" + (f" — more than {HARMONIC_CHECK_TOL:.0%}: the optimum's V_f is not converged in "
+                                    f"the harmonics; optimize with --instances {n}" if rec["truncated"] else ""))
+    return rec
+
+
 class _Study:
     """The evaluator the move-limit SLSQP calls: scaled variables z → the design x, one warm-started coupled solve
     per new design, adjoint gradients on request, constraints of the chosen problem."""
@@ -420,7 +460,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
              cl_target: float = 0.3, max_passes: int = 30, pass_iterations: int = 5, move: float = 0.1,
              warm_start_from: float | None = None, resume: bool = False, out=None, progress=None,
              inject_failure_at: int | None = None, trim: bool = False, ffd_lattice: str = "body-fitted",
-             start_design=None) -> Result:
+             start_design=None, check_harmonics: bool = True) -> Result:
     """LCO-speed shape optimization of a typical section (§7.1.3): "max-vf" maximizes V_f (Table 7.3), "min-cd"
     minimizes the mean C_d with V_f ≥ the baseline's, both s.t. mean C_l = `cl_target`, S ≥ S₀ (max-vf also
     S ≤ 10 S₀; min-cd thickness ≥ 0.75 of the baseline's at 10 stations), |Δy| ≤ 0.01 c at 2·(ffd/2) FFD points
@@ -434,7 +474,9 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     from (C̄_l 0.30003 at 3.77°), so max-vf then reports ``vf_ratio_lift_matched`` beside ``vf_ratio``.
     ``start_design`` (an optimize results folder or its design.json, e.g. the same problem's optimum on a coarser
     grid): a fresh run's optimizer starts there instead of at the baseline, whose analysis still gives the
-    baseline values; the first design is reached from the baseline state by the design continuation."""
+    baseline values; the first design is reached from the baseline state by the design continuation. With
+    ``check_harmonics`` the optimum is solved again with n + 2 instances (`harmonic_check`), and the summary's
+    ``harmonic_check`` says whether its V_f holds with one more harmonic."""
     import dataclasses
 
     from ..aeroelastic.sweeps import load_state, save_state
@@ -534,6 +576,10 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         q_opt, _ = design.solve(x_opt, start_state, start_x=study.x(saved["x"]) if saved else None)
     f_opt = design.functions(x_opt, q_opt)
     final = study._values(f_opt)
+    harmonics = None
+    if check_harmonics:
+        harmonics = harmonic_check(case, mach, mesh, instances, amplitude_deg, box, x_opt, q_opt,
+                                   coupled_solver(progress=newton_log), progress)
     wall = time.perf_counter() - t0
     summary = dict(analysis="optimize", problem=problem, case=case.name, mach=mach, mesh=mesh,
                    grid=[system.flow.grid.ni, system.flow.grid.nj], alpha_mean_deg=case.alpha_mean_deg,
@@ -545,6 +591,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                    optimized=dict(vf=f_opt["vf"], cl_mean=f_opt["cl_mean"], cd_mean=f_opt["cd_mean"],
                                   area_ratio=f_opt["area"] / baseline["area"], alpha_deg=case.alpha_mean_deg + x_opt[-1],
                                   x=x_opt.tolist()),
+                   harmonic_check=harmonics,
                    lift_trim=trimmed, start_design=None if x_start is None else dict(source=str(start_design),
                                                                                     x=x_start.tolist()),
                    vf_ratio=f_opt["vf"] / baseline["vf"], cd_ratio=f_opt["cd_mean"] / baseline["cd_mean"],
