@@ -174,3 +174,13 @@ def test_start_design_is_read_in_this_runs_angle_and_lattice(tmp_path):
     (tmp_path / "design.json").write_text(json.dumps(d))
     with pytest.raises(ValueError, match="start_design: a run from a given design does not trim"):
         tsaero.optimize("max-vf", "isogai", mach=0.6, mesh="tiny", ffd=8, start_design=tmp_path, trim=True)
+
+
+def test_an_optimum_whose_vf_moves_with_one_more_harmonic_says_so():
+    """The optimize message names the n + 2 V_f and the instances to use only when the check found it truncated."""
+    from tsaero.analyses.design import _harmonic_warning
+
+    moved = dict(truncated=True, vf=0.991076, instances=5, relative_difference=0.991076 / 1.051493 - 1)
+    assert "0.991076 with n = 5 (-5.7% against n = 3)" in _harmonic_warning(moved, 3)
+    assert "--instances 5" in _harmonic_warning(moved, 3)
+    assert _harmonic_warning(dict(moved, truncated=False), 3) == "" and _harmonic_warning(None, 3) == ""

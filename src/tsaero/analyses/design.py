@@ -381,6 +381,14 @@ def harmonic_check(case, mach, mesh, instances: int, amplitude_deg: float, box: 
     return rec
 
 
+def _harmonic_warning(check: dict | None, instances: int) -> str:
+    """The clause the optimize message gets when the optimum's V_f moved with one more harmonic."""
+    if not check or not check["truncated"]:
+        return ""
+    return (f"; but V_f is {check['vf']:.6f} with n = {check['instances']} ({check['relative_difference']:+.1%} "
+            f"against n = {instances}): not converged in the harmonics, optimize with --instances {check['instances']}")
+
+
 class _Study:
     """The evaluator the move-limit SLSQP calls: scaled variables z → the design x, one warm-started coupled solve
     per new design, adjoint gradients on request, constraints of the chosen problem."""
@@ -585,8 +593,9 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                    grid=[system.flow.grid.ni, system.flow.grid.nj], alpha_mean_deg=case.alpha_mean_deg,
                    amplitude_deg=amplitude_deg, instances=instances,
                    ffd_points=ffd, variables=design.names, converged=res.converged,
-                   message=res.message if res.converged else f"{res.message}; the optimized values are the last "
-                   "accepted design's (written with its plots); --resume continues from it",
+                   message=(res.message if res.converged else f"{res.message}; the optimized values are the last "
+                            "accepted design's (written with its plots); --resume continues from it")
+                   + _harmonic_warning(harmonics, instances),
                    baseline=dict(baseline, area_ratio=1.0, alpha_deg=case.alpha_mean_deg),
                    optimized=dict(vf=f_opt["vf"], cl_mean=f_opt["cl_mean"], cd_mean=f_opt["cd_mean"],
                                   area_ratio=f_opt["area"] / baseline["area"], alpha_deg=case.alpha_mean_deg + x_opt[-1],
