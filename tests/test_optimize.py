@@ -28,6 +28,7 @@ def test_move_limit_slsqp_reaches_the_kkt_point_past_a_failed_analysis():
     assert r.converged, r.message
     assert np.allclose(r.x, [0.8, 0.4, 0.0], atol=1e-5)
     assert len(failed) == 1 and len(r.failures) == 1
+    assert r.failures[0]["x"] == np.round(failed[0], 11).tolist() and r.failures[0]["analysis_time_s"] >= 0.0
     assert any(p["move_limit_active"] for p in r.passes)
 
 
@@ -61,6 +62,8 @@ def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     assert s["vf_ratio_lift_matched"] == pytest.approx(s["optimized"]["vf"] / s["lift_trim"]["vf"], rel=1e-12)
     assert {"baseline C̄_l", "V_f optimized / lift-matched baseline"} <= {c["quantity"] for c in s["comparison"]}
     assert len(s["failures"]) == 1 and "injected" in s["failures"][0]["message"]
+    fail = s["failures"][0]  # the failed design, in the optimizer's scaling and in chords / degrees
+    assert np.allclose(fail["design_x"], np.asarray(fail["x"]) * np.r_[np.full(len(fail["x"]) - 1, 0.01), 1.0])
     assert s["optimized"]["vf"] > s["baseline"]["vf"]
     assert s["max_ineq_violation"] <= 1e-8
     for f in ("summary.json", "history.csv", "history.png", "geometry.png", "cp_instances.png", "optimized_grid.vts"):

@@ -606,7 +606,9 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                    vf_ratio=f_opt["vf"] / baseline["vf"], cd_ratio=f_opt["cd_mean"] / baseline["cd_mean"],
                    max_eq_violation=float(np.max(np.abs(final["c_eq"]))),
                    max_ineq_violation=float(np.max(-np.asarray(final["c_ineq"]), initial=0.0)),
-                   analyses=design.analyses, evaluations=res.evaluations, passes=res.passes, failures=res.failures,
+                   analyses=design.analyses, evaluations=res.evaluations, passes=res.passes,
+                   failures=[dict(r, design_x=None if r.get("x") is None else (np.asarray(r["x"]) * study.scale).tolist())
+                             for r in res.failures],
                    wall_time_s=wall, all_runs=_all_runs(prior, design.analyses, wall),
                    reference=OPTIMIZE_REFERENCE,
                    comparison=[dict(quantity="baseline V_f", ours=baseline["vf"], thesis=OPTIMIZE_REFERENCE["vf_baseline"],

@@ -72,7 +72,13 @@ def move_limit_slsqp(evaluate, x0, lower, upper, move: float = 2e-3, max_move: f
         key = y.tobytes()
         e = cache.get(key)
         if e is None or (grad and "df" not in e):
-            e = dict(evaluate(y.copy(), grad))
+            t_eval = time.perf_counter()
+            try:
+                e = dict(evaluate(y.copy(), grad))
+            except EvaluationFailed as exc:
+                # the design and the time the failed analysis took, for the failure record (to rerun that design)
+                exc.x, exc.time_s = y.tolist(), time.perf_counter() - t_eval
+                raise
             e.update(c_eq=np.atleast_1d(np.asarray(e["c_eq"], float)), c_ineq=np.atleast_1d(np.asarray(e["c_ineq"], float)))
             if key not in cache:
                 res.evaluations += 1
@@ -101,7 +107,8 @@ def move_limit_slsqp(evaluate, x0, lower, upper, move: float = 2e-3, max_move: f
             x_new = np.round(np.clip(out.x, lo, hi), 11)
             e_new = ev(x_new, True)
         except EvaluationFailed as exc:
-            res.failures.append(dict(pass_=p, move=delta, message=str(exc), time_s=time.perf_counter() - t0))
+            res.failures.append(dict(pass_=p, move=delta, message=str(exc), time_s=time.perf_counter() - t0,
+                                     x=getattr(exc, "x", None), analysis_time_s=getattr(exc, "time_s", None)))
             delta /= 4.0
             ok = [v for v in visited if v.tobytes() in cache]
             best = min(ok, key=lambda v: _merit(cache[v.tobytes()], penalty), default=x)
