@@ -147,6 +147,13 @@ def rescale_amplitude(q: AeroelasticState, factor: float) -> AeroelasticState:
                       plunge_b=jnp.asarray(h.mean() + factor * (h - h.mean())))
 
 
+def resampled_start(q: AeroelasticState, n_new: int, amplitude: float) -> AeroelasticState:
+    """A converged state as the start of a point with n_new instances at pitch magnitude `amplitude` (rad):
+    trigonometrically resampled, its motion rescaled to that magnitude."""
+    q = resample_instances(q, n_new)
+    return rescale_amplitude(q, amplitude / float(magnitude_phase(q.alpha)[0]))
+
+
 def resample_instances(q: AeroelasticState, n_new: int) -> AeroelasticState:
     """Trigonometric interpolation of a converged state onto n_new instances (a start for more harmonics)."""
     n = q.alpha.shape[0]
@@ -208,6 +215,17 @@ def save_state(path, q: AeroelasticState):
     """Write q as an .npz file, atomically (a reader — a resuming run, another worker — never sees half of it)."""
     with atomic_file(path, "wb") as f:
         np.savez(f, **{k: np.asarray(v) for k, v in q._asdict().items()})
+
+
+def read_start_state(start_from, field: str = "start_from"):
+    """(state, label) of a ``start_from`` argument: a state as it is (label None), or the path of a saved one
+    (label the path; a missing file named as such)."""
+    if not isinstance(start_from, (str, Path)):
+        return start_from, None
+    label = str(start_from)
+    if not Path(start_from).is_file():
+        raise ValueError(f"{field}: no such state file {label!r}")
+    return load_state(start_from, field=field), label
 
 
 def load_state(path, state_type=AeroelasticState, field: str = "start_from"):
@@ -466,9 +484,7 @@ def lco_curve(system: AeroelasticSystem, amplitudes_deg, solver=None, checkpoint
 
     def first(s):
         if start_state is not None:
-            q = resample_instances(start_state, s.n)
-            mag = float(magnitude_phase(q.alpha)[0])
-            return rescale_amplitude(q, s.amplitude / mag), dict(method="from a lower-harmonic solution")
+            return resampled_start(start_state, s.n, s.amplitude), dict(method="from a lower-harmonic solution")
         return first_start(s, vf, omega_ratio, solver, progress)
 
     def nxt(path, new):

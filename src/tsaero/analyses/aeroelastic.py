@@ -16,8 +16,8 @@ from ..aeroelastic.sweeps import (
     check_warm_start,
     first_start,
     lco_curve,
-    load_state,
     point_record,
+    read_start_state,
     solve_after_two_level,
     solve_point,
     two_level_warm_start,
@@ -305,16 +305,12 @@ def _lco_start(start_from, system: AeroelasticSystem):
     """(the saved state or None, its label) for `lco`'s ``start_from``, checked against the system's grid."""
     if start_from is None:
         return None, None
-    label = str(start_from) if isinstance(start_from, (str, Path)) else "state"
-    if isinstance(start_from, (str, Path)):
-        if not Path(start_from).is_file():
-            raise ValueError(f"start_from: no such state file {label!r}")
-        start_from = load_state(start_from)
+    start_from, label = read_start_state(start_from)
     cells = tuple(np.shape(start_from.flow)[1:])
     if cells != tuple(system.flow.shape[1:]):
         raise ValueError(f"start_from: the state's flow has cells {cells}, this grid {tuple(system.flow.shape[1:])} "
                          f"(a state of the same mesh level)")
-    return start_from, label
+    return start_from, "state" if label is None else label
 
 
 def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), harmonics=(1,), mesh: str = "coarse",

@@ -195,15 +195,14 @@ def adjoint(case="thomas-lco", mach: float | None = 0.825, mesh: str = "medium",
 
 
 def _saved_point(path):
-    from ..aeroelastic.sweeps import load_state
+    from ..aeroelastic.sweeps import read_start_state
 
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"start_from: no such state file {str(path)!r}")
+    state, _ = read_start_state(path)
     rec_path = path.with_suffix(".json")
     rec = json.loads(rec_path.read_text()) if rec_path.is_file() else {}
     keys = ("converged", "message", "vf", "wall_time_s", "newton_time_s", "newton_steps", "gmres_total")
-    return load_state(path), dict({k: rec.get(k) for k in keys}, converged=rec.get("converged", True), source=str(path))
+    return state, dict({k: rec.get(k) for k in keys}, converged=rec.get("converged", True), source=str(path))
 
 
 def load_design(design):
@@ -352,15 +351,13 @@ def harmonic_check(case, mach, mesh, instances: int, amplitude_deg: float, box: 
     body-fitted max-vf optimum's 1° V_f is 1.0515 with n = 3, 0.9911 with 5 and 0.9667 with 7, while the
     baseline's moves by 0.1 % (benchmarks/README.md). Returns {instances, vf, relative_difference, truncated,
     converged, message, wall_time_s}; a failed solve is reported, not raised."""
-    from ..aeroelastic.motion import magnitude_phase
-    from ..aeroelastic.sweeps import resample_instances, rescale_amplitude
+    from ..aeroelastic.sweeps import resampled_start
 
     t0 = time.perf_counter()
     n = instances + 2
     system = _system(case, mach, mesh, n, amplitude_deg)
     design = LCODesign(system, box, solver)
-    start = resample_instances(q, n)
-    start = rescale_amplitude(start, np.radians(amplitude_deg) / float(magnitude_phase(start.alpha)[0]))
+    start = resampled_start(q, n, np.radians(amplitude_deg))
     rec = dict(instances=n, vf_n=float(q.vf), vf=None, relative_difference=None, truncated=None, converged=False,
                message="", tolerance=HARMONIC_CHECK_TOL)
     try:

@@ -11,7 +11,7 @@ import numpy as np
 
 from .. import checks
 from ..aeroelastic.motion import magnitude_phase
-from ..aeroelastic.sweeps import load_state
+from ..aeroelastic.sweeps import read_start_state
 from ..aeroelastic.system import AeroelasticState
 from ..io import ResultsFolder
 from ..io.results import atomic_file, jsonable
@@ -263,12 +263,7 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
 
     case, shape, design_record = design_case(case, design)
     section = case.section
-    state, label = start_from, None
-    if isinstance(start_from, (str, Path)):
-        label = str(start_from)
-        if not Path(start_from).is_file():
-            raise ValueError(f"start_from: no such state file {label!r}")
-        state = load_state(start_from)
+    state, label = read_start_state(start_from)
     if vf is None and state is not None:
         vf = float(state.vf)
     if vf is None:

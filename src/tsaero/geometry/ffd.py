@@ -41,11 +41,16 @@ BODY_FITTED_MARGIN = 0.01  # chords between a surface and its row of control poi
 BSPLINE_DEGREE = 3
 
 
+def _clamped_knots(n: int, degree: int) -> tuple[int, np.ndarray]:
+    """(p, knots): the degree actually used (at most n − 1) and the clamped uniform knot vector on [0, 1]."""
+    p = min(degree, n - 1)
+    return p, np.r_[np.zeros(p), np.linspace(0.0, 1.0, n - p + 1), np.ones(p)]
+
+
 def bspline_basis(s, n: int, degree: int = BSPLINE_DEGREE) -> np.ndarray:
     """(m, n): the clamped uniform B-splines of `degree` (at most n − 1) with n control points at s ∈ [0, 1]
     (Cox–de Boor); s = 1 belongs to the last span, so the rows sum to one there too."""
-    p = min(degree, n - 1)
-    knots = np.r_[np.zeros(p), np.linspace(0.0, 1.0, n - p + 1), np.ones(p)]
+    p, knots = _clamped_knots(n, degree)
     s = np.asarray(s, float)
     N = np.zeros((s.size, len(knots) - 1))
     span = np.clip(np.searchsorted(knots, s, side="right") - 1, p, n - 1)
@@ -64,8 +69,7 @@ def bspline_basis(s, n: int, degree: int = BSPLINE_DEGREE) -> np.ndarray:
 
 def greville_abscissae(n: int, degree: int = BSPLINE_DEGREE) -> np.ndarray:
     """The s of each control point of `bspline_basis` (knot averages): Σ_i N_i(s) s_i = s."""
-    p = min(degree, n - 1)
-    knots = np.r_[np.zeros(p), np.linspace(0.0, 1.0, n - p + 1), np.ones(p)]
+    p, knots = _clamped_knots(n, degree)
     return np.array([knots[i + 1:i + p + 1].mean() for i in range(n)])
 
 
