@@ -264,7 +264,8 @@ def _optimize(a, api):
     return api.optimize(a.problem, a.case, a.mach, a.alpha, a.amplitude_deg, a.instances, a.mesh, a.ffd, a.cl,
                         max_passes=a.max_passes, move=a.move, warm_start_from=a.warm_start_from, resume=a.resume,
                         out=a.out, progress=True, trim=a.trim, ffd_lattice=a.ffd_lattice, start_design=a.start_design,
-                        check_harmonics=not a.no_harmonic_check)
+                        check_harmonics=not a.no_harmonic_check,
+                        analysis_steps=None if a.analysis_steps == 0 else a.analysis_steps)
 
 
 SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction", "yplus_max"),
@@ -293,6 +294,7 @@ REPORTS = {"adjoint": _gradient_table}
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .analyses.design import ANALYSIS_STEPS
     parser = argparse.ArgumentParser(prog="tsaero", description="Time-spectral flutter and LCO analysis (tsaero).")
     sub = parser.add_subparsers(dest="command", required=True)
     add = lambda name, run, help, *specs: _add(sub.add_parser(name, help=help), *specs).set_defaults(run=run)  # noqa: E731
@@ -423,6 +425,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="start the optimizer at the angle that trims the mean C_l (α alone), not the baseline's")),
         ("--start-design", dict(default=None, metavar="RESULTS", help="start the optimizer at another optimize run's "
                                 "design (its results folder or design.json; e.g. the coarse grid's optimum)")),
+        ("--analysis-steps", dict(type=int, default=ANALYSIS_STEPS, metavar="N", help="Newton steps a design "
+                                  "analysis may take inside the optimizer before it counts as failed (default %(default)s; 0: no cap)")),
         ("--no-harmonic-check", dict(action="store_true", help="skip solving the optimum again with n + 2 "
                                      "instances (the check that its V_f holds with one more harmonic)")),
         ("--resume", dict(action="store_true", help="continue from <out>.checkpoint/")), _OUT("optimize"))

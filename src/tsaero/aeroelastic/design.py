@@ -128,8 +128,8 @@ class LCODesign:
         return dict(area=J[0], thickness=J[1:])
 
     def solve(self, x, start: AeroelasticState, reuse_preconditioner: bool = True, direct_steps: int = 12,
-              start_x=None, substeps=(2, 4), ptc_steps: int = 60, ptc_cfl: float = 10.0
-              ) -> tuple[AeroelasticState, dict]:
+              start_x=None, substeps=(2, 4), ptc_steps: int = 60, ptc_cfl: float = 10.0,
+              max_newton_steps: int | None = None) -> tuple[AeroelasticState, dict]:
         """The converged coupled state of design x from `start` (the converged state of design `start_x`, the
         previous design), by the first of these that converges:
 
@@ -144,7 +144,9 @@ class LCODesign:
         4. the warm start of §3.2 on the new grid — a flow-only solve with the start's motion, then 1.
 
         With ``reuse_preconditioner`` the first Newton step uses the previous solve's flow block (a nearby
-        design's).
+        design's). ``max_newton_steps`` caps the Newton steps of the whole chain (each stage gets what is left; a
+        stage with none left is not started): an optimizer backs its step off after a failure anyway, and the
+        full chain spent up to ≈ 470 steps (20 min at n = 5, coarse) on a design it then discarded.
 
         Why 2 and 3: at a transonic LCO point (Isogai, M = 0.85, α = 3.77°, 1°, coarse) a move of 0.001 c per FFD
         point and −0.1° left the line-search Newton at θ = 0.1 for step after step (‖R‖ 2.4e-3 → 8.7e-4 in 12
@@ -159,9 +161,14 @@ class LCODesign:
         order = [("pseudo-transient", ptc_steps, ptc_cfl), ("coupled", direct_steps, None)]
         if not self.pseudo_transient_first:
             order.reverse()
+        if max_newton_steps is not None:
+            checks.integer(max_newton_steps, "max_newton_steps", 1)
+        budget = np.inf if max_newton_steps is None else int(max_newton_steps)
         sol, steps, methods = None, 0, []
         for name, max_steps, cfl in order:
-            sol = self._direct(x, start, max_steps, ptc_cfl=cfl)
+            if sol is not None and steps >= budget:
+                break
+            sol = self._direct(x, start, int(min(max_steps, budget - steps)), ptc_cfl=cfl)
             steps += sol.stats["steps"]
             methods.append(name)
             if sol.converged:
@@ -172,14 +179,21 @@ class LCODesign:
         if not sol.converged and start_x is not None:
             x_prev = self.check(start_x)
             for k in substeps:
+                if steps >= budget:
+                    break
                 ok, q, q_last, n_steps = True, start, None, 0
                 for j in range(1, k + 1):
                     xj = x_prev + (j / k) * (x - x_prev)
                     q0 = q if q_last is None else _extrapolate(q_last, q)
                     if not self.problem.admissible(np.asarray(self.problem.fl.flatten(q0))):
                         q0 = q  # the predictor left the physical states (a negative pressure): plain warm start
+                    left = budget - steps - n_steps
+                    if left < 1:
+                        ok = False
+                        break
                     try:  # the intermediate designs only carry the state along: converged loosely
-                        sj = self._direct(xj, q0, ptc_steps, None if j == k else 1e-6, ptc_cfl=ptc_cfl)
+                        sj = self._direct(xj, q0, int(min(ptc_steps, left)), None if j == k else 1e-6,
+                                          ptc_cfl=ptc_cfl)
                     except DesignFailure:  # a folded intermediate grid: x itself is checked below
                         ok = False
                         break
@@ -193,20 +207,24 @@ class LCODesign:
                 if ok:
                     sol, method = sj, method + f", then continuation in the design ({k} substeps)"
                     break
-        if not sol.converged:
+        if not sol.converged and steps < budget:
             nodes0 = self.problem.nodes0 = self.nodes0(x)
             fs = solve_flow(self.system.flow, self.system.motion(start), q0=start.flow,
                             solver=NewtonKrylov(rtol=1e-6), nodes0=nodes0)
             if np.isfinite(fs.history[-1]["residual"]):
                 start = start._replace(flow=jnp.asarray(fs.value))
-            sol = self.solver.solve(self.problem, start)
+            solver = self.solver
+            if np.isfinite(budget):
+                solver = dataclasses.replace(solver, max_steps=int(min(solver.max_steps, budget - steps)))
+            sol = solver.solve(self.problem, start)
             steps, method = steps + sol.stats["steps"], method + ", then flow-only + coupled"
         self.analyses += 1
         info = dict(converged=sol.converged, message=sol.message, newton_steps=steps, method=method,
                     gmres_total=sol.stats["gmres_total"], wall_time_s=time.perf_counter() - t0, substeps=tried,
                     history=[{k: h[k] for k in ("step", "residual", "gmres", "vf")} for h in sol.history])
         if not sol.converged:
-            raise DesignFailure(f"coupled solve of the design did not converge: {sol.message}", sol.history)
+            spent = f" (the budget of {max_newton_steps} Newton steps spent: {method})" if steps >= budget else ""
+            raise DesignFailure(f"coupled solve of the design did not converge: {sol.message}{spent}", sol.history)
         return sol.value, info
 
     def _direct(self, x, start, max_steps, rtol=None, ptc_cfl=None):

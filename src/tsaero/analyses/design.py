@@ -261,6 +261,10 @@ OPTIMIZE_REFERENCE = dict(source="thesis §7.1.3, Tables 7.3–7.4 (Isogai secti
                           vf_baseline=0.61702, vf_optimized=0.85823, cl_mean=0.30003, area_ratio=1.00657)
 FFD_BOUND = 0.01  # |Δy| ≤ 0.01 c (Table 7.3)
 ALPHA_RANGE_DEG = (0.0, 10.0)
+# Newton steps a design analysis may take inside the optimizer: the line search, the pseudo-transient solve and
+# the 2-substep design continuation fit (the longest converged analysis of the coarse n = 3 and n = 5 max-vf
+# runs took 72 steps but one, 207 through the 4-substep continuation); the whole chain took up to ≈ 470
+ANALYSIS_STEPS = 160
 
 
 # Optionally, before the first pass the angle alone moves the mean lift onto its target (`_trim_lift`): the move
@@ -391,8 +395,9 @@ class _Study:
     per new design, adjoint gradients on request, constraints of the chosen problem."""
 
     def __init__(self, design: LCODesign, problem: str, cl_target: float, start, vf_floor=None, progress=None,
-                 start_x=None):
+                 start_x=None, analysis_steps: int | None = None):
         self.design, self.problem, self.cl_target, self.progress = design, problem, cl_target, progress
+        self.analysis_steps = analysis_steps
         self.scale = np.r_[np.full(design.ffd.n_design, FFD_BOUND), 1.0]  # z = x / scale: FFD in 0.01 c, α in deg
         # the latest converged state and its design: the warm start (and the line of the design continuation)
         self.state, self.states = start, {}
@@ -415,7 +420,8 @@ class _Study:
                 if self.inject_failure_at is not None and len(self.records) + 1 == self.inject_failure_at:
                     self.inject_failure_at = None
                     raise DesignFailure("injected failure (test)")
-                q, info = self.design.solve(x, self.state, start_x=self.state_x)
+                q, info = self.design.solve(x, self.state, start_x=self.state_x,
+                                            max_newton_steps=self.analysis_steps)
                 f = self.design.functions(x, q)
                 self.states[key] = (q, f, len(self.records))
                 self.state, self.state_x = q, x
@@ -465,7 +471,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
              cl_target: float = 0.3, max_passes: int = 30, pass_iterations: int = 5, move: float = 0.1,
              warm_start_from: float | None = None, resume: bool = False, out=None, progress=None,
              inject_failure_at: int | None = None, trim: bool = False, ffd_lattice: str = "body-fitted",
-             start_design=None, check_harmonics: bool = True) -> Result:
+             start_design=None, check_harmonics: bool = True, analysis_steps: int | None = ANALYSIS_STEPS) -> Result:
     """LCO-speed shape optimization of a typical section (§7.1.3): "max-vf" maximizes V_f (Table 7.3), "min-cd"
     minimizes the mean C_d with V_f ≥ the baseline's, both s.t. mean C_l = `cl_target`, S ≥ S₀ (max-vf also
     S ≤ 10 S₀; min-cd thickness ≥ 0.75 of the baseline's at 10 stations), |Δy| ≤ 0.01 c at 2·(ffd/2) FFD points
@@ -481,7 +487,10 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     grid): a fresh run's optimizer starts there instead of at the baseline, whose analysis still gives the
     baseline values; the first design is reached from the baseline state by the design continuation. With
     ``check_harmonics`` the optimum is solved again with n + 2 instances (`harmonic_check`), and the summary's
-    ``harmonic_check`` says whether its V_f holds with one more harmonic."""
+    ``harmonic_check`` says whether its V_f holds with one more harmonic. ``analysis_steps`` caps the Newton
+    steps of each design analysis inside the optimizer (`LCODesign.solve`; None: the whole fallback chain): a
+    design that needs more fails, and the optimizer backs its step off (the baseline and the optimum are solved
+    without the cap)."""
     import dataclasses
 
     from ..aeroelastic.sweeps import load_state, save_state
@@ -496,6 +505,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     newton_log = None if ck is None else log_appender(ck / "progress.log")
     checks.one_of(problem, OPTIMIZATION_PROBLEMS, "problem")
     checks.number(cl_target, "cl_target", -2.0, 2.0)
+    if analysis_steps is not None:
+        checks.integer(analysis_steps, "analysis_steps", 1)
     case = resolve_case(case, "section")
     if alpha_deg is not None:
         checks.number(alpha_deg, "alpha", *ALPHA_RANGE_DEG, open_low=False)
@@ -538,7 +549,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     baseline = baseline or dict(vf=f0["vf"], cl_mean=f0["cl_mean"], cd_mean=f0["cd_mean"], area=f0["area"])
     study = _Study(design, problem, cl_target, q0 if saved is None else start_state, vf_floor=baseline["vf"],
                    progress=progress, start_x=None if saved is None else np.asarray(saved["x"]) * np.r_[
-                       np.full(box.n_design, FFD_BOUND), 1.0])
+                       np.full(box.n_design, FFD_BOUND), 1.0], analysis_steps=analysis_steps)
     study.inject_failure_at = inject_failure_at
     # earlier runs of a resumed optimization, counted to their last accepted design: their analyses and wall
     # time, and their records (evaluation numbers then continue, history.csv lists every run's)
@@ -589,7 +600,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     summary = dict(analysis="optimize", problem=problem, case=case.name, mach=mach, mesh=mesh,
                    grid=[system.flow.grid.ni, system.flow.grid.nj], alpha_mean_deg=case.alpha_mean_deg,
                    amplitude_deg=amplitude_deg, instances=instances,
-                   ffd_points=ffd, variables=design.names, converged=res.converged,
+                   ffd_points=ffd, variables=design.names, analysis_steps=analysis_steps, converged=res.converged,
                    message=(res.message if res.converged else f"{res.message}; the optimized values are the last "
                             "accepted design's (written with its plots); --resume continues from it")
                    + _harmonic_warning(harmonics, instances),
