@@ -141,6 +141,19 @@ def test_design_analysis_falls_back_to_pseudo_transient_and_design_continuation(
     kw = dict(direct_steps=4, ptc_steps=4, ptc_cfl=1e8, substeps=(2, 4, 8))
     with pytest.raises(DesignFailure):  # … so without start_x the analysis fails (and says so)
         design.solve(x, q0, **kw)
+    # a step budget below what the continuation needs ends the chain there, every stage counted
+    spent, direct = [], design._direct
+
+    def counted(*a, **k):
+        sol = direct(*a, **k)
+        spent.append(sol.stats["steps"])
+        return sol
+
+    design._direct = counted
+    with pytest.raises(DesignFailure, match="budget of 13 Newton steps spent"):
+        design.solve(x, q0, start_x=x0, max_newton_steps=13, **kw)
+    assert sum(spent) <= 13 and len(spent) >= 3, spent
+    design._direct = direct
     q, info = design.solve(x, q0, start_x=x0, **kw)
     assert "continuation in the design" in info["method"] and info["substeps"][-1]["converged"], info
     assert float(q.vf) == pytest.approx(float(ref.vf), rel=1e-9)
