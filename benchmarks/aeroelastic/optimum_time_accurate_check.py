@@ -1,0 +1,101 @@
+"""Is an optimized LCO speed real? Issue 10 item 5: march the optimized section time-accurately just below and just
+above its V_f and look for decay below, growth above.
+
+For each factor f (default 0.95 and 1.05) this runs `tsaero simulate --design <optimize out> --start-from <state>
+--vf f·V_f` (Newmark-β + BDF2 dual time on the optimized grid at the optimized angle, from the periodic motion of a
+converged time-spectral state), or reads such runs already made (--time-accurate). A march below V_f passes if the
+motion decays, or settles on a periodic cycle smaller than the design amplitude; above, if it grows, or settles on
+a larger one. The default state is the optimizer's own (<out>/optimized_state.npz); --start-from takes another,
+e.g. an `lco --design` point with more harmonics, and --vf the V_f to bracket (default: the optimizer's). The thesis
+never checked its optimum this way, so no thesis number stands beside ours.
+
+    .venv/bin/python benchmarks/aeroelastic/optimum_time_accurate_check.py --optimum <optimize out> \\
+        [--start-from STATE.npz] [--vf V] [--factors 0.95,1.05] [--periods 10] [--time-accurate <sim>,<sim>] \\
+        [--out <out>]
+
+Writes <out>/summary.json and check.csv; each march keeps its own results folder under <out>/.
+"""
+import argparse
+import csv
+import json
+import sys
+from pathlib import Path
+
+from tsaero.cli import main as tsaero_main
+
+
+def verdict(side: str, state: str, alpha1_deg, amplitude_deg: float) -> bool:
+    """Whether a march on `side` ("below" or "above" V_f) behaves as a real V_f demands."""
+    if state == "periodic" and alpha1_deg is not None:
+        return alpha1_deg < amplitude_deg if side == "below" else alpha1_deg > amplitude_deg
+    return state == ("decaying" if side == "below" else "growing")
+
+
+def march(optimum: Path, state: Path, vf: float, periods: float, out: Path) -> dict:
+    """`tsaero simulate` of the optimized section at `vf` from `state`; its summary."""
+    s = json.loads((optimum / "summary.json").read_text())
+    rc = tsaero_main(["simulate", "--case", s["case"], "--mach", str(s["mach"]), "--mesh", s["mesh"],
+                      "--design", str(optimum), "--start-from", str(state), "--vf", repr(vf), "--periods",
+                      str(periods), "--out", str(out)])
+    summary = json.loads((out / "summary.json").read_text())
+    summary["exit_status"] = rc
+    return summary
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--optimum", required=True, help="a `tsaero optimize` results folder")
+    ap.add_argument("--start-from", default=None, help="the time-spectral state to start from (default: "
+                    "<optimum>/optimized_state.npz)")
+    ap.add_argument("--vf", type=float, default=None, help="the V_f to bracket (default: the optimizer's)")
+    ap.add_argument("--factors", default="0.95,1.05", help="multiples of V_f to march at (below and above 1)")
+    ap.add_argument("--periods", type=float, default=10.0, help="pitch periods of each march")
+    ap.add_argument("--time-accurate", default=None, help="comma-separated `tsaero simulate` results folders "
+                    "already run (instead of marching)")
+    ap.add_argument("--out", default="benchmarks/out/optimum_time_accurate_check")
+    args = ap.parse_args(argv)
+    optimum, out = Path(args.optimum), Path(args.out)
+    opt = json.loads((optimum / "summary.json").read_text())
+    amplitude = float(opt["amplitude_deg"])
+    vf = float(args.vf if args.vf is not None else opt["optimized"]["vf"])
+    state = Path(args.start_from) if args.start_from else optimum / "optimized_state.npz"
+    out.mkdir(parents=True, exist_ok=True)
+    if args.time_accurate:
+        runs = [json.loads((Path(f) / "summary.json").read_text()) | dict(folder=f)
+                for f in args.time_accurate.split(",") if f]
+    else:
+        factors = [float(f) for f in args.factors.split(",") if f]
+        if any(f <= 0 or f == 1.0 for f in factors):
+            raise SystemExit(f"--factors: positive multiples of V_f other than 1, got {args.factors}")
+        runs = []
+        for f in factors:
+            folder = out / f"simulate_{f:g}"
+            runs.append(march(optimum, state, f * vf, args.periods, folder) | dict(folder=str(folder)))
+    rows = []
+    for r in runs:
+        factor = float(r["vf"]) / vf
+        side = "below" if factor < 1 else "above"
+        ok = verdict(side, r["state"], r.get("alpha1_deg"), amplitude)
+        rows.append(dict(folder=r["folder"], factor=factor, vf=float(r["vf"]), side=side, state=r["state"],
+                         alpha1_deg=r.get("alpha1_deg"), growth_rate=r.get("growth_rate"),
+                         frequency_ratio=r.get("frequency_ratio"), periods=r.get("periods"),
+                         wall_time_s=r.get("wall_time_s"), passes=ok))
+        print(f"V_f {float(r['vf']):.6f} ({factor:.3f} × {vf:.6f}, {side}): {r['state']}, |α₁| {r.get('alpha1_deg')}°"
+              f" (design {amplitude}°), growth rate {r.get('growth_rate')}, {r.get('wall_time_s', 0):.0f} s → "
+              f"{'as a real V_f demands' if ok else 'NOT as a real V_f demands'}")
+    passed = bool(rows) and all(r["passes"] for r in rows) and {r["side"] for r in rows} == {"below", "above"}
+    with open(out / "check.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    (out / "summary.json").write_text(json.dumps(dict(
+        optimum=str(optimum), start_from=str(state), vf=vf, amplitude_deg=amplitude, instances=opt["instances"],
+        optimizer_vf=opt["optimized"]["vf"], baseline_vf=opt["baseline"]["vf"], rows=rows, passed=passed), indent=1))
+    print(f"item 5 {'passes' if passed else 'fails'}: V_f {vf:.6f} (the optimizer's {opt['optimized']['vf']:.6f} "
+          f"with n = {opt['instances']}; baseline {opt['baseline']['vf']:.6f}); the thesis never ran this check")
+    print(f"results in {out}/")
+    return 0 if passed else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
