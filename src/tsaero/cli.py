@@ -426,7 +426,8 @@ def build_parser() -> argparse.ArgumentParser:
         ("--start-design", dict(default=None, metavar="RESULTS", help="start the optimizer at another optimize run's "
                                 "design (its results folder or design.json; e.g. the coarse grid's optimum)")),
         ("--analysis-steps", dict(type=int, default=ANALYSIS_STEPS, metavar="N", help="Newton steps a design "
-                                  "analysis may take inside the optimizer before it counts as failed (default %(default)s; 0: no cap)")),
+                                  "analysis may take inside the optimizer before it counts as failed "
+                                  "(default %(default)s; 0: no cap)")),
         ("--no-harmonic-check", dict(action="store_true", help="skip solving the optimum again with n + 2 "
                                      "instances (the check that its V_f holds with one more harmonic)")),
         ("--resume", dict(action="store_true", help="continue from <out>.checkpoint/")), _OUT("optimize"))

@@ -207,6 +207,7 @@ class LCODesign:
                 if ok:
                     sol, method = sj, method + f", then continuation in the design ({k} substeps)"
                     break
+                method += f", then continuation in the design ({k} substeps, failed)"
         if not sol.converged and steps < budget:
             nodes0 = self.problem.nodes0 = self.nodes0(x)
             fs = solve_flow(self.system.flow, self.system.motion(start), q0=start.flow,
