@@ -200,3 +200,50 @@ def test_an_optimum_whose_vf_moves_with_one_more_harmonic_says_so():
     assert "0.991076 with n = 5 (-5.7% against n = 3)" in _harmonic_warning(moved, 3)
     assert "--instances 5" in _harmonic_warning(moved, 3)
     assert _harmonic_warning(dict(moved, truncated=False), 3) == "" and _harmonic_warning(None, 3) == ""
+
+
+@pytest.mark.slow  # a tiny baseline at two amplitudes, a two-pass optimization and two FD analyses: ~90 s
+def test_supercritical_constraint_is_the_branch_at_the_larger_amplitude(tmp_path):
+    """`supercritical_deg`: every design also solved at the larger amplitude; V_f there − V_f at the design
+    amplitude is a constraint ≥ 0 whose gradient (two adjoints) matches central differences, and the optimum's
+    values are what `lco --design` gives at both amplitudes."""
+    from tsaero.aeroelastic.design import LCODesign
+    from tsaero.aeroelastic.newton import CoupledNewtonKrylov
+    from tsaero.aeroelastic.sweeps import resampled_start
+    from tsaero.analyses.aeroelastic import _system
+    from tsaero.analyses.design import _Study
+    from tsaero.cases import ISOGAI
+    from tsaero.geometry.ffd import FFDBox
+
+    base = tsaero.flutter("isogai", mach=0.6, mesh="tiny", amplitude_deg=0.5)
+    solver = CoupledNewtonKrylov(rtol=1e-11)
+    design = LCODesign(_system(ISOGAI, 0.6, "tiny", 3, 0.5), FFDBox(n_chord=2), solver)
+    branch = LCODesign(_system(ISOGAI, 0.6, "tiny", 3, 0.75), FFDBox(n_chord=2), solver)
+    x0 = np.zeros(design.n_vars)
+    q0, _ = design.solve(x0, base.solution)
+    qb0, _ = branch.solve(x0, resampled_start(q0, 3, np.radians(0.75)))
+    study = _Study(design, "max-vf", 0.06, q0, branch=branch, branch_start=qb0, branch_deg=0.75)
+    z = np.r_[0.3, -0.2, 0.1, 0.2, 0.5]
+    e = study(z, True)
+    assert e["c_ineq"][-1] == pytest.approx(study.records[-1]["vf_branch"] - study.records[-1]["vf"], abs=1e-14)
+    h = 1e-3
+    for k in (0, 4):  # an FFD point and the angle
+        dz = np.zeros_like(z)
+        dz[k] = h
+        fd = (study(z + dz, False)["c_ineq"][-1] - study(z - dz, False)["c_ineq"][-1]) / (2 * h)
+        assert e["dc_ineq"][-1][k] == pytest.approx(fd, rel=2e-4, abs=1e-7), k
+
+    out = tmp_path / "opt"
+    r = tsaero.optimize("max-vf", "isogai", mach=0.6, alpha_deg=2.0, amplitude_deg=0.5, mesh="tiny", ffd=8,
+                        cl_target=0.06, move=0.2, max_passes=2, out=out, check_harmonics=False,
+                        supercritical_deg=0.75)
+    sc = r["supercritical"]
+    assert sc["amplitude_deg"] == 0.75 and sc["margin"] == pytest.approx(sc["vf_optimized"] - r["optimized"]["vf"])
+    assert r["max_ineq_violation"] <= 1e-8
+    header = (out / "history.csv").read_text().splitlines()[0]
+    assert header.endswith("vf_branch")
+    ck = tmp_path / "opt.checkpoint"
+    for amp, vf, state in ((0.5, r["optimized"]["vf"], "accepted_state.npz"),
+                           (0.75, sc["vf_optimized"], "accepted_branch_state.npz")):
+        curve = tsaero.lco("isogai", 0.6, (amp,), (1,), "tiny", design=out, start_from=ck / state)
+        assert curve.summary["curves"]["1"][0]["vf"] == pytest.approx(vf, rel=1e-6), amp

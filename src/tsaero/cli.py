@@ -265,7 +265,8 @@ def _optimize(a, api):
                         max_passes=a.max_passes, move=a.move, warm_start_from=a.warm_start_from, resume=a.resume,
                         out=a.out, progress=True, trim=a.trim, ffd_lattice=a.ffd_lattice, start_design=a.start_design,
                         check_harmonics=not a.no_harmonic_check,
-                        analysis_steps=None if a.analysis_steps == 0 else a.analysis_steps)
+                        analysis_steps=None if a.analysis_steps == 0 else a.analysis_steps,
+                        supercritical_deg=a.supercritical_deg)
 
 
 SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction", "yplus_max"),
@@ -428,6 +429,9 @@ def build_parser() -> argparse.ArgumentParser:
         ("--analysis-steps", dict(type=int, default=ANALYSIS_STEPS, metavar="N", help="Newton steps a design "
                                   "analysis may take inside the optimizer before it counts as failed "
                                   "(default %(default)s; 0: no cap)")),
+        ("--supercritical-deg", dict(type=float, default=None, metavar="A", help="also solve each design at this "
+                                     "larger amplitude and require V_f there ≥ V_f at --amplitude-deg (a rising, "
+                                     "stable LCO branch)")),
         ("--no-harmonic-check", dict(action="store_true", help="skip solving the optimum again with n + 2 "
                                      "instances (the check that its V_f holds with one more harmonic)")),
         ("--resume", dict(action="store_true", help="continue from <out>.checkpoint/")), _OUT("optimize"))

@@ -395,9 +395,12 @@ class _Study:
     per new design, adjoint gradients on request, constraints of the chosen problem."""
 
     def __init__(self, design: LCODesign, problem: str, cl_target: float, start, vf_floor=None, progress=None,
-                 start_x=None, analysis_steps: int | None = None):
+                 start_x=None, analysis_steps: int | None = None, branch: LCODesign | None = None,
+                 branch_start=None, branch_deg: float | None = None):
         self.design, self.problem, self.cl_target, self.progress = design, problem, cl_target, progress
         self.analysis_steps = analysis_steps
+        # the same section at a larger amplitude (`supercritical_deg`): V_f there ≥ V_f at the design amplitude
+        self.branch, self.branch_state, self.branch_deg, self.branch_states = branch, branch_start, branch_deg, {}
         self.scale = np.r_[np.full(design.ffd.n_design, FFD_BOUND), 1.0]  # z = x / scale: FFD in 0.01 c, α in deg
         # the latest converged state and its design: the warm start (and the line of the design continuation)
         self.state, self.states = start, {}
@@ -423,14 +426,25 @@ class _Study:
                 q, info = self.design.solve(x, self.state, start_x=self.state_x,
                                             max_newton_steps=self.analysis_steps)
                 f = self.design.functions(x, q)
+                q_branch = None
+                if self.branch is not None:
+                    q_branch, info_b = self.branch.solve(x, self.branch_state, start_x=self.state_x,
+                                                         max_newton_steps=self.analysis_steps)
+                    f["vf_branch"] = float(q_branch.vf)
+                    info = dict(info, newton_steps=info["newton_steps"] + info_b["newton_steps"],
+                                wall_time_s=info["wall_time_s"] + info_b["wall_time_s"])
+                    self.branch_states[key] = q_branch
+                    self.branch_state = q_branch
                 self.states[key] = (q, f, len(self.records))
                 self.state, self.state_x = q, x
                 self.records.append(dict(evaluation=len(self.records) + 1, **{k: f[k] for k in ("vf", "cl_mean",
                                     "cd_mean", "area")}, area_ratio=f["area"] / self.area0, alpha_deg=
                                     self.design.alpha_mean_deg + x[-1], newton_steps=info["newton_steps"],
-                                    solve_time_s=info["wall_time_s"], method=info["method"], x=x.tolist()))
+                                    solve_time_s=info["wall_time_s"], method=info["method"], x=x.tolist(),
+                                    **({} if q_branch is None else dict(vf_branch=f["vf_branch"]))))
                 if self.progress:
-                    self.progress(f"  analysis {len(self.records)}: V_f {f['vf']:.6f}, C̄_l {f['cl_mean']:.5f}, "
+                    branch = "" if q_branch is None else f" (V_f {f['vf_branch']:.6f} at {self.branch_deg}°)"
+                    self.progress(f"  analysis {len(self.records)}: V_f {f['vf']:.6f}{branch}, C̄_l {f['cl_mean']:.5f}, "
                                   f"C̄_d {f['cd_mean']:.6f}, S/S₀ {f['area'] / self.area0:.5f}, "
                                   f"{info['newton_steps']} Newton steps ({info['method']}), {info['wall_time_s']:.1f} s")
             q, f, _ = self.states[key]
@@ -438,6 +452,10 @@ class _Study:
             if gradients:
                 names = ("vf", "cl_mean") + (("cd_mean",) if self.problem == "min-cd" else ())
                 grads, recs = self.design.gradients(x, q, names)
+                if self.branch is not None:
+                    g_b, rec_b = self.branch.gradients(x, self.branch_states[key], ("vf",))
+                    grads["vf_branch"], recs["vf_branch"] = g_b["vf"], rec_b["vf"]
+                    names = names + ("vf_branch",)
                 gj = self.design.geometry_jacobian(x)
                 self.records[self.states[key][2]]["adjoint_iterations"] = {n: recs[n]["iterations"] for n in names}
                 if self.progress:
@@ -450,20 +468,23 @@ class _Study:
 
     def _values(self, f):
         area = f["area"] / self.area0
+        # a rising branch: V_f at the larger amplitude at least the design amplitude's (a supercritical LCO)
+        rising = [] if self.branch is None else [f["vf_branch"] - f["vf"]]
         if self.problem == "max-vf":
-            return dict(f=-f["vf"], c_eq=[f["cl_mean"] - self.cl_target], c_ineq=[area - 1.0, 10.0 - area])
+            return dict(f=-f["vf"], c_eq=[f["cl_mean"] - self.cl_target], c_ineq=[area - 1.0, 10.0 - area, *rising])
         thick = f["thickness"] / self.thick0 - 0.75
         return dict(f=f["cd_mean"] * 100.0, c_eq=[f["cl_mean"] - self.cl_target],
-                    c_ineq=np.r_[f["vf"] - self.vf_floor, area - 1.0, thick])
+                    c_ineq=np.r_[f["vf"] - self.vf_floor, area - 1.0, thick, rising])
 
     def _gradients(self, g, gj):
         s = self.scale  # d/dz = d/dx · scale
         darea = gj["area"] * s / self.area0
+        rising = [] if self.branch is None else [(g["vf_branch"] - g["vf"]) * s]
         if self.problem == "max-vf":
-            return dict(df=-g["vf"] * s, dc_eq=[g["cl_mean"] * s], dc_ineq=[darea, -darea])
+            return dict(df=-g["vf"] * s, dc_eq=[g["cl_mean"] * s], dc_ineq=[darea, -darea, *rising])
         dthick = gj["thickness"] * s[None] / self.thick0[:, None]
         return dict(df=g["cd_mean"] * s * 100.0, dc_eq=[g["cl_mean"] * s],
-                    dc_ineq=np.vstack([g["vf"] * s, darea, dthick]))
+                    dc_ineq=np.vstack([g["vf"] * s, darea, dthick, *rising]))
 
 
 def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_deg: float | None = 3.77,
@@ -471,7 +492,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
              cl_target: float = 0.3, max_passes: int = 30, pass_iterations: int = 5, move: float = 0.1,
              warm_start_from: float | None = None, resume: bool = False, out=None, progress=None,
              inject_failure_at: int | None = None, trim: bool = False, ffd_lattice: str = "body-fitted",
-             start_design=None, check_harmonics: bool = True, analysis_steps: int | None = ANALYSIS_STEPS) -> Result:
+             start_design=None, check_harmonics: bool = True, analysis_steps: int | None = ANALYSIS_STEPS,
+             supercritical_deg: float | None = None) -> Result:
     """LCO-speed shape optimization of a typical section (§7.1.3): "max-vf" maximizes V_f (Table 7.3), "min-cd"
     minimizes the mean C_d with V_f ≥ the baseline's, both s.t. mean C_l = `cl_target`, S ≥ S₀ (max-vf also
     S ≤ 10 S₀; min-cd thickness ≥ 0.75 of the baseline's at 10 stations), |Δy| ≤ 0.01 c at 2·(ffd/2) FFD points
@@ -490,7 +512,10 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     ``harmonic_check`` says whether its V_f holds with one more harmonic. ``analysis_steps`` caps the Newton
     steps of each design analysis inside the optimizer (`LCODesign.solve`; None: the whole fallback chain): a
     design that needs more fails, and the optimizer backs its step off (the baseline and the optimum are solved
-    without the cap)."""
+    without the cap). ``supercritical_deg`` (> ``amplitude_deg``): each design is also solved at that larger
+    amplitude, and V_f there ≥ V_f at the design amplitude is one more constraint — the LCO branch rising through
+    the design amplitude, a stable (supercritical) LCO. Without it the coarse max-vf optima lie on falling
+    branches (n = 5 optimum: V_f 1.0273 at 1°, 0.9804 at 1.25°) and march to a larger LCO below their V_f."""
     import dataclasses
 
     from ..aeroelastic.sweeps import load_state, save_state
@@ -507,6 +532,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     checks.number(cl_target, "cl_target", -2.0, 2.0)
     if analysis_steps is not None:
         checks.integer(analysis_steps, "analysis_steps", 1)
+    if supercritical_deg is not None:
+        checks.number(supercritical_deg, "supercritical_deg", amplitude_deg, 10.0, open_low=True)
     case = resolve_case(case, "section")
     if alpha_deg is not None:
         checks.number(alpha_deg, "alpha", *ALPHA_RANGE_DEG, open_low=False)
@@ -518,7 +545,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     t0 = time.perf_counter()
     settings = dict(problem=problem, case=case.name, mach=mach, mesh=mesh, alpha_mean_deg=case.alpha_mean_deg,
                     amplitude_deg=amplitude_deg, instances=instances, ffd=ffd, ffd_lattice=ffd_lattice,
-                    cl_target=cl_target)
+                    cl_target=cl_target, **({} if supercritical_deg is None else dict(supercritical_deg=supercritical_deg)))
     if resume and ck is not None:
         _check_checkpoint_settings(ck, settings)
     saved, baseline_on_disk = None, False
@@ -547,9 +574,26 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     q0, _ = design.solve(x0, start_state if saved is None else load_state(ck / "baseline_state.npz"))
     f0 = design.functions(x0, q0)
     baseline = baseline or dict(vf=f0["vf"], cl_mean=f0["cl_mean"], cd_mean=f0["cd_mean"], area=f0["area"])
+    branch, qb0, branch_start = None, None, None
+    if supercritical_deg is not None:
+        from ..aeroelastic.sweeps import resampled_start
+
+        branch = LCODesign(_system(case, mach, mesh, instances, supercritical_deg), box,
+                           coupled_solver(progress=newton_log))
+        qb0, _ = branch.solve(x0, resampled_start(q0, instances, np.radians(supercritical_deg)))
+        baseline.setdefault("vf_branch", float(qb0.vf))
+        branch_start = qb0
+        if saved is not None:  # the accepted design's branch state, saved with it (else from the accepted state)
+            b = ck / "accepted_branch_state.npz"
+            branch_start = load_state(b) if b.exists() else resampled_start(start_state, instances,
+                                                                             np.radians(supercritical_deg))
+        if progress:
+            progress(f"baseline at {supercritical_deg}°: V_f {float(qb0.vf):.6f} (at {amplitude_deg}°: "
+                     f"{baseline['vf']:.6f}; the branch {'rises' if qb0.vf >= baseline['vf'] else 'falls'})")
     study = _Study(design, problem, cl_target, q0 if saved is None else start_state, vf_floor=baseline["vf"],
                    progress=progress, start_x=None if saved is None else np.asarray(saved["x"]) * np.r_[
-                       np.full(box.n_design, FFD_BOUND), 1.0], analysis_steps=analysis_steps)
+                       np.full(box.n_design, FFD_BOUND), 1.0], analysis_steps=analysis_steps, branch=branch,
+                   branch_start=branch_start, branch_deg=supercritical_deg)
     study.inject_failure_at = inject_failure_at
     # earlier runs of a resumed optimization, counted to their last accepted design: their analyses and wall
     # time, and their records (evaluation numbers then continue, history.csv lists every run's)
@@ -573,6 +617,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
             return
         q = study.states[np.asarray(a["x"]).tobytes()][0]
         save_state(ck / "accepted_state.npz", q)
+        if branch is not None:
+            save_state(ck / "accepted_branch_state.npz", study.branch_states[np.asarray(a["x"]).tobytes()])
         totals = _all_runs(prior, design.analyses, time.perf_counter() - t0, study.records)
         with atomic_file(ck / "accepted.json") as f:  # written last: a resume reads either this pass or the one before
             f.write(json.dumps(jsonable(dict(x=np.asarray(a["x"]).tolist(), move=a["move"], pass_=a["pass_"],
@@ -591,6 +637,16 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     if q_opt is None:  # resumed with no new accepted design: re-solve the saved one
         q_opt, _ = design.solve(x_opt, start_state, start_x=study.x(saved["x"]) if saved else None)
     f_opt = design.functions(x_opt, q_opt)
+    supercritical = None
+    if branch is not None:
+        key = np.asarray(res.x).tobytes()
+        qb_opt = study.branch_states.get(key)
+        if qb_opt is None:  # resumed with no new accepted design
+            qb_opt, _ = branch.solve(x_opt, study.branch_state)
+        f_opt["vf_branch"] = float(qb_opt.vf)
+        supercritical = dict(amplitude_deg=supercritical_deg, vf_baseline=baseline["vf_branch"],
+                             vf_optimized=f_opt["vf_branch"], margin=f_opt["vf_branch"] - f_opt["vf"],
+                             rising=bool(f_opt["vf_branch"] >= f_opt["vf"] - 1e-4))
     final = study._values(f_opt)
     harmonics = None
     if check_harmonics:
@@ -608,7 +664,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                    optimized=dict(vf=f_opt["vf"], cl_mean=f_opt["cl_mean"], cd_mean=f_opt["cd_mean"],
                                   area_ratio=f_opt["area"] / baseline["area"], alpha_deg=case.alpha_mean_deg + x_opt[-1],
                                   x=x_opt.tolist()),
-                   harmonic_check=harmonics,
+                   harmonic_check=harmonics, supercritical=supercritical,
                    lift_trim=trimmed, start_design=None if x_start is None else dict(source=str(start_design),
                                                                                     x=x_start.tolist()),
                    vf_ratio=f_opt["vf"] / baseline["vf"], cd_ratio=f_opt["cd_mean"] / baseline["cd_mean"],
@@ -641,8 +697,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         with ResultsFolder(out) as rf:
             rf.json("summary.json", summary)
             keys = ["evaluation", "vf", "cl_mean", "cd_mean", "area", "area_ratio", "alpha_deg", "newton_steps",
-                    "solve_time_s"]
-            rf.csv("history.csv", keys, [[r[k] for k in keys] for r in study.records])
+                    "solve_time_s"] + ([] if branch is None else ["vf_branch"])
+            rf.csv("history.csv", keys, [[r.get(k) for k in keys] for r in study.records])
             plots.optimization_history(rf.path("history.png"), study.records, cl_target, title)
             xw = np.asarray(design.grid.surface(np.zeros(box.n_design)))
             xo = np.asarray(design.grid.surface(x_opt[:-1]))
