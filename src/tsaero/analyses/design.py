@@ -699,7 +699,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
             keys = ["evaluation", "vf", "cl_mean", "cd_mean", "area", "area_ratio", "alpha_deg", "newton_steps",
                     "solve_time_s"] + ([] if branch is None else ["vf_branch"])
             rf.csv("history.csv", keys, [[r.get(k) for k in keys] for r in study.records])
-            plots.optimization_history(rf.path("history.png"), study.records, cl_target, title)
+            plots.optimization_history(rf.path("history.png"), study.records, cl_target, title, supercritical_deg)
             xw = np.asarray(design.grid.surface(np.zeros(box.n_design)))
             xo = np.asarray(design.grid.surface(x_opt[:-1]))
             lattice = design.grid.ffd  # fitted to the wall where body-fitted

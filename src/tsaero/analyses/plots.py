@@ -204,12 +204,18 @@ def adjoint_convergence(path, histories: dict, title):
     _save(fig, path, title)
 
 
-def optimization_history(path, records, cl_target, title):
-    """V_f, the mean-C_l constraint violation and S/S₀ per analysis (the Fig. 7.4 analogue)."""
+def optimization_history(path, records, cl_target, title, branch_deg=None):
+    """V_f, the mean-C_l constraint violation and S/S₀ per analysis (the Fig. 7.4 analogue); with ``branch_deg``
+    also V_f at that larger amplitude (the supercritical constraint's)."""
     plt = _plt()
     fig, ax = plt.subplots(3, 1, figsize=(7, 7), sharex=True)
     k = [r["evaluation"] for r in records]
-    ax[0].plot(k, [r["vf"] for r in records], "k.-")
+    ax[0].plot(k, [r["vf"] for r in records], "k.-", label="design amplitude")
+    if branch_deg is not None:
+        kb = [r["evaluation"] for r in records if r.get("vf_branch") is not None]
+        ax[0].plot(kb, [r["vf_branch"] for r in records if r.get("vf_branch") is not None], "b.--",
+                   label=f"{branch_deg}°")
+        ax[0].legend()
     ax[0].set_ylabel("V_f")
     ax[1].semilogy(k, [max(abs(r["cl_mean"] - cl_target), 1e-16) for r in records], "k.-")
     ax[1].set_ylabel("|C̄_l − target|")
