@@ -247,3 +247,12 @@ def test_supercritical_constraint_is_the_branch_at_the_larger_amplitude(tmp_path
                            (0.75, sc["vf_optimized"], "accepted_branch_state.npz")):
         curve = tsaero.lco("isogai", 0.6, (amp,), (1,), "tiny", design=out, start_from=ck / state)
         assert curve.summary["curves"]["1"][0]["vf"] == pytest.approx(vf, rel=1e-6), amp
+
+
+def test_move_limit_slsqp_returns_when_the_starting_design_fails():
+    def evaluate(x, gradients):
+        raise EvaluationFailed("adjoint did not converge (injected)")
+
+    r = move_limit_slsqp(evaluate, [0.0, 0.0], [-1] * 2, [1] * 2)
+    assert not r.converged and "starting design" in r.message and "injected" in r.message
+    assert len(r.failures) == 1 and r.failures[0]["x"] == [0.0, 0.0] and not r.passes

@@ -245,12 +245,21 @@ class LCODesign:
 
     def gradients(self, x, q: AeroelasticState, names=("vf",), rtol: float = 1e-8) -> tuple[dict, dict]:
         """dI/dx for each functional by one coupled adjoint solve each (eqs. 4.3, 4.6) through the shape chain.
-        Returns ({name: gradient (n_vars,)}, {name: adjoint solve record}); an unconverged adjoint raises."""
+        Returns ({name: gradient (n_vars,)}, {name: adjoint solve record}); an unconverged adjoint raises.
+
+        The transposed preconditioner starts from the primal's last flow block; a functional whose adjoint does
+        not converge with it is solved again with a block factorized at q: a primal that converged in a couple of
+        steps from a nearby state keeps a block of that state (the first supercritical-constrained coarse run's
+        1.25° baseline adjoint stopped at 2.6e-7 after 601 iterations)."""
         for name in names:
             checks.one_of(name, FUNCTIONALS, "functions")
         x = self.check(x)
         self.problem.nodes0 = self.nodes0(x)
-        adj = coupled_adjoint(self.problem, self.problem.fl.flatten(q), tuple(names), rtol=rtol)
+        flat = self.problem.fl.flatten(q)
+        adj = coupled_adjoint(self.problem, flat, tuple(names), rtol=rtol)
+        failed = tuple(n for n in names if not adj[n]["converged"])
+        if failed and adj["preconditioner"]["reused_flow_block"]:
+            adj.update(coupled_adjoint(self.problem, flat, failed, rtol=rtol, reuse_flow_block=False))
         grads, records = {}, {}
         for name in names:
             a = adj[name]

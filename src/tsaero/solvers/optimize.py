@@ -41,6 +41,12 @@ class OptimizationResult:
     wall_time_s: float = 0.0
 
 
+def _failure(pass_, move, exc, t0) -> dict:
+    """A failure record: the pass, the move limit, the message, the failed design and its analysis time."""
+    return dict(pass_=pass_, move=move, message=str(exc), time_s=time.perf_counter() - t0,
+                x=getattr(exc, "x", None), analysis_time_s=getattr(exc, "time_s", None))
+
+
 def _merit(ev, penalty):
     return ev["f"] + penalty * (np.sum(np.abs(ev["c_eq"])) + np.sum(np.maximum(0.0, -ev["c_ineq"])))
 
@@ -88,7 +94,12 @@ def move_limit_slsqp(evaluate, x0, lower, upper, move: float = 2e-3, max_move: f
             cache[key] = e
         return e
 
-    e_x = ev(x, True)
+    try:
+        e_x = ev(x, True)
+    except EvaluationFailed as exc:  # nothing to back off to: the start is the result, not converged
+        res.failures.append(_failure(first_pass, delta, exc, t0))
+        res.message, res.wall_time_s = f"stopped: the analysis of the starting design failed ({exc})", time.perf_counter() - t0
+        return res
     for p in range(first_pass, first_pass + max_passes):
         lo, hi = np.maximum(lower, x - delta), np.minimum(upper, x + delta)
         visited = []
@@ -107,8 +118,7 @@ def move_limit_slsqp(evaluate, x0, lower, upper, move: float = 2e-3, max_move: f
             x_new = np.round(np.clip(out.x, lo, hi), 11)
             e_new = ev(x_new, True)
         except EvaluationFailed as exc:
-            res.failures.append(dict(pass_=p, move=delta, message=str(exc), time_s=time.perf_counter() - t0,
-                                     x=getattr(exc, "x", None), analysis_time_s=getattr(exc, "time_s", None)))
+            res.failures.append(_failure(p, delta, exc, t0))
             delta /= 4.0
             ok = [v for v in visited if v.tobytes() in cache]
             best = min(ok, key=lambda v: _merit(cache[v.tobytes()], penalty), default=x)
