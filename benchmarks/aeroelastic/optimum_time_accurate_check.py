@@ -4,10 +4,10 @@ above its V_f and look for decay below, growth above.
 For each factor f (default 0.95 and 1.05) this runs `tsaero simulate --design <optimize out> --start-from <state>
 --vf f·V_f` (Newmark-β + BDF2 dual time on the optimized grid at the optimized angle, from the periodic motion of a
 converged time-spectral state), or reads such runs already made (--time-accurate). A march below V_f passes if the
-motion decays, or settles on a periodic cycle smaller than the design amplitude; above, if it grows, or settles on
-a larger one. The default state is the optimizer's own (<out>/optimized_state.npz); --start-from takes another,
-e.g. an `lco --design` point with more harmonics, and --vf the V_f to bracket (default: the optimizer's). The thesis
-never checked its optimum this way, so no thesis number stands beside ours.
+motion does not grow and ends below the design amplitude; above, if it grows or ends above it (`verdict`). The
+default state is the optimizer's own (<out>/optimized_state.npz); --start-from takes another, e.g. an `lco
+--design` point with more harmonics, and --vf the V_f to bracket (default: the optimizer's). The thesis never
+checked its optimum this way, so no thesis number stands beside ours.
 
     .venv/bin/python benchmarks/aeroelastic/optimum_time_accurate_check.py --optimum <optimize out> \\
         [--start-from STATE.npz] [--vf V] [--factors 0.95,1.05] [--periods 10] [--time-accurate <sim>,<sim>] \\
@@ -25,10 +25,12 @@ from tsaero.cli import main as tsaero_main
 
 
 def verdict(side: str, state: str, alpha1_deg, amplitude_deg: float) -> bool:
-    """Whether a march on `side` ("below" or "above" V_f) behaves as a real V_f demands."""
-    if state == "periodic" and alpha1_deg is not None:
-        return alpha1_deg < amplitude_deg if side == "below" else alpha1_deg > amplitude_deg
-    return state == ("decaying" if side == "below" else "growing")
+    """Whether a march on `side` ("below" or "above" V_f) behaves as a real V_f demands: below, not growing and
+    ending under the design amplitude; above, growing or ending over it (a march that grew from 1° to a larger
+    LCO and is settling there reads "decaying" over its last cycles)."""
+    if side == "below":
+        return state != "growing" and (alpha1_deg is None or alpha1_deg < amplitude_deg)
+    return state == "growing" or (alpha1_deg is not None and alpha1_deg > amplitude_deg)
 
 
 def march(optimum: Path, state: Path, vf: float, periods: float, out: Path) -> dict:
