@@ -515,7 +515,9 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     without the cap). ``supercritical_deg`` (> ``amplitude_deg``): each design is also solved at that larger
     amplitude, and V_f there ≥ V_f at the design amplitude is one more constraint — the LCO branch rising through
     the design amplitude, a stable (supercritical) LCO. Without it the coarse max-vf optima lie on falling
-    branches (n = 5 optimum: V_f 1.0273 at 1°, 0.9804 at 1.25°) and march to a larger LCO below their V_f."""
+    branches (n = 5 optimum: V_f 1.0273 at 1°, 0.9804 at 1.25°) and march to a larger LCO below their V_f; with
+    1.25° the coarse n = 3 optimum's n = 5 V_f (`harmonic_check`) passes the time-accurate bracket
+    (benchmarks/README.md)."""
     import dataclasses
 
     from ..aeroelastic.sweeps import load_state, save_state
