@@ -79,6 +79,7 @@ def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     check = s["harmonic_check"]
     assert check["converged"] and check["instances"] == 5 and check["vf_n"] == s["optimized"]["vf"]
     assert check["vf"] == pytest.approx(curve.summary["curves"]["2"][0]["vf"], rel=1e-6)
+    assert check["omega_ratio"] == pytest.approx(curve.summary["curves"]["2"][0]["omega_ratio"], rel=1e-6)
     assert check["truncated"] == (abs(check["vf"] / check["vf_n"] - 1) > 0.01)
     assert curve.summary["design"]["ffd_lattice"] == "body-fitted"
     assert curve.summary["alpha_mean_deg"] == pytest.approx(json.loads((out / "design.json").read_text())["alpha_mean_deg"])

@@ -372,6 +372,9 @@ def harmonic_check(case, mach, mesh, instances: int, amplitude_deg: float, box: 
             progress(f"harmonic check (n = {n}): {rec['message']}")
         return rec
     rel = float(q2.vf) / float(q.vf) - 1.0
+    # ω̄ beside V_f: from one start n + 2 instances can have more than one LCO at this amplitude (the coarse
+    # supercritical optimum's n = 5: 1.0678 here, 1.0943 at ω/ω_α 1.0949 through `lco`'s start), told apart by it
+    rec.update(omega_ratio_n=float(q.omega_ratio), omega_ratio=float(q2.omega_ratio))
     rec.update(vf=float(q2.vf), relative_difference=rel, truncated=bool(abs(rel) > HARMONIC_CHECK_TOL),
                converged=True, message=info["message"], newton_steps=info["newton_steps"],
                wall_time_s=time.perf_counter() - t0)
