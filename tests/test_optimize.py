@@ -80,6 +80,12 @@ def test_max_vf_on_tiny_survives_an_injected_failure_and_resumes(tmp_path):
     assert check["converged"] and check["instances"] == 5 and check["vf_n"] == s["optimized"]["vf"]
     assert check["vf"] == pytest.approx(curve.summary["curves"]["2"][0]["vf"], rel=1e-6)
     assert check["omega_ratio"] == pytest.approx(curve.summary["curves"]["2"][0]["omega_ratio"], rel=1e-6)
+    # … and its ratio is to the baseline's V_f with the same 5 instances (the baseline's own LCO at 0.5°)
+    base5 = tsaero.lco("isogai", 0.6, (kw["amplitude_deg"],), (2,), "tiny", start_from=tmp_path / "opt.checkpoint" /
+                       "baseline_state.npz", design=zero_design(out, tmp_path))
+    assert check["vf_baseline"] == pytest.approx(base5.summary["curves"]["2"][0]["vf"], rel=1e-6)
+    assert check["vf_ratio"] == pytest.approx(check["vf"] / check["vf_baseline"], rel=1e-12)
+    assert any(c["quantity"] == "V_f optimized / baseline, n = 5" for c in s["comparison"])
     assert check["truncated"] == (abs(check["vf"] / check["vf_n"] - 1) > 0.01)
     assert curve.summary["design"]["ffd_lattice"] == "body-fitted"
     assert curve.summary["alpha_mean_deg"] == pytest.approx(json.loads((out / "design.json").read_text())["alpha_mean_deg"])
@@ -257,3 +263,12 @@ def test_move_limit_slsqp_returns_when_the_starting_design_fails():
     r = move_limit_slsqp(evaluate, [0.0, 0.0], [-1] * 2, [1] * 2)
     assert not r.converged and "starting design" in r.message and "injected" in r.message
     assert len(r.failures) == 1 and r.failures[0]["x"] == [0.0, 0.0] and not r.passes
+
+
+def zero_design(out, folder):
+    """The design.json of `out`'s baseline: its lattice and angle, every displacement zero."""
+    d = json.loads((out / "design.json").read_text())
+    d.update(displacements=[0.0] * len(d["displacements"]), dalpha_deg=0.0)
+    path = folder / "baseline_design.json"
+    path.write_text(json.dumps(d))
+    return path

@@ -348,13 +348,16 @@ HARMONIC_CHECK_TOL = 0.01  # |V_f(n + 2) / V_f(n) − 1| above which the optimum
 
 
 def harmonic_check(case, mach, mesh, instances: int, amplitude_deg: float, box: FFDBox, x, q, solver,
-                   progress=None) -> dict:
+                   progress=None, baseline_state=None) -> dict:
     """V_f of the optimized design x with two more time instances (n + 2, one more harmonic) at the same
     amplitude, from its converged state q trigonometrically resampled: the optimizer maximizes the n-instance
     V_f, and a section it has made strongly nonlinear can have its V_f inflated by the truncation — the coarse
     body-fitted max-vf optimum's 1° V_f is 1.0515 with n = 3, 0.9911 with 5 and 0.9667 with 7, while the
     baseline's moves by 0.1 % (benchmarks/README.md). Returns {instances, vf, relative_difference, truncated,
-    converged, message, wall_time_s}; a failed solve is reported, not raised."""
+    converged, message, wall_time_s}; a failed solve is reported, not raised. With ``baseline_state`` (the
+    baseline's converged n-instance state) the baseline is solved with n + 2 as well: ``vf_baseline`` and
+    ``vf_ratio``, the ratio the optimizer's own would be with one more harmonic (on the coarse constrained optimum
+    the one its time-accurate bracket confirms)."""
     from ..aeroelastic.sweeps import resampled_start
 
     t0 = time.perf_counter()
@@ -363,7 +366,7 @@ def harmonic_check(case, mach, mesh, instances: int, amplitude_deg: float, box: 
     design = LCODesign(system, box, solver)
     start = resampled_start(q, n, np.radians(amplitude_deg))
     rec = dict(instances=n, vf_n=float(q.vf), vf=None, relative_difference=None, truncated=None, converged=False,
-               message="", tolerance=HARMONIC_CHECK_TOL)
+               message="", tolerance=HARMONIC_CHECK_TOL, vf_baseline=None, vf_ratio=None)
     try:
         q2, info = design.solve(np.asarray(x, float), start)
     except DesignFailure as exc:
@@ -375,13 +378,21 @@ def harmonic_check(case, mach, mesh, instances: int, amplitude_deg: float, box: 
     # ω̄ beside V_f: from one start n + 2 instances can have more than one LCO at this amplitude (the coarse
     # supercritical optimum's n = 5: 1.0678 here, 1.0943 at ω/ω_α 1.0949 through `lco`'s start), told apart by it
     rec.update(omega_ratio_n=float(q.omega_ratio), omega_ratio=float(q2.omega_ratio))
+    if baseline_state is not None:  # after the optimum's solve, which it must not steer (n + 2 may have two LCOs)
+        try:
+            qb, _ = design.solve(np.zeros(design.n_vars), resampled_start(baseline_state, n, np.radians(amplitude_deg)))
+            rec.update(vf_baseline=float(qb.vf), vf_ratio=float(q2.vf) / float(qb.vf))
+        except DesignFailure as exc:
+            rec["baseline_message"] = f"not converged: {exc}"
     rec.update(vf=float(q2.vf), relative_difference=rel, truncated=bool(abs(rel) > HARMONIC_CHECK_TOL),
                converged=True, message=info["message"], newton_steps=info["newton_steps"],
                wall_time_s=time.perf_counter() - t0)
     if progress:
         progress(f"harmonic check: V_f {float(q.vf):.6f} with n = {instances}, {float(q2.vf):.6f} with n = {n} "
-                 f"({rel:+.2%})" + (f" — more than {HARMONIC_CHECK_TOL:.0%}: the optimum's V_f is not converged in "
-                                    f"the harmonics; optimize with --instances {n}" if rec["truncated"] else ""))
+                 f"({rel:+.2%})" + ("" if rec["vf_ratio"] is None else
+                                    f", × {rec['vf_ratio']:.4f} the baseline's {rec['vf_baseline']:.6f}")
+                 + (f" — more than {HARMONIC_CHECK_TOL:.0%}: the optimum's V_f is not converged in "
+                    f"the harmonics; optimize with --instances {n}" if rec["truncated"] else ""))
     return rec
 
 
@@ -656,7 +667,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     harmonics = None
     if check_harmonics:
         harmonics = harmonic_check(case, mach, mesh, instances, amplitude_deg, box, x_opt, q_opt,
-                                   coupled_solver(progress=newton_log), progress)
+                                   coupled_solver(progress=newton_log), progress, baseline_state=q0)
     wall = time.perf_counter() - t0
     summary = dict(analysis="optimize", problem=problem, case=case.name, mach=mach, mesh=mesh,
                    grid=[system.flow.grid.ni, system.flow.grid.nj], alpha_mean_deg=case.alpha_mean_deg,
@@ -688,6 +699,10 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                                        source="Table 7.4"),
                                   dict(quantity="baseline C̄_l", ours=baseline["cl_mean"],
                                        thesis=OPTIMIZE_REFERENCE["cl_mean"], source="Table 7.4")]
+        if harmonics and harmonics["vf_ratio"] is not None:  # the same ratio with one more harmonic
+            summary["comparison"].append(dict(quantity=f"V_f optimized / baseline, n = {harmonics['instances']}",
+                                              ours=harmonics["vf_ratio"], thesis=thesis_ratio,
+                                              source="Table 7.4 (n = 3)"))
         if trimmed is not None:
             # the thesis's baseline meets C̄_l = 0.3 at its angle; ours at that angle may not, so the ratio from
             # the trimmed (lift-matched) airfoil is the one that compares with Table 7.4's
