@@ -1,5 +1,6 @@
 """The optimizer (issue 10, item 4): the move-limit SLSQP on a problem with a known KKT point and an injected
 analysis failure, and the LCO-speed optimization on the tiny mesh with a failure injected in its loop and a resume."""
+import dataclasses
 import json
 
 import numpy as np
@@ -272,3 +273,27 @@ def zero_design(out, folder):
     path = folder / "baseline_design.json"
     path.write_text(json.dumps(d))
     return path
+
+
+def test_flutter_of_an_optimized_section_is_the_design_analysis_point(tmp_path):
+    """`flutter --design`: the point of a section given by a design.json (its shape on every level of the cold
+    start, its angle) is the one `LCODesign` solves for that design from the baseline's state."""
+    from tsaero.aeroelastic.design import LCODesign
+    from tsaero.aeroelastic.newton import CoupledNewtonKrylov
+    from tsaero.analyses.aeroelastic import _system
+    from tsaero.cases import ISOGAI
+    from tsaero.geometry.ffd import FFDBox
+
+    disp = [0.004, -0.003, 0.002, 0.001]
+    path = tmp_path / "design.json"
+    path.write_text(json.dumps(dict(case="isogai", mach=0.6, mesh="tiny", alpha_mean_deg=1.0, ffd_points=4,
+                                    tie_edges=False, ffd_lattice="box", displacements=disp, dalpha_deg=0.5)))
+    r = tsaero.flutter("isogai", mach=0.6, mesh="tiny", amplitude_deg=0.5, design=path)
+    assert r["converged"] and r["design"]["displacements"] == disp and r["alpha_mean_deg"] == 1.0
+    assert r["comparison"] == []  # the thesis's numbers are of the baseline section
+    base = tsaero.flutter(dataclasses.replace(ISOGAI, alpha_mean_deg=1.0), mach=0.6, mesh="tiny", amplitude_deg=0.5)
+    design = LCODesign(_system(dataclasses.replace(ISOGAI, alpha_mean_deg=1.0), 0.6, "tiny", 3, 0.5),
+                       FFDBox(n_chord=2), CoupledNewtonKrylov(rtol=1e-11))
+    q, _ = design.solve(np.r_[disp, 0.5], base.solution)
+    assert r["vf"] == pytest.approx(float(q.vf), rel=1e-7) and abs(r["vf"] - base["vf"]) > 1e-4
+    assert r["omega_ratio"] == pytest.approx(float(q.omega_ratio), rel=1e-7)

@@ -210,11 +210,13 @@ def _flutter(a, api):
     if a.case in WING_CASES:
         _section_only(a)
         a.out = a.out if a.out != "results/flutter" else f"results/flutter_{a.case}"
+        if a.design is not None:
+            raise ValueError(f"--design: applies to the typical-section cases, not the wing {a.case!r}")
         return api.wing_flutter(a.case, 0.499 if a.mach is None else a.mach, a.mesh, vf=a.vf,
                                 omega_ratio=a.omega_ratio, **_wing_kw(a))
     preconds = [s.strip() for s in str(a.precond).split(",") if s.strip()]
     return api.flutter(a.case, a.mach, a.mesh, a.amplitude_deg, a.instances, preconds, warm_start_from=a.warm_start_from,
-                       warm_start=a.warm_start, out=a.out, progress=True, **_coupled_kw(a))
+                       warm_start=a.warm_start, out=a.out, progress=True, design=a.design, **_coupled_kw(a))
 
 
 def _boundary(a, api):
@@ -369,6 +371,8 @@ def build_parser() -> argparse.ArgumentParser:
         ("--instances", dict(type=int, default=3, help="odd number of time instances n = 2H+1 ≥ 3")),
         ("--warm-start-from", dict(type=float, default=None, metavar="M",
                                    help="solve at Mach M first, then warm-start the requested Mach from it (§3.2)")),
+        ("--design", dict(default=None, metavar="DIR|design.json", help="section: the point of an optimized section, "
+                          "the design.json of a `tsaero optimize` results folder (its shape, angle)")),
         _WARM, *_COUPLED, *_WING, _OUT("flutter"))
     add("flutter-boundary", _boundary, "flutter speed index over a Mach range (transonic dip)", _CASE("isogai"),
         ("--mach", dict(required=True, help="start:stop:step, ascending, e.g. 0.70:0.90:0.01")), _MESH,

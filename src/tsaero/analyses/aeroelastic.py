@@ -129,19 +129,24 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
             warm_start_from: float | None = None, warm_start: str = "two-level", rtol: float = 1e-10,
             max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0,
             flow_precision: str = "double", flow_corrections: int = 0, out=None,
-            progress=None, model: str = "euler", reynolds: float | None = None) -> Result:
+            progress=None, model: str = "euler", reynolds: float | None = None, design=None) -> Result:
     """One flutter/LCO point of a typical-section case by coupled Newton–Krylov (ch. 3, §6.1.4).
 
     The start: the user's (V_f, ω/ω_α), else the linear estimate (carried up in Mach and through the coarser
     nested grids: `first_start`); with ``warm_start_from`` = M₀ the point at M₀ is solved first and the requested
     Mach warm-started from it (§3.2; "two-level" through the next coarser grid first). ``precond`` may be a list:
-    the same start is then solved with each preconditioner (the Fig. 6.15 comparison).
+    the same start is then solved with each preconditioner (the Fig. 6.15 comparison). ``design``: an optimized
+    section (an `optimize` results folder or its design.json; its shape on every grid level of the start, its
+    mean angle in place of the case's), e.g. its small-amplitude flutter speed; no thesis number then.
     """
+    from .design import design_case
+
     progress = progress_printer(progress)
     case = resolve_case(case, "section")
+    case, shape, design_record = design_case(case, design)
     preconds = [precond] if isinstance(precond, str) else list(precond)
     amp = case.amplitude_deg if amplitude_deg is None else amplitude_deg
-    target = _system(case, mach, mesh, instances, amp, model, reynolds)
+    target = _system(case, mach, mesh, instances, amp, model, reynolds, shape)
     _start_checks(vf, omega_ratio)
     check_warm_start(warm_start)
     solvers = {pc: coupled_solver(pc, rtol, max_steps, refresh_every, diagonal_correction, progress, flow_precision,
@@ -151,7 +156,7 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
     summary = dict(analysis="flutter", case=case.name, airfoil=case.airfoil, alpha_mean_deg=case.alpha_mean_deg,
                    mesh=mesh, grid=[target.flow.grid.ni, target.flow.grid.nj], mach=target.mach, amplitude_deg=amp,
                    instances=instances, warm_start=warm_start if warm_start_from is not None else None,
-                   **_model_fields(target))
+                   design=design_record, **_model_fields(target))
     if warm_start_from is not None:
         prev = target.at(mach=checks.mach(warm_start_from, "warm_start_from"))
         q0, info = first_start(prev, vf, omega_ratio, solver, progress)
@@ -185,7 +190,8 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
                    preconditioners={k: {kk: v[kk] for kk in ("converged", "vf", "omega_ratio", "newton_steps",
                                                              "gmres_total", "orders", "wall_time_s", "newton_time_s",
                                                              "history")} for k, v in runs.items()})
-    summary.update(comparison=[dict(r, ours=main["vf"]) for r in _thesis_vf(case, target.mach, model)],
+    summary.update(comparison=[] if shape is not None else [dict(r, ours=main["vf"])
+                                                           for r in _thesis_vf(case, target.mach, model)],
                    reference=case.reference)
     q = sols[preconds[0]].value
     if out is not None:
