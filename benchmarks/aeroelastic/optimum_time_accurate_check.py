@@ -33,9 +33,9 @@ def verdict(side: str, state: str, alpha1_deg, amplitude_deg: float) -> bool:
     return state == "growing" or (alpha1_deg is not None and alpha1_deg > amplitude_deg)
 
 
-def march(optimum: Path, state: Path, vf: float, periods: float, out: Path) -> dict:
-    """`tsaero simulate` of the optimized section at `vf` from `state`; its summary."""
-    s = json.loads((optimum / "summary.json").read_text())
+def march(optimum: Path, s: dict, state: Path, vf: float, periods: float, out: Path) -> dict:
+    """`tsaero simulate` of the optimized section (results folder `optimum`, its summary `s`) at `vf` from
+    `state`; the march's summary."""
     rc = tsaero_main(["simulate", "--case", s["case"], "--mach", str(s["mach"]), "--mesh", s["mesh"],
                       "--design", str(optimum), "--start-from", str(state), "--vf", repr(vf), "--periods",
                       str(periods), "--out", str(out)])
@@ -72,7 +72,7 @@ def main(argv=None):
         runs = []
         for f in factors:
             folder = out / f"simulate_{f:g}"
-            runs.append(march(optimum, state, f * vf, args.periods, folder) | dict(folder=str(folder)))
+            runs.append(march(optimum, opt, state, f * vf, args.periods, folder) | dict(folder=str(folder)))
     rows = []
     for r in runs:
         factor = float(r["vf"]) / vf

@@ -214,10 +214,7 @@ class LCODesign:
                             solver=NewtonKrylov(rtol=1e-6), nodes0=nodes0)
             if np.isfinite(fs.history[-1]["residual"]):
                 start = start._replace(flow=jnp.asarray(fs.value))
-            solver = self.solver
-            if np.isfinite(budget):
-                solver = dataclasses.replace(solver, max_steps=int(min(solver.max_steps, budget - steps)))
-            sol = solver.solve(self.problem, start)
+            sol = self._direct(x, start, int(min(self.solver.max_steps, budget - steps)))
             steps, method = steps + sol.stats["steps"], method + ", then flow-only + coupled"
         self.analyses += 1
         info = dict(converged=sol.converged, message=sol.message, newton_steps=steps, method=method,

@@ -549,7 +549,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     if analysis_steps is not None:
         checks.integer(analysis_steps, "analysis_steps", 1)
     if supercritical_deg is not None:
-        checks.number(supercritical_deg, "supercritical_deg", amplitude_deg, 10.0, open_low=True)
+        checks.number(supercritical_deg, "supercritical_deg", amplitude_deg, 10.0)
     case = resolve_case(case, "section")
     if alpha_deg is not None:
         checks.number(alpha_deg, "alpha", *ALPHA_RANGE_DEG, open_low=False)
