@@ -180,24 +180,29 @@ def test_time_spectral_lu_is_the_exact_inverse_of_the_whole_system(problem, orde
     assert 1e-9 < err < 1e-4  # float32 factors: a few digits, not sixteen
 
 
+@pytest.mark.parametrize("precision", ["double", "single"])
 @pytest.mark.parametrize("backend", ["pardiso", "superlu"])
-def test_fill_reducing_lu_solves_with_a_and_its_transposes(backend, monkeypatch):
+def test_fill_reducing_lu_solves_with_a_and_its_transposes(backend, precision, monkeypatch):
     """`sparse_lu` with a fill-reducing ordering (PARDISO's own, or SuperLU of A[perm][:, perm]) solves with A, Aᵀ
-    and Aᴴ, real and complex, for real and complex right-hand sides."""
+    and Aᴴ, real and complex, for real and complex right-hand sides, in double precision to 1e-12 and in single to
+    float32's digits (and not more: the factors are float32)."""
     if backend == "pardiso":
         pytest.importorskip("pymklpardiso")
     monkeypatch.setenv("TSAERO_SPARSE_LU", backend)
     rng = np.random.default_rng(3)
     perm = rng.permutation(M)
     real = _blocks(rng, 0.0)[0]
+    low, high = (0.0, 1e-12) if precision == "double" else (1e-10, 1e-5)
     for A in (real, (real + 0.7j * sp.diags(rng.uniform(0.5, 1.5, M))).tocsc()):
-        lu = sparse_lu(A, perm)
+        lu = sparse_lu(A, perm, precision)
         assert type(lu).__name__ == ("PardisoLU" if backend == "pardiso" else "_PermutedLU")
         assert lu.fill_nnz >= A.nnz
         for trans, op in (("N", A), ("T", A.T), ("H", A.conj().T)):
             for v in (rng.standard_normal(M), rng.standard_normal(M) + 1j * rng.standard_normal(M)):
                 x = lu.solve(v, trans)
-                assert np.linalg.norm(op @ x - v) < 1e-12 * np.linalg.norm(v), (trans, A.dtype, v.dtype)
+                assert x.dtype == (np.complex128 if np.iscomplexobj(A.data) or np.iscomplexobj(v) else np.float64)
+                err = np.linalg.norm(op @ x - v) / np.linalg.norm(v)
+                assert low <= err < high, (trans, A.dtype, v.dtype, err)
     with pytest.raises(ValueError, match="trans"):
         lu.solve(v, "X")
 

@@ -40,7 +40,7 @@ VISCOUS_COUPLED_ATOL = 1e-12
 
 
 def coupled_solver(precond: str = "direct", rtol: float = 1e-10, max_steps: int = 40, refresh_every: int = 10,
-                   diagonal_correction: float = 0.0, progress=None, flow_precision: str = "double",
+                   diagonal_correction: float = 0.0, progress=None, flow_precision: str | None = None,
                    flow_corrections: int = 0, model: str = "euler", flow_block: str = "spectral",
                    refresh_krylov_iterations: int | None = None,
                    refresh_krylov_rate: float | None = None) -> CoupledNewtonKrylov:
@@ -128,7 +128,7 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
             instances: int = 3, precond="direct", vf: float | None = None, omega_ratio: float | None = None,
             warm_start_from: float | None = None, warm_start: str = "two-level", rtol: float = 1e-10,
             max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0,
-            flow_precision: str = "double", flow_corrections: int = 0, out=None,
+            flow_precision: str | None = None, flow_corrections: int = 0, out=None,
             progress=None, model: str = "euler", reynolds: float | None = None, design=None) -> Result:
     """One flutter/LCO point of a typical-section case by coupled Newton–Krylov (ch. 3, §6.1.4).
 
@@ -211,7 +211,7 @@ def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", am
                      instances: int = 3, precond: str = "direct", vf: float | None = None,
                      omega_ratio: float | None = None, warm_start: str = "two-level", rtol: float = 1e-10,
                      max_steps: int = 40, refresh_every: int = 10, diagonal_correction: float = 0.0,
-                     flow_precision: str = "double", flow_corrections: int = 0, out=None,
+                     flow_precision: str | None = None, flow_corrections: int = 0, out=None,
                      progress=None, workers: int | None = None, scheduler: str | None = None, model: str = "euler",
                      reynolds: float | None = None, arclength: dict | None = None) -> Result:
     """V_f over ascending Mach numbers at a small amplitude (the transonic dip, §6.1.3); each point is written to
@@ -338,7 +338,7 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
     the linear estimate, which an optimized section's need not be near. With
     ``workers`` / ``scheduler`` (a Dask cluster, `tsaero.aeroelastic.parallel`) the harmonic counts run at once,
     each from its own cold start. ``flow_block`` (`lco_flow_block`; None: by the instance count) with, for "full",
-    the settings LCO_FULL_BLOCK where ``flow_precision`` / ``refresh_every`` are None (else "double" / 10);
+    the settings LCO_FULL_BLOCK where ``flow_precision`` / ``refresh_every`` are None (else `default_precision` / 10);
     ``flow_corrections`` applies to the "spectral" block."""
     progress = progress_printer(progress, None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / "progress.log")
     case = resolve_case(case, "section")

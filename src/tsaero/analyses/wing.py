@@ -149,7 +149,7 @@ def solve_wing_levels(definition: WingProblemDefinition, n: int, motion_of, star
         flow = definition.at(mesh=lvl).time_spectral(n)
         motion = motion_of(flow)
         system = FlowSystem(flow, motion, seed_batch=seed_batch, local_solver=precond, local_options=options,
-                            precision=WING_FLOW_PRECISION if precond == "schwarz" else "double")
+                            precision=WING_FLOW_PRECISION if precond == "schwarz" else None)
         # The loads at every Newton step (instance means) go into the history: whether C_L has settled is what a
         # user reads off a solve that stalls short of its tolerance.
         system.monitor = lambda u, r, flow=flow, motion=motion: dict(zip(

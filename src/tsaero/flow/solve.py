@@ -22,6 +22,7 @@ from ..solvers.jacobian import (
     check_precision,
     circulant_kronecker_solver,
     corrected_circulant_solver,
+    default_precision,
     ilu_factorization,
     lattice_colouring_available,
     lu_factorization,
@@ -47,19 +48,21 @@ class FlowSystem:
     Schwarz over slabs of spanwise cell layers, one LU per slab (``local_options``: width, overlap, sweeps, axis;
     `tsaero.solvers.jacobian.schwarz_factorization`); "ilu", a threshold incomplete LU (drop_tol, fill_factor).
     ``colouring`` of the Jacobian's seeds (`tsaero.solvers.jacobian.structured_colouring`); None: "lattice" on a
-    3-D grid whose cells around divide by 8, else "product". ``precision`` applies to the "lu" and "schwarz" factors.
+    3-D grid whose cells around divide by 8, else "product". ``precision`` applies to the "lu" and "schwarz" factors
+    (None: `tsaero.solvers.jacobian.default_precision`).
     """
 
     def __init__(self, flow: TimeSpectralFlow, motion: Motion, ordering: str = "nested_dissection",
                  max_relative_change: float = 0.2, time_coupling: str = "spectral", seed_batch: int | None = None,
-                 precision: str = "double", local_solver: str = "lu", local_options: dict | None = None,
+                 precision: str | None = None, local_solver: str = "lu", local_options: dict | None = None,
                  colouring: str | None = None):
         check_time_coupling(time_coupling)
         if local_solver not in LOCAL_SOLVERS:
             raise ValueError(f"local_solver must be one of {', '.join(LOCAL_SOLVERS)}, got {local_solver!r}")
         self.local_solver, self.local_options = local_solver, dict(local_options or {})
         self.time_coupling = time_coupling
-        self.precision = check_precision(precision)  # of the preconditioner's LU factors (`SparseLU`)
+        # of the preconditioner's LU factors; None: `default_precision` (single with PARDISO)
+        self.precision = default_precision() if precision is None else check_precision(precision)
         self._flow, self._flow_ref = flow, None
         self.motion, self.nodes0 = motion, flow.nodes0
         self.shape = flow.shape

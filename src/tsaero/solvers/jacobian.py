@@ -26,6 +26,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .pardiso import TRANSPOSE_MODES, PardisoHandle
+from .pardiso import library as pardiso_library
+
 
 @lru_cache(maxsize=16)
 def nested_dissection_order(ni: int, nj: int, leaf: int = 4) -> np.ndarray:
@@ -325,8 +328,9 @@ def _by_real_parts(solve, v, trans):
 
 
 class PardisoLU:
-    """Intel oneMKL PARDISO's LU of A (through py-mkl-pardiso; float64 / complex128), with the interface of
-    `SparseLU`: ``solve(v, trans)`` for A, Aᵀ ("T") or Aᴴ ("H") and ``fill_nnz``.
+    """Intel oneMKL PARDISO's LU of A (`tsaero.solvers.pardiso`: float64 / complex128, or float32 / complex64 with
+    ``precision="single"``), with the interface of `SparseLU`: ``solve(v, trans)`` for A, Aᵀ ("T") or Aᴴ ("H"),
+    all three from the one factorization, and ``fill_nnz``.
 
     PARDISO orders A by its own METIS nested dissection (less fill than our cell ordering gives it: 163 against
     183 MB for the complex CT6 medium system) and pivots within its supernodes, perturbing tiny pivots (none were
@@ -335,62 +339,45 @@ class PardisoLU:
     Measured on the CT6 TS1 medium frequency systems (49 152 unknowns, one thread each; benchmarks/README.md
     "PARDISO for the flow block"): factorization 0.46 / 0.91 s (real / complex) against SuperLU's 0.58 / 1.24 s,
     0.22 / 0.56 s when the analysis of the same pattern is reused (below); solve 11.4 / 23.6 ms against 18.7 /
-    47.3 ms. Its MKL is sequential and the calls release the GIL, so the frequencies still run in threads
-    (`map_independent`).
+    47.3 ms; single precision about 1.5× faster again in both (`tsaero.solvers.pardiso`). Its MKL is sequential
+    and the calls release the GIL, so the frequencies still run in threads (`map_independent`).
 
     A preconditioner is rebuilt on the same sparsity pattern many times: a collected factorization releases its
     numbers (PARDISO phase 0) and leaves its analysis in a small pool (`_ANALYSES`, two kept), from which the next
-    factorization of that pattern takes it (phase 22 only). A transposed solve needs its own factorization
-    (PARDISO's transpose mode is set before it): made on the first such solve — only an adjoint asks for one."""
+    factorization of that pattern and precision takes it (phase 22 only)."""
 
-    _TRANSPOSE_MODE = {"N": 0, "H": 1, "T": 2}
-
-    def __init__(self, A):
+    def __init__(self, A, precision: str = "double"):
         A = sp.csr_matrix(A)
         if not A.has_sorted_indices:
             A = A.sorted_indices()
         self.complex = np.iscomplexobj(A.data)
-        self._pattern = (A.indptr.astype(np.int64), A.indices.astype(np.int64))
-        self._data = np.ascontiguousarray(A.data, dtype=np.complex128 if self.complex else np.float64)
-        self._factors = {}
-        # the analyses go back to the pool when this factorization is collected (not `self` in the callback)
-        weakref.finalize(self, _return_analyses, self._factors).atexit = False
-        self._factor("N")
-
-    def _factor(self, trans):
-        mode = self._TRANSPOSE_MODE[trans]
-        key = (self._pattern[0].size - 1, self._data.size, self.complex, mode)
-        entry = _take_analysis(key, self._pattern)
-        if entry is not None:
-            solver = entry[2]
-            solver.refactor_values(self._data)
-        else:
-            lib = _pardiso()
-            solver = lib.PardisoSolver(lib.MTYPE_COMPLEX_NONSYM if self.complex else lib.MTYPE_REAL_NONSYM, 0)
-            # iparm (0-based): 1 = 2 METIS ordering; 10, 12 = 0 no scaling, no weighted matching; 11 the
-            # transpose mode; 17 = −1 report the factors' entries
-            for index, value in ((1, 2), (10, 0), (12, 0), (11, mode), (17, -1)):
-                solver.set_iparm(index, value)
-            solver.set_pattern(ia=self._pattern[0], ja=self._pattern[1], n=key[0])
-            solver.factor(self._data)
-        self._factors[trans] = (key, self._pattern, solver)
+        self.single = check_precision(precision) == "single"
+        pattern = (A.indptr.astype(np.int64), A.indices.astype(np.int64))
+        key = (pattern[0].size - 1, A.data.size, self.complex, precision)
+        handle = _take_analysis(key, pattern)
+        if handle is None:
+            handle = PardisoHandle(pattern[0], pattern[1], self.complex, precision)
+        handle.factor(A.data)
+        self._handle = handle
+        self._entry = [(key, pattern, handle)]
+        # the analysis goes back to the pool when this factorization is collected (not `self` in the callback)
+        weakref.finalize(self, _return_analyses, self._entry).atexit = False
 
     @property
     def fill_nnz(self) -> int:
         """Entries of the L and U factors, as PARDISO reports them (iparm[17])."""
-        return int(self._factors["N"][2].get_iparm_value(17))
+        return self._handle.factor_nnz
 
     def solve(self, v, trans="N"):
-        if trans not in self._TRANSPOSE_MODE:
+        if trans not in TRANSPOSE_MODES:
             raise ValueError(f"trans: must be one of N, T, H, got {trans!r}")
         if not self.complex:
             trans = "T" if trans == "H" else trans
             if np.iscomplexobj(v):
-                return _by_real_parts(self.solve, v, trans)
-        if trans not in self._factors:
-            self._factor(trans)
-        dtype = np.complex128 if self.complex else np.float64
-        return self._factors[trans][2].solve(np.ascontiguousarray(v, dtype=dtype))
+                # both parts in one solve: the factors are read once for two right-hand sides
+                x = self._handle.solve(np.stack([v.real, v.imag], axis=1), trans)
+                return x[:, 0].astype(np.float64) + 1j * x[:, 1].astype(np.float64)
+        return self._handle.solve(v, trans).astype(np.complex128 if self.complex else np.float64, copy=False)
 
 
 # Idle PARDISO analyses (their numeric factors released), most recent last. An idle analysis still holds much
@@ -407,27 +394,24 @@ def _take_analysis(key, pattern):
         for k in range(len(_ANALYSES) - 1, -1, -1):
             entry = _ANALYSES[k]
             if entry[0] == key and all(np.array_equal(a, b) for a, b in zip(entry[1], pattern)):
-                return _ANALYSES.pop(k)
+                return _ANALYSES.pop(k)[2]
     return None
 
 
-def _return_analyses(factors: dict):
-    for entry in factors.values():
-        entry[2].run_phase(0)  # release L and U, keep the analysis
+def _return_analyses(entries: list):
+    for entry in entries:
+        entry[2].release_factors()  # release L and U, keep the analysis
         with _ANALYSES_LOCK:
             _ANALYSES.append(entry)
             del _ANALYSES[: max(len(_ANALYSES) - MAX_IDLE_ANALYSES, 0)]
-    factors.clear()
+    entries.clear()
 
 
 SPARSE_LU_BACKENDS = ("pardiso", "superlu")
 
 
-@lru_cache(maxsize=1)
 def _pardiso():
-    from pymklpardiso import _mkl_pardiso
-
-    return _mkl_pardiso
+    return pardiso_library()
 
 
 def sparse_lu_backend() -> str:
@@ -445,6 +429,13 @@ def sparse_lu_backend() -> str:
     except ImportError:
         return "superlu"
     return "pardiso"
+
+
+def default_precision() -> str:
+    """The precision of a preconditioner's LU factors where none is asked for: "single" with PARDISO (its float32
+    factorization and solves about 1.5× faster, the same GMRES counts: benchmarks/README.md "PARDISO in single
+    precision"), "double" with SuperLU (whose single-precision solves were no faster, its factorization slower)."""
+    return "single" if sparse_lu_backend() == "pardiso" else "double"
 
 
 class _PermutedLU:
@@ -465,12 +456,12 @@ class _PermutedLU:
 
 def sparse_lu(A, perm=None, precision: str = "double"):
     """A sparse LU of A whose ``solve(v, trans)`` solves with A (Aᵀ, Aᴴ): SuperLU with COLAMD and partial
-    pivoting when perm is None; else a fill-reducing factorization pivoting (near) the diagonal — PARDISO for
-    double precision where `sparse_lu_backend` says so, else SuperLU of A[perm][:, perm]."""
+    pivoting when perm is None; else a fill-reducing factorization pivoting (near) the diagonal — PARDISO (in
+    either precision) where `sparse_lu_backend` says so, else SuperLU of A[perm][:, perm]."""
     if perm is None:
         return SparseLU(A, "COLAMD", precision)
-    if check_precision(precision) == "double" and sparse_lu_backend() == "pardiso":
-        return PardisoLU(A)
+    if sparse_lu_backend() == "pardiso":
+        return PardisoLU(A, precision)
     return _PermutedLU(A, perm, precision)
 
 
