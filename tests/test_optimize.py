@@ -297,3 +297,29 @@ def test_flutter_of_an_optimized_section_is_the_design_analysis_point(tmp_path):
     q, _ = design.solve(np.r_[disp, 0.5], base.solution)
     assert r["vf"] == pytest.approx(float(q.vf), rel=1e-7) and abs(r["vf"] - base["vf"]) > 1e-4
     assert r["omega_ratio"] == pytest.approx(float(q.omega_ratio), rel=1e-7)
+
+
+def test_flutter_of_a_design_whose_cold_start_fails_continues_from_the_baseline(tmp_path, monkeypatch):
+    """Where the cold start of an optimized section fails on a coarser level, `flutter --design` solves the
+    baseline section's point and carries it to the design by the design continuation: the same point as the
+    shaped cold start gives (the injected failure stands in for the tiny level the coarse max-vf optimum failed)."""
+    from tsaero.analyses import aeroelastic
+    from tsaero.solvers.solution import SolverError
+
+    disp = [0.004, -0.003, 0.002, 0.001]
+    path = tmp_path / "design.json"
+    path.write_text(json.dumps(dict(case="isogai", mach=0.6, mesh="tiny", alpha_mean_deg=1.0, ffd_points=4,
+                                    tie_edges=False, ffd_lattice="box", displacements=disp, dalpha_deg=0.5)))
+    shaped = tsaero.flutter("isogai", mach=0.6, mesh="tiny", amplitude_deg=0.5, design=path)
+    cold = aeroelastic.first_start
+
+    def failing(system, *args, **kwargs):
+        if system.definition.shape is not None:
+            raise SolverError("grid sequencing: the tiny level did not converge (injected)", [])
+        return cold(system, *args, **kwargs)
+
+    monkeypatch.setattr(aeroelastic, "first_start", failing)
+    r = tsaero.flutter("isogai", mach=0.6, mesh="tiny", amplitude_deg=0.5, design=path)
+    assert r["converged"] and "design continuation" in r["point"]["start"]["method"]
+    assert r["vf"] == pytest.approx(shaped["vf"], rel=1e-7)
+    assert r["omega_ratio"] == pytest.approx(shaped["omega_ratio"], rel=1e-7)

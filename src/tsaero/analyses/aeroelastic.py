@@ -170,8 +170,11 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
         if warm_start == "two-level":
             start, tl = two_level_warm_start(start, target, solver, progress=progress)
             info = dict(tl, method=f"{info['method']}, {tl['method']}")
-    else:
+    elif shape is None:
         start, info = first_start(target, vf, omega_ratio, solver, progress)
+    else:
+        start, info = _design_start(case, target, shape, vf, omega_ratio, solver, progress,
+                                    (mach, mesh, instances, amp, model, reynolds))
     runs, sols, problem = {}, {}, solver.problem(target)
     solve = solve_after_two_level if warm_start_from is not None and warm_start == "two-level" else solve_point
     for pc in preconds:
@@ -205,6 +208,37 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
             plots.convergence(rf.path("convergence.png"), {k: v["history"] for k, v in runs.items()}, title)
             write_motion(rf, target, q, f"{title}: V_f = {main['vf']:.4f}, ω/ω_α = {main['omega_ratio']:.4f}")
     return Result(summary, main["history"], q)
+
+
+def _design_start(case, target: AeroelasticSystem, shape, vf, omega_ratio, solver, progress, where):
+    """The start of an optimized section's point: the cold start with its shape on every level (`first_start`);
+    where a level fails — an optimized shape on the tiny grid can (the coarse supercritical max-vf optimum did, on
+    the way to its medium point) — the baseline section's point on the target grid, carried to the design by the
+    design continuation of the optimizer (`LCODesign.solve` from Δx = 0)."""
+    from ..aeroelastic.design import DesignFailure, LCODesign
+    from ..solvers.solution import SolverError
+
+    try:
+        return first_start(target, vf, omega_ratio, solver, progress)
+    except SolverError as exc:
+        if progress:
+            progress(f"  the cold start of the design failed ({exc}); the baseline section's point first, then the "
+                     "design continuation from it")
+        cold = str(exc)
+    base = _system(case, *where)
+    q0, info = first_start(base, vf, omega_ratio, solver, progress)
+    sol, _ = solve_point(base, q0, solver, progress=progress)
+    if not sol.converged:
+        raise SolverError(f"the design's cold start failed ({cold}), and so did the baseline section's point: "
+                          f"{sol.message}", sol.history)
+    x = np.r_[np.asarray(shape.displacements, dtype=float), shape.dalpha_deg]
+    try:
+        q, stats = LCODesign(base, shape.box(), solver).solve(x, sol.value, start_x=np.zeros_like(x))
+    except DesignFailure as exc:
+        raise SolverError(f"the design's cold start failed ({cold}), and so did the design continuation from the "
+                          f"baseline section's point: {exc}", exc.history) from None
+    return q, dict(info, method=f"baseline point, then the design continuation ({stats.get('method', '')}); the "
+                                f"cold start of the design failed: {cold}")
 
 
 def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", amplitude_deg: float | None = None,
