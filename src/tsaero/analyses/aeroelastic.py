@@ -3,6 +3,7 @@ section, from the case to the results folder, with the warm-start orchestration 
 from __future__ import annotations
 
 import time
+from functools import partial
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -177,6 +178,8 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
                                     (mach, mesh, instances, amp, model, reynolds))
     runs, sols, problem = {}, {}, solver.problem(target)
     solve = solve_after_two_level if warm_start_from is not None and warm_start == "two-level" else solve_point
+    if info.get("design_continuation"):  # a converged state of this very system: no flow-only solve first
+        solve = partial(solve_point, flow_first=False)
     for pc in preconds:
         if progress:
             progress(f"M = {target.mach}: precond {pc}")
@@ -237,8 +240,8 @@ def _design_start(case, target: AeroelasticSystem, shape, vf, omega_ratio, solve
     except DesignFailure as exc:
         raise SolverError(f"the design's cold start failed ({cold}), and so did the design continuation from the "
                           f"baseline section's point: {exc}", exc.history) from None
-    return q, dict(info, method=f"baseline point, then the design continuation ({stats.get('method', '')}); the "
-                                f"cold start of the design failed: {cold}")
+    method = f"baseline point, then the design continuation ({stats.get('method', '')}); its cold start failed: {cold}"
+    return q, dict(info, design_continuation=True, method=method)
 
 
 def flutter_boundary(case="isogai", machs=(0.70, 0.72), mesh: str = "coarse", amplitude_deg: float | None = None,
