@@ -179,6 +179,37 @@ def test_a_checkpoint_of_the_box_lattice_is_not_resumed_with_the_body_fitted_one
         _check_checkpoint_settings(tmp_path, dict(problem="max-vf", mesh="medium", ffd=16, ffd_lattice="body-fitted"))
 
 
+def test_start_design_states_are_prolonged_to_this_grid(tmp_path):
+    """A start design's saved optimum (optimized_state.npz of a coarser grid) becomes the first analysis's start
+    on this grid by the nested prolongation, its branch state too (else the optimum's state resampled at the
+    branch's amplitude); a state of another instance count or of a finer grid is not used."""
+    from tsaero.aeroelastic.motion import magnitude_phase
+    from tsaero.aeroelastic.sweeps import prolong_state, save_state
+    from tsaero.aeroelastic.system import AeroelasticState
+    from tsaero.analyses.aeroelastic import _system
+    from tsaero.analyses.design import _start_design_states
+    from tsaero.cases import ISOGAI
+
+    tiny, coarse = (_system(ISOGAI, 0.6, mesh, 3, 1.0) for mesh in ("tiny", "coarse"))
+    rng = np.random.default_rng(0)
+    alpha = np.radians(1.0) * np.cos(2 * np.pi * np.arange(3) / 3)
+    q = AeroelasticState(np.array(0.7), np.array(0.9), 0.1 * alpha, alpha, rng.standard_normal(tiny.flow.shape))
+    save_state(tmp_path / "optimized_state.npz", q)
+    q1, qb = _start_design_states(tmp_path, coarse)
+    assert q1.flow.shape == coarse.flow.shape and qb is None
+    assert np.array_equal(q1.flow, prolong_state(q).flow) and float(q1.vf) == 0.7
+    q2, qb = _start_design_states(tmp_path / "design.json", coarse, coarse.at(amplitude=np.radians(1.25)))
+    assert np.array_equal(q2.flow, q1.flow) and float(magnitude_phase(qb.alpha)[0]) == pytest.approx(np.radians(1.25))
+    tmp_path.with_suffix(".checkpoint").mkdir()
+    save_state(tmp_path.with_suffix(".checkpoint") / "accepted_branch_state.npz", q._replace(vf=np.array(0.8)))
+    _, qb = _start_design_states(tmp_path, coarse, coarse.at(amplitude=np.radians(1.25)))
+    assert float(qb.vf) == 0.8 and qb.flow.shape == coarse.flow.shape
+    assert _start_design_states(tmp_path, _system(ISOGAI, 0.6, "coarse", 5, 1.0)) == (None, None)
+    save_state(tmp_path / "optimized_state.npz", q1)
+    assert _start_design_states(tmp_path, tiny) == (None, None)
+    assert _start_design_states(tmp_path / "elsewhere", tiny) == (None, None)
+
+
 def test_start_design_is_read_in_this_runs_angle_and_lattice(tmp_path):
     """A coarse optimum as the medium run's start: Δα re-referred to this run's mean angle; a design of another
     lattice or point count, or outside the box, is refused by name before any analysis."""

@@ -293,6 +293,37 @@ def _start_design(source, box: FFDBox, ffd: int, alpha_mean_deg: float) -> np.nd
     return x
 
 
+def _start_design_states(source, system, branch_system=None):
+    """The converged states an optimize results folder saved for its optimum (optimized_state.npz, and with a
+    supercritical constraint its checkpoint's accepted_branch_state.npz), each prolonged to the grid of `system`
+    (the nested grids: a coarser run's optimum starts a finer one, grid sequencing of the design); (None, None)
+    where there is none, or it is of another instance count or of a finer grid."""
+    from ..aeroelastic.sweeps import load_state, prolong_state, resampled_start
+
+    folder = Path(source)
+    folder = folder if folder.is_dir() else folder.parent
+    path = folder / "optimized_state.npz"
+    if not path.is_file():
+        return None, None
+    shape = system.flow.shape  # (n, nvar, ni, nj)
+
+    def on_this_grid(q):
+        if q.flow.shape[:2] != shape[:2]:
+            return None
+        while q.flow.shape[2] < shape[2]:
+            q = prolong_state(q)
+        return q if q.flow.shape == shape else None
+
+    q = on_this_grid(load_state(path, field="start_design"))
+    if q is None or branch_system is None:
+        return q, None
+    b = Path(str(folder).rstrip("/") + ".checkpoint") / "accepted_branch_state.npz"
+    qb = on_this_grid(load_state(b, field="start_design")) if b.is_file() else None
+    if qb is None:
+        qb = resampled_start(q, shape[0], float(branch_system.amplitude))
+    return q, qb
+
+
 def _check_checkpoint_settings(ck: Path, settings: dict):
     """Refuse to resume another optimization's checkpoint (its settings.json, written by the fresh run)."""
     path = ck / "settings.json"
@@ -611,6 +642,16 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
                        np.full(box.n_design, FFD_BOUND), 1.0], analysis_steps=analysis_steps, branch=branch,
                    branch_start=branch_start, branch_deg=supercritical_deg)
     study.inject_failure_at = inject_failure_at
+    if saved is None and x_start is not None:
+        # the start design's own states where its run saved them (a coarser grid's optimum, prolonged): its
+        # analysis then starts next to its solution, not at the baseline's V_f (× 2 away on the coarse optimum)
+        q_start, qb_start = _start_design_states(start_design, system, None if branch is None else branch.system)
+        if q_start is not None:
+            study.state, study.state_x = q_start, x_start.copy()
+            if qb_start is not None:
+                study.branch_state = qb_start
+            if progress:
+                progress(f"the start design's saved states, prolonged to {mesh}: the first analysis starts there")
     # earlier runs of a resumed optimization, counted to their last accepted design: their analyses and wall
     # time, and their records (evaluation numbers then continue, history.csv lists every run's)
     prior = dict(runs=0, analyses=0, wall_time_s=0.0, records=[])
