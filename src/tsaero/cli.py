@@ -88,7 +88,8 @@ _COUPLED = (
                                                          "(and when GMRES needs > 30; default 10, lco with the full "
                                                          "block 20 and > 60)")),
     ("--flow-precision", dict(default=None, help="precision of the flow block's LU factors: double | single "
-                                                 "(default double; lco with the full block single)")),
+                                                 "(default single with PARDISO, double with SuperLU; lco with the full "
+                                                 "block single)")),
     ("--flow-corrections", dict(type=int, default=None, help="per-instance Jacobian corrections of the flow block "
                                                             "(stationary steps, ≥ 0; for large amplitudes; default 1 "
                                                             "for lco, 0 otherwise)")),

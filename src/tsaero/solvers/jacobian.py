@@ -296,7 +296,8 @@ class SparseLU:
     Newton residual and the Krylov vectors stay in double precision (the right-hand side is cast on the way in, the
     solution on the way out). Measured on the medium Isogai flutter point (benchmarks/flutter_point.py
     --flow-precision): the same GMRES counts, but SuperLU's single-precision solves were no faster (14.9 s against
-    14.7 s for 282 solves) and its factorization slower, so "double" stays the default."""
+    14.7 s for 282 solves) and its factorization slower, so "double" stays SuperLU's default
+    (`default_precision`; PARDISO's single precision is faster, `PardisoLU`)."""
 
     def __init__(self, A, permc_spec, precision: str = "double", **options):
         self.single = check_precision(precision) == "single"
