@@ -176,7 +176,7 @@ class LCODesign:
                 break
         method = ", then ".join(methods)
         tried = []
-        if not sol.converged and start_x is not None:
+        if not sol.converged and start_x is not None and np.any(self.check(start_x) != x):  # a line to walk
             x_prev = self.check(start_x)
             for k in substeps:
                 if steps >= budget:
@@ -209,11 +209,7 @@ class LCODesign:
                     break
                 method += f", then continuation in the design ({k} substeps, failed)"
         if not sol.converged and steps < budget:
-            nodes0 = self.problem.nodes0 = self.nodes0(x)
-            fs = solve_flow(self.system.flow, self.system.motion(start), q0=start.flow,
-                            solver=NewtonKrylov(rtol=1e-6), nodes0=nodes0)
-            if np.isfinite(fs.history[-1]["residual"]):
-                start = start._replace(flow=jnp.asarray(fs.value))
+            start = self.flow_start(x, start)
             sol = self._direct(x, start, int(min(self.solver.max_steps, budget - steps)))
             steps, method = steps + sol.stats["steps"], method + ", then flow-only + coupled"
         self.analyses += 1
@@ -224,6 +220,18 @@ class LCODesign:
             spent = f" (the budget of {max_newton_steps} Newton steps spent: {method})" if steps >= budget else ""
             raise DesignFailure(f"coupled solve of the design did not converge: {sol.message}{spent}", sol.history)
         return sol.value, info
+
+    def flow_start(self, x, start: AeroelasticState) -> AeroelasticState:
+        """`start` with its flow solved (to 1e-6) on the grid of design x at start's motion (§3.2's warm start):
+        the start of a coupled solve from a state of another grid or design. The flow is kept where that solve
+        ends non-finite. A coarser grid's optimum prolonged to the medium grid took 17 flow-only steps, then 10
+        coupled Newton steps (`tsaero lco --design --start-from`); the coupled solve straight from the prolonged
+        state stalled near ‖R‖ 3e-4 for 60 pseudo-transient steps (benchmarks/README.md)."""
+        fs = solve_flow(self.system.flow, self.system.motion(start), q0=start.flow, solver=NewtonKrylov(rtol=1e-6),
+                        nodes0=self.nodes0(self.check(x)))
+        if np.isfinite(fs.history[-1]["residual"]):
+            return start._replace(flow=jnp.asarray(fs.value))
+        return start
 
     def _direct(self, x, start, max_steps, rtol=None, ptc_cfl=None):
         """At most `max_steps` coupled Newton steps on the grid of design x from `start` (the grid checked), to

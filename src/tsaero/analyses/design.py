@@ -647,11 +647,13 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         # analysis then starts next to its solution, not at the baseline's V_f (× 2 away on the coarse optimum)
         q_start, qb_start = _start_design_states(start_design, system, None if branch is None else branch.system)
         if q_start is not None:
-            study.state, study.state_x = q_start, x_start.copy()
+            # their flow solved on this grid first (a prolonged flow and the coupled solve straight away stalled)
+            study.state, study.state_x = design.flow_start(x_start, q_start), x_start.copy()
             if qb_start is not None:
-                study.branch_state = qb_start
+                study.branch_state = branch.flow_start(x_start, qb_start)
             if progress:
-                progress(f"the start design's saved states, prolonged to {mesh}: the first analysis starts there")
+                progress(f"the start design's saved states, prolonged to {mesh} and their flow solved there: the "
+                         "first analysis starts from them")
     # earlier runs of a resumed optimization, counted to their last accepted design: their analyses and wall
     # time, and their records (evaluation numbers then continue, history.csv lists every run's)
     prior = dict(runs=0, analyses=0, wall_time_s=0.0, records=[])
