@@ -77,3 +77,23 @@ def test_openmdao_component_totals_match_fd(adjoint_run):
         J, J_fd = np.asarray(d["J_rev"]), np.asarray(d["J_fd"])
         err = np.max(np.abs(J - J_fd)) / max(np.max(np.abs(J_fd)), 1e-12)
         assert err <= 1e-4, (key, J, J_fd)
+
+
+def test_adjoint_gradients_do_not_depend_on_the_flow_block(adjoint_run):
+    """The design analysis with the "full" flow block (`optimize --flow-block full`) reaches the same point, and its
+    adjoint (the transposed full block as preconditioner) the same gradients as the spectral block's, to the
+    solver tolerances: the preconditioner changes the iterations, not the answer."""
+    from tsaero.analyses.aeroelastic import LCO_FULL_BLOCK, coupled_solver
+
+    r = adjoint_run[0]
+    system = build_system(ISOGAI.section, ProblemDefinition.from_case(ISOGAI, 0.6, "tiny"), 3, np.radians(0.5))
+    x = np.array([0.002, -0.001, 0.001, 0.0005, 0.2])
+    grads = {}
+    for block, settings in (("spectral", {}), ("full", LCO_FULL_BLOCK)):
+        design = LCODesign(system, FFDBox(n_chord=2), coupled_solver(rtol=1e-12, flow_block=block, **settings))
+        q, _ = design.solve(x, r.solution)
+        grads[block] = (float(q.vf), design.gradients(x, q, ("vf", "cl_mean"))[0])
+    assert grads["full"][0] == pytest.approx(grads["spectral"][0], rel=1e-9)
+    for name in ("vf", "cl_mean"):
+        g_full, g_spec = grads["full"][1][name], grads["spectral"][1][name]
+        assert np.linalg.norm(g_full - g_spec) <= 1e-6 * np.linalg.norm(g_spec), name

@@ -269,7 +269,7 @@ def _optimize(a, api):
                         out=a.out, progress=True, trim=a.trim, ffd_lattice=a.ffd_lattice, start_design=a.start_design,
                         check_harmonics=not a.no_harmonic_check,
                         analysis_steps=None if a.analysis_steps == 0 else a.analysis_steps,
-                        supercritical_deg=a.supercritical_deg)
+                        supercritical_deg=a.supercritical_deg, flow_block=a.flow_block)
 
 
 SHOWN = {"steady": ("cl", "cd", "cm", "orders_of_reduction", "yplus_max"),
@@ -437,6 +437,9 @@ def build_parser() -> argparse.ArgumentParser:
         ("--supercritical-deg", dict(type=float, default=None, metavar="A", help="also solve each design at this "
                                      "larger amplitude and require V_f there ≥ V_f at --amplitude-deg (a rising, "
                                      "stable LCO branch)")),
+        ("--flow-block", dict(default="spectral", help="the design analyses' flow block: spectral (default) or "
+                              "full (each instance's own first-order Jacobian, one LU; fewer Newton steps on the "
+                              "medium grid)")),
         ("--no-harmonic-check", dict(action="store_true", help="skip solving the optimum again with n + 2 "
                                      "instances (the check that its V_f holds with one more harmonic)")),
         ("--resume", dict(action="store_true", help="continue from <out>.checkpoint/")), _OUT("optimize"))

@@ -20,7 +20,7 @@ from ..io import ResultsFolder
 from ..io.results import atomic_file, jsonable, log_appender
 from ..mesh import cell_areas
 from . import plots
-from .aeroelastic import _system, coupled_solver, flutter
+from .aeroelastic import LCO_FLOW_BLOCKS, LCO_FULL_BLOCK, _system, coupled_solver, flutter
 from .result import Result, progress_printer, resolve_case
 
 ADJOINT_REFERENCE = dict(
@@ -538,7 +538,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
              warm_start_from: float | None = None, resume: bool = False, out=None, progress=None,
              inject_failure_at: int | None = None, trim: bool = False, ffd_lattice: str = "body-fitted",
              start_design=None, check_harmonics: bool = True, analysis_steps: int | None = ANALYSIS_STEPS,
-             supercritical_deg: float | None = None) -> Result:
+             supercritical_deg: float | None = None, flow_block: str = "spectral") -> Result:
     """LCO-speed shape optimization of a typical section (§7.1.3): "max-vf" maximizes V_f (Table 7.3), "min-cd"
     minimizes the mean C_d with V_f ≥ the baseline's, both s.t. mean C_l = `cl_target`, S ≥ S₀ (max-vf also
     S ≤ 10 S₀; min-cd thickness ≥ 0.75 of the baseline's at 10 stations), |Δy| ≤ 0.01 c at 2·(ffd/2) FFD points
@@ -562,7 +562,10 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     the design amplitude, a stable (supercritical) LCO. Without it the coarse max-vf optima lie on falling
     branches (n = 5 optimum: V_f 1.0273 at 1°, 0.9804 at 1.25°) and march to a larger LCO below their V_f; with
     1.25° the coarse n = 3 optimum's n = 5 V_f (`harmonic_check`) passes the time-accurate bracket
-    (benchmarks/README.md)."""
+    (benchmarks/README.md). ``flow_block`` of the design analyses' coupled solver: "spectral" (the instances' mean
+    first-order Jacobian) or "full" (each instance's own, one LU, with `LCO_FULL_BLOCK`'s settings, as `lco`
+    uses for n ≤ 3: the coarse supercritical optimum's medium analysis in 12 line-search steps, 30 s, against 60
+    steps with the spectral block; the same V_f)."""
     import dataclasses
 
     from ..aeroelastic.sweeps import load_state, save_state
@@ -616,7 +619,13 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         start_state = primal.solution
         baseline = None
     system = _system(case, mach, mesh, instances, amplitude_deg)
-    design = LCODesign(system, box, coupled_solver(progress=newton_log))
+    checks.one_of(flow_block, LCO_FLOW_BLOCKS, "flow_block")
+
+    def design_solver():
+        settings = dict(LCO_FULL_BLOCK) if flow_block == "full" else {}
+        return coupled_solver(progress=newton_log, flow_block=flow_block, **settings)
+
+    design = LCODesign(system, box, design_solver())
     x0 = np.zeros(design.n_vars)
     q0, _ = design.solve(x0, start_state if saved is None else load_state(ck / "baseline_state.npz"))
     f0 = design.functions(x0, q0)
@@ -625,8 +634,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     if supercritical_deg is not None:
         from ..aeroelastic.sweeps import resampled_start
 
-        branch = LCODesign(_system(case, mach, mesh, instances, supercritical_deg), box,
-                           coupled_solver(progress=newton_log))
+        branch = LCODesign(_system(case, mach, mesh, instances, supercritical_deg), box, design_solver())
         qb0, _ = branch.solve(x0, resampled_start(q0, instances, np.radians(supercritical_deg)))
         baseline.setdefault("vf_branch", float(qb0.vf))
         branch_start = qb0
@@ -710,7 +718,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     harmonics = None
     if check_harmonics:
         harmonics = harmonic_check(case, mach, mesh, instances, amplitude_deg, box, x_opt, q_opt,
-                                   coupled_solver(progress=newton_log), progress, baseline_state=q0)
+                                   design_solver(), progress, baseline_state=q0)
     wall = time.perf_counter() - t0
     summary = dict(analysis="optimize", problem=problem, case=case.name, mach=mach, mesh=mesh,
                    grid=[system.flow.grid.ni, system.flow.grid.nj], alpha_mean_deg=case.alpha_mean_deg,
