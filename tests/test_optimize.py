@@ -208,6 +208,8 @@ def test_start_design_states_are_prolonged_to_this_grid(tmp_path):
     save_state(tmp_path / "optimized_state.npz", q1)
     assert _start_design_states(tmp_path, tiny) == (None, None)
     assert _start_design_states(tmp_path / "elsewhere", tiny) == (None, None)
+    with pytest.raises(ValueError, match="flow_block"):  # named before the baseline's analysis
+        tsaero.optimize("max-vf", "isogai", mach=0.6, mesh="tiny", ffd=8, flow_block="mean")
 
 
 def test_start_design_is_read_in_this_runs_angle_and_lattice(tmp_path):

@@ -579,6 +579,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     progress = progress_printer(progress, None if ck is None else ck / "progress.log")
     newton_log = None if ck is None else log_appender(ck / "progress.log")
     checks.one_of(problem, OPTIMIZATION_PROBLEMS, "problem")
+    checks.one_of(flow_block, LCO_FLOW_BLOCKS, "flow_block")
     checks.number(cl_target, "cl_target", -2.0, 2.0)
     if analysis_steps is not None:
         checks.integer(analysis_steps, "analysis_steps", 1)
@@ -619,7 +620,6 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         start_state = primal.solution
         baseline = None
     system = _system(case, mach, mesh, instances, amplitude_deg)
-    checks.one_of(flow_block, LCO_FLOW_BLOCKS, "flow_block")
 
     def design_solver():
         settings = dict(LCO_FULL_BLOCK) if flow_block == "full" else {}
@@ -723,7 +723,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     summary = dict(analysis="optimize", problem=problem, case=case.name, mach=mach, mesh=mesh,
                    grid=[system.flow.grid.ni, system.flow.grid.nj], alpha_mean_deg=case.alpha_mean_deg,
                    amplitude_deg=amplitude_deg, instances=instances,
-                   ffd_points=ffd, variables=design.names, analysis_steps=analysis_steps, converged=res.converged,
+                   ffd_points=ffd, variables=design.names, analysis_steps=analysis_steps, flow_block=flow_block,
+                   converged=res.converged,
                    message=(res.message if res.converged else f"{res.message}; the optimized values are the last "
                             "accepted design's (written with its plots); --resume continues from it")
                    + _harmonic_warning(harmonics, instances),
