@@ -16,7 +16,7 @@ import numpy as np
 from .. import checks
 from ..flow.bdf import TimeAccurateFlow, bdf_coefficients
 from ..flow.solve import is_physical, mean_flow, step_fraction_limit
-from ..solvers.jacobian import StructuredJacobian, block_diagonal_solver, default_precision
+from ..solvers.jacobian import StructuredJacobian, block_diagonal_solver
 from ..solvers.newton import NewtonKrylov
 from ..solvers.solution import Solution
 
@@ -61,7 +61,9 @@ class _StepSystem:
         self.first_call = False
         t0 = time.perf_counter()
         mats = s.jacobian.matrices(self._q(u)[None], *self.args, diag=shift.reshape(1, -1))
-        s._pc = block_diagonal_solver(mats, s.jacobian.permutation(), s.jacobian.timings, default_precision())
+        # double precision: the hard steps of a coupled march (the Isogai medium march of an optimized section from
+        # its LCO state, steps 9–19) took 553 s with single-precision factors against 217 s with double
+        s._pc = block_diagonal_solver(mats, s.jacobian.permutation(), s.jacobian.timings, "double")
         s._pc_age = 0
         s.stats["factorizations"] += 1
         s.stats["t_factor"] += time.perf_counter() - t0
