@@ -174,8 +174,7 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
     elif shape is None:
         start, info = first_start(target, vf, omega_ratio, solver, progress)
     else:
-        start, info = _design_start(case, target, shape, vf, omega_ratio, solver, progress,
-                                    (mach, mesh, instances, amp, model, reynolds))
+        start, info = _design_start(target, shape, vf, omega_ratio, solver, progress)
     runs, sols, problem = {}, {}, solver.problem(target)
     solve = solve_after_two_level if warm_start_from is not None and warm_start == "two-level" else solve_point
     if info.get("design_continuation"):  # a converged state of this very system: no flow-only solve first
@@ -213,7 +212,7 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
     return Result(summary, main["history"], q)
 
 
-def _design_start(case, target: AeroelasticSystem, shape, vf, omega_ratio, solver, progress, where):
+def _design_start(target: AeroelasticSystem, shape, vf, omega_ratio, solver, progress):
     """The start of an optimized section's point: the cold start with its shape on every level (`first_start`);
     where a level fails — an optimized shape on the tiny grid can (the coarse supercritical max-vf optimum did, on
     the way to its medium point) — the baseline section's point on the target grid, carried to the design by the
@@ -228,7 +227,7 @@ def _design_start(case, target: AeroelasticSystem, shape, vf, omega_ratio, solve
             progress(f"  the cold start of the design failed ({exc}); the baseline section's point first, then the "
                      "design continuation from it")
         cold = str(exc)
-    base = _system(case, *where)
+    base = target.at(shape=None)  # the same system on the baseline section's grid
     q0, info = first_start(base, vf, omega_ratio, solver, progress)
     sol, _ = solve_point(base, q0, solver, progress=progress)
     if not sol.converged:

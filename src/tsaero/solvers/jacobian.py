@@ -352,17 +352,15 @@ class PardisoLU:
         if not A.has_sorted_indices:
             A = A.sorted_indices()
         self.complex = np.iscomplexobj(A.data)
-        self.single = check_precision(precision) == "single"
         pattern = (A.indptr.astype(np.int64), A.indices.astype(np.int64))
-        key = (pattern[0].size - 1, A.data.size, self.complex, precision)
+        key = (pattern[0].size - 1, A.data.size, self.complex, check_precision(precision))
         handle = _take_analysis(key, pattern)
         if handle is None:
             handle = PardisoHandle(pattern[0], pattern[1], self.complex, precision)
         handle.factor(A.data)
         self._handle = handle
-        self._entry = [(key, pattern, handle)]
         # the analysis goes back to the pool when this factorization is collected (not `self` in the callback)
-        weakref.finalize(self, _return_analyses, self._entry).atexit = False
+        weakref.finalize(self, _return_analysis, (key, pattern, handle)).atexit = False
 
     @property
     def fill_nnz(self) -> int:
@@ -399,20 +397,14 @@ def _take_analysis(key, pattern):
     return None
 
 
-def _return_analyses(entries: list):
-    for entry in entries:
-        entry[2].release_factors()  # release L and U, keep the analysis
-        with _ANALYSES_LOCK:
-            _ANALYSES.append(entry)
-            del _ANALYSES[: max(len(_ANALYSES) - MAX_IDLE_ANALYSES, 0)]
-    entries.clear()
+def _return_analysis(entry: tuple):
+    entry[2].release_factors()  # release L and U, keep the analysis
+    with _ANALYSES_LOCK:
+        _ANALYSES.append(entry)
+        del _ANALYSES[: max(len(_ANALYSES) - MAX_IDLE_ANALYSES, 0)]
 
 
 SPARSE_LU_BACKENDS = ("pardiso", "superlu")
-
-
-def _pardiso():
-    return pardiso_library()
 
 
 def sparse_lu_backend() -> str:
@@ -423,10 +415,10 @@ def sparse_lu_backend() -> str:
         if value not in SPARSE_LU_BACKENDS:
             raise ValueError(f"TSAERO_SPARSE_LU: must be one of {', '.join(SPARSE_LU_BACKENDS)}, got {value!r}")
         if value == "pardiso":
-            _pardiso()  # an ImportError here names the missing package
+            pardiso_library()  # an ImportError here names the missing package
         return value
     try:
-        _pardiso()
+        pardiso_library()
     except ImportError:
         return "superlu"
     return "pardiso"

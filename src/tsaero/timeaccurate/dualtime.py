@@ -61,8 +61,8 @@ class _StepSystem:
         self.first_call = False
         t0 = time.perf_counter()
         mats = s.jacobian.matrices(self._q(u)[None], *self.args, diag=shift.reshape(1, -1))
-        # double precision: the hard steps of a coupled march (the Isogai medium march of an optimized section from
-        # its LCO state, steps 9–19) took 553 s with single-precision factors against 217 s with double
+        # double precision: a coupled march with hard steps (the Isogai medium march of an optimized section from
+        # its LCO state, steps 13 on) reached step 19 in 553 s with single-precision factors, in 217 s with double
         s._pc = block_diagonal_solver(mats, s.jacobian.permutation(), s.jacobian.timings, "double")
         s._pc_age = 0
         s.stats["factorizations"] += 1
