@@ -189,7 +189,7 @@ def _simulate(a, api):
     dtau = a.dt * get_case(a.case, "section").section.omega_alpha_rad_s if a.dt > 0 else a.dt
     return api.simulate(a.case, a.mach, a.vf, a.mesh, dtau, a.periods, a.alpha0, a.start_from, a.step_rtol,
                         a.coupling_tol, gcl=a.gcl, design=a.design, out=a.out, progress=True, model=a.model,
-                        reynolds=a.reynolds)
+                        reynolds=a.reynolds, resume=a.resume)
 
 
 def _wing_kw(a, sweep: bool = False) -> dict:
@@ -365,6 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
         ("--gcl", dict(action="store_true", help="GCL-consistent area rates (eq. 2.42)")),
         ("--design", dict(default=None, metavar="DIR|design.json", help="march an optimized section: the design.json "
                           "of a `tsaero optimize` results folder (its shape, angle of attack)")), *_MODEL,
+        ("--resume", dict(action="store_true", help="continue the march from <out>.checkpoint/ (also to more "
+                                                    "--periods)")),
         _OUT("simulate"))
     add("flutter", _flutter, "one flutter/LCO point of a typical section (coupled Newton–Krylov)", _CASE("isogai"),
         ("--mach", dict(type=float, default=None, help="free-stream Mach number, 0 < M < 1 (default: the case's)")),

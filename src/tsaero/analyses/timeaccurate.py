@@ -56,6 +56,8 @@ def _march(n_steps, label, progress, step, done: int = 0):
 
 
 MARCH_CHECKPOINT = "march.npz"
+# `simulate` saves its march every this many steps (a quarter of a pitch period at the default Δτ = 0.08)
+SIMULATE_CHECKPOINT_STEPS = 20
 _RECORD_FIELDS = ("t", "alpha", "plunge_c", "loads", "converged", "newton", "residual0", "residual", "order")
 _STAT_FIELDS = ("factorizations", "t_factor", "newton", "steps", "wall_time", "retries")
 
@@ -245,7 +247,8 @@ def periodic_start(state: AeroelasticState, flow_shape, dtau: float):
 def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = None, mesh: str = "coarse",
              dtau: float = 0.08, periods: float = 60, alpha0_deg: float = 0.5, start_from=None,
              step_rtol: float = 1e-6, coupling_tol: float = 1e-8, reuse_preconditioner: int = 8, gcl: bool = False,
-             design=None, out=None, progress=False, model: str = "euler", reynolds: float | None = None) -> Result:
+             design=None, out=None, progress=False, model: str = "euler", reynolds: float | None = None,
+             resume: bool = False) -> Result:
     """Free response of a typical-section case for `periods` pitch natural periods 2π/ω_α; Δτ = ω_α Δt.
 
     ``model`` "rans" / "laminar" at ``reynolds`` per chord (default: the case's, held fixed: `tsaero.cases`): the
@@ -257,7 +260,13 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
     and τ = −Δτ as the BDF2 history; its V_f is the default `vf`. The march then shows whether, and how fast, the
     time-accurate motion leaves the time-spectral one. ``design``: a shape design (`ShapeDesign`, or the
     design.json an `optimize` run writes, whose mean angle then replaces the case's) marched on its own grid.
+
+    With ``out`` the march is checkpointed in ``<out>.checkpoint/march.npz`` every `SIMULATE_CHECKPOINT_STEPS`
+    steps (a medium march of hard steps runs for hours); ``resume`` continues from there, also to more
+    ``periods``. A checkpoint of other parameters (V_f, mesh, Δτ, the design, the start, ...) is refused.
     """
+    if resume and out is None:
+        raise ValueError("resume: needs out (the march is checkpointed in <out>.checkpoint/)")
     case = resolve_case(case, "section")
     from .design import design_case
 
@@ -278,20 +287,44 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
     a0 = np.radians(alpha0_deg)
     m = AeroelasticMarcher(section, flow, definition.mach, vf, dtau, coupling_tol=coupling_tol,
                            stepper_kwargs=dict(solver=step_solver(step_rtol), reuse_preconditioner=reuse_preconditioner))
-    start_info = dict(method="rest", alpha0_deg=alpha0_deg)
-    if state is None:
-        m.start(steady_start(definition, a0).value[0], (0.0, a0))
+    key = dict(case=case.name, mach=definition.mach, vf=vf, mesh=mesh, dtau=dtau, step_rtol=step_rtol,
+               coupling_tol=coupling_tol, reuse_preconditioner=reuse_preconditioner, gcl=gcl, model=model,
+               reynolds=definition.reynolds if definition.viscous else None, design=design_record,
+               alpha_mean_deg=case.alpha_mean_deg, start=label if state is not None else f"rest {alpha0_deg}")
+    key = json.loads(json.dumps(jsonable(key)))  # as a checkpoint reads it back
+    ck = None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / MARCH_CHECKPOINT
+    if ck is not None:
+        ck.parent.mkdir(parents=True, exist_ok=True)
+    resuming = resume and ck.exists()
+    if resuming:
+        extra = load_march(ck, key, m.stepper)
+        m.restore(extra["marcher"])
+        start_info = extra["start_info"]
     else:
-        q0, u0, v0, prev, start_info = periodic_start(state, flow.shape, dtau)
-        start_info["source"] = label
-        m.start(q0, u0, v0, previous=prev)
+        start_info = dict(method="rest", alpha0_deg=alpha0_deg)
+        if state is None:
+            m.start(steady_start(definition, a0).value[0], (0.0, a0))
+        else:
+            q0, u0, v0, prev, start_info = periodic_start(state, flow.shape, dtau)
+            start_info["source"] = label
+            m.start(q0, u0, v0, previous=prev)
+    resumed_from = len(m.history.tau) - 1
+
+    def checkpoint():
+        if ck is not None:
+            save_march(ck, key, m.stepper, dict(marcher=m.snapshot(), start_info=start_info))
 
     def step(k):
         H = m.step()
+        if k % SIMULATE_CHECKPOINT_STEPS == 0:
+            checkpoint()
         return f"α {np.degrees(H.alpha[-1]):+.3f}° sub {H.subiterations[-1]}"
 
-    interrupted = _march(int(np.ceil(periods * 2 * np.pi / dtau)), f"{case.name} M={definition.mach} Vf={vf} {mesh}",
-                         progress, step)
+    n_steps = int(np.ceil(periods * 2 * np.pi / dtau))
+    interrupted = _march(n_steps, f"{case.name} M={definition.mach} Vf={vf} {mesh}", progress, step,
+                         done=min(resumed_from, n_steps))
+    if (len(m.history.tau) - 1) % SIMULATE_CHECKPOINT_STEPS:
+        checkpoint()
     H = m.history.arrays()
     resp, resp_h = analyse_response(H["tau"], H["alpha"]), analyse_response(H["tau"], H["plunge_b"])
     ref = case.reference.get("simulate", {})
@@ -316,7 +349,8 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
         flow_converged_steps=int(np.sum(H["flow_converged"][1:])),
         converged=bool(np.all(H["coupling_converged"]) and np.all(H["flow_converged"])),
         mean_subiterations=float(np.mean(H["subiterations"][1:])) if len(H["tau"]) > 1 else None,
-        interrupted=interrupted, wall_time_s=time.perf_counter() - t_start)
+        interrupted=interrupted, wall_time_s=time.perf_counter() - t_start,
+        resumed_from_step=resumed_from if resume else None, checkpoint=None if ck is None else str(ck))
     if out is not None:
         with ResultsFolder(out) as rf:
             rf.json("summary.json", summary)

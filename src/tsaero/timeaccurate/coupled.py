@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import checks
 from ..flow.bdf import TimeAccurateFlow
-from ..structure import Newmark, TypicalSection, plunge_chords
+from ..structure import Newmark, NewmarkState, TypicalSection, plunge_chords
 from .dualtime import DualTimeStepper
 
 
@@ -79,6 +79,20 @@ class AeroelasticMarcher:
         row = (self.tau, float(u[0]), float(u[1]), float(cl), float(cm), nsub, bool(cconv), bool(fconv), newton)
         for name, value in zip(fields(CoupledHistory), row):
             getattr(self.history, name.name).append(value)
+
+    def snapshot(self) -> dict:
+        """The marcher's own state beside the flow stepper's (`save_march` keeps that): the structure's Newmark
+        state, τ and the history so far, as plain lists (a checkpoint's ``extra``)."""
+        s = self.state
+        return dict(u=s.u.tolist(), v=s.v.tolist(), a=s.a.tolist(), tau=self.tau,
+                    history={k: list(v) for k, v in self.history.__dict__.items()})
+
+    def restore(self, snap: dict):
+        """Put a `snapshot` back (after `save_march`'s flow history is loaded into the stepper)."""
+        self.state = NewmarkState(*(np.asarray(snap[k], float) for k in ("u", "v", "a")))
+        self.tau = float(snap["tau"])
+        self.history = CoupledHistory(**{k: list(v) for k, v in snap["history"].items()})
+        return self
 
     def step(self):
         u_pred = self.newmark.predict(self.state)
