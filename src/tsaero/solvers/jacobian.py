@@ -425,9 +425,13 @@ def sparse_lu_backend() -> str:
 
 
 def default_precision() -> str:
-    """The precision of a preconditioner's LU factors where none is asked for: "single" with PARDISO (its float32
-    factorization and solves about 1.5× faster, the same GMRES counts: benchmarks/README.md "PARDISO in single
-    precision"), "double" with SuperLU (whose single-precision solves were no faster, its factorization slower)."""
+    """The precision of a preconditioner's LU factors where none is asked for: TSAERO_LU_PRECISION ("single" or
+    "double") where set, else "single" with PARDISO (its float32 factorization and solves about 1.5× faster, the
+    same GMRES counts: benchmarks/README.md "PARDISO in single precision"), "double" with SuperLU (whose
+    single-precision solves were no faster, its factorization slower)."""
+    value = os.environ.get("TSAERO_LU_PRECISION")
+    if value is not None:
+        return check_precision(value, "TSAERO_LU_PRECISION")
     return "single" if sparse_lu_backend() == "pardiso" else "double"
 
 
