@@ -212,6 +212,19 @@ def test_start_design_states_are_prolonged_to_this_grid(tmp_path):
         tsaero.optimize("max-vf", "isogai", mach=0.6, mesh="tiny", ffd=8, flow_block="mean")
 
 
+def test_design_analyses_factor_the_flow_block_in_double_precision_with_either_block(monkeypatch):
+    """optimize's design analyses ask for double-precision flow factors (single failed analyses of a coarse max-vf
+    run that double converged), also with the "full" block, whose LCO-curve settings carry single precision."""
+    import tsaero.analyses.design as design_module
+
+    asked, original = [], design_module.coupled_solver
+    monkeypatch.setattr(design_module, "coupled_solver", lambda **kw: asked.append(kw) or original(**kw))
+    r = tsaero.optimize("max-vf", "isogai", mach=0.6, mesh="tiny", ffd=8, max_passes=1, check_harmonics=False,
+                        flow_block="full")
+    assert r["flow_block"] == "full" and r["analyses"] >= 2
+    assert asked and all(kw["flow_precision"] == "double" and kw["flow_block"] == "full" for kw in asked), asked
+
+
 def test_start_design_is_read_in_this_runs_angle_and_lattice(tmp_path):
     """A coarse optimum as the medium run's start: Δα re-referred to this run's mean angle; a design of another
     lattice or point count, or outside the box, is refused by name before any analysis."""
