@@ -246,6 +246,31 @@ def test_resumed_aeroelastic_march_continues_the_checkpointed_one_exactly(tmp_pa
         simulate(THOMAS_LCO, periods=2, resume=True, **kw)
 
 
+def test_a_chattering_physical_step_stops_after_the_stall_steps_not_max_steps():
+    """step_solver: a step whose residual chatters at a floor its Jacobian does not see (as the hard steps of a
+    transonic march do) ends as stalled after about STEP_STALL_STEPS Newton steps, not its 30; a clean one
+    converges with the rule on."""
+    from types import SimpleNamespace
+
+    from tsaero.timeaccurate.dualtime import STEP_STALL_STEPS
+
+    n = 40
+    d = np.linspace(2.0, 20.0, n)
+    b = np.cos(np.arange(n))
+
+    def step_system(floor):
+        return SimpleNamespace(residual=lambda u: d * u - b + floor * np.sin(1e7 * u),
+                               linearize=lambda u: (lambda v: d * v), admissible=lambda u: True,
+                               time_scale=lambda u: np.ones(n),
+                               preconditioner=lambda u, shift, reuse: (lambda v: v / (d + shift)))
+
+    chatter = step_solver(1e-9).solve(step_system(1e-4), np.zeros(n))
+    assert not chatter.converged and "stalled" in chatter.message
+    assert len(chatter.history) - 1 <= STEP_STALL_STEPS + 3 < step_solver().max_steps
+    clean = step_solver(1e-9).solve(step_system(0.0), np.zeros(n))
+    assert clean.converged, clean.message
+
+
 def test_periodic_start_interpolates_a_harmonic_state_exactly():
     from tsaero.aeroelastic.system import AeroelasticState
     from tsaero.analyses.timeaccurate import periodic_start

@@ -20,12 +20,22 @@ from ..solvers.jacobian import StructuredJacobian, block_diagonal_solver
 from ..solvers.newton import NewtonKrylov
 from ..solvers.solution import Solution
 
+# A step whose residual has not fallen below 0.9 × its value this many Newton steps before is stopped as stalled.
+# Measured (the coarse supercritical max-vf optimum marched from its LCO at V_f 1.09): step 46 chattered between
+# ‖R‖ 5e-5 and 1e-3 at full Newton steps for its 30 steps and the 30 of the retry, in each of 7 sub-iterations
+# (40 s of the first 60 steps' 90 s); stopped after 8, the sub-iterations moved the section on and the step
+# converged in its sixth (9 s; 60 steps in 47 s, the same motion to the printed digits).
+STEP_STALL_STEPS = 8
 
-def step_solver(rtol: float = 1e-6, max_steps: int = 30) -> NewtonKrylov:
-    """The pseudo-time solver of one physical step (see `DualTimeStepper`)."""
+
+def step_solver(rtol: float = 1e-6, max_steps: int = 30, stall_steps: int | None = STEP_STALL_STEPS) -> NewtonKrylov:
+    """The pseudo-time solver of one physical step (see `DualTimeStepper`); ``stall_steps``: see STEP_STALL_STEPS
+    (None: never stopped before ``max_steps``)."""
     if not (0 < rtol < 1):
         raise ValueError(f"step_rtol: per-step residual reduction must be in (0, 1), got {rtol}")
-    return NewtonKrylov(rtol=rtol, cfl_initial=1e3, max_steps=max_steps, refresh_every=10**6, cfl_matters=0.0)
+    # cfl_matters = 0: the stall rule counts from the first step (pseudo time is Newton's method here at once)
+    return NewtonKrylov(rtol=rtol, cfl_initial=1e3, max_steps=max_steps, refresh_every=10**6, cfl_matters=0.0,
+                        stall_steps=stall_steps)
 
 
 class _StepSystem:
