@@ -326,6 +326,53 @@ def test_coupled_march_subiterations_converge_and_free_structure_limit(tiny_flow
         AeroelasticMarcher(s, TimeAccurateFlow(grid, cond, pivot_x=0.25), cond.mach, 0.716, 0.08)
 
 
+def test_variable_step_bdf2_is_exact_for_quadratics_and_refuses_unstable_ratios():
+    for ratio in (0.5, 1.0, 2.0):
+        dt = 0.3
+        t = np.array([0.0, dt / ratio, dt / ratio + dt])  # t^{m−1}, t^m, t^{m+1}
+        y = 1.0 + 2.0 * t - 3.0 * t**2
+        c0, c1, c2 = bdf_coefficients(2, ratio)
+        assert (c0 * y[2] + c1 * y[1] + c2 * y[0]) / dt == pytest.approx(2.0 - 6.0 * t[2], rel=1e-13)
+    assert bdf_coefficients(2, 1.0) == BDF2
+    with pytest.raises(ValueError, match="ratio"):
+        bdf_coefficients(2, 2.5)
+
+
+def test_a_failed_coupled_step_is_done_again_as_two_half_steps(tiny_flow):
+    """A step whose flow solve fails is not accepted: it is replaced by two steps of Δτ/2 (variable-step BDF2,
+    Newmark at Δτ/2); the history keeps one record per Δτ, and the motion stays that of the plain march to the
+    time-discretization error of the one step that was split."""
+    grid, cond = tiny_flow
+    s = THOMAS_LCO.section
+    q0 = steady_start(TINY_CT6.at(pivot_x=s.pivot_x)).value[0]
+    flow = TimeAccurateFlow(grid, cond, pivot_x=s.pivot_x, moment_ref=(s.pivot_x, 0.0))
+
+    def march(fail_step=None):
+        m = AeroelasticMarcher(s, flow, cond.mach, 0.716, 0.08, stepper_kwargs=dict(solver=step_solver(1e-8),
+                                                                                      reuse_preconditioner=1))
+        m.start(q0, (0.0, 0.0), v0=(0.0, 0.01))
+        nominal, solve = m.stepper.dt, m.stepper.solve_step
+
+        def solve_step(*a, **k):
+            sol = solve(*a, **k)
+            if len(m.history.tau) == fail_step and m.stepper.dt == nominal:
+                sol.converged = False  # this step fails at its full size
+            return sol
+
+        m.stepper.solve_step = solve_step
+        for _ in range(8):
+            H = m.step()
+        return m, H
+
+    (plain, Hp), (split, Hs) = march(), march(fail_step=3)
+    assert plain.halved_steps == 0 and split.halved_steps == 1
+    assert len(Hs.tau) == len(Hp.tau) == 9 and np.allclose(np.diff(Hs.tau), 0.08)
+    assert all(Hs.coupling_converged) and all(Hs.flow_converged)
+    assert split.stepper.t == pytest.approx(plain.stepper.t, rel=1e-14)
+    a_p, a_s = np.asarray(Hp.alpha), np.asarray(Hs.alpha)
+    assert 0 < np.abs(a_s - a_p).max() < 3e-4 * np.abs(a_p).max(), np.abs(a_s - a_p).max() / np.abs(a_p).max()
+
+
 # ---------------------------------------------------------------- CLI
 def test_cli_wiring_and_bad_input(tmp_path):
     from tsaero.cli import build_parser, main

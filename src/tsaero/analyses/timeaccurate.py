@@ -349,6 +349,7 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
         flow_converged_steps=int(np.sum(H["flow_converged"][1:])),
         converged=bool(np.all(H["coupling_converged"]) and np.all(H["flow_converged"])),
         mean_subiterations=float(np.mean(H["subiterations"][1:])) if len(H["tau"]) > 1 else None,
+        halved_steps=m.halved_steps,
         interrupted=interrupted, wall_time_s=time.perf_counter() - t_start,
         resumed_from_step=resumed_from if resume else None, checkpoint=None if ck is None else str(ck))
     if out is not None:

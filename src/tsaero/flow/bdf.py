@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from ..mesh import cell_areas
 from .euler import face_geometry, gcl_area_rate, spatial_residual, spectral_radius_sum
 from .problem import MovingGridFlow, register_flow_problem
@@ -25,12 +27,19 @@ BDF1 = (1.0, -1.0, 0.0)
 BDF2 = (1.5, -2.0, 0.5)
 
 
-def bdf_coefficients(order: int) -> tuple:
-    """(c₀, c₁, c₂) of d(·)/dt ≈ (c₀ y^{m+1} + c₁ y^m + c₂ y^{m−1})/Δt for BDF1 or BDF2."""
+def bdf_coefficients(order: int, ratio: float = 1.0) -> tuple:
+    """(c₀, c₁, c₂) of d(·)/dt ≈ (c₀ y^{m+1} + c₁ y^m + c₂ y^{m−1})/Δt for BDF1 or BDF2; ``ratio`` ω =
+    Δt/Δt_prev, the step over the previous one: variable-step BDF2, (1+2ω)/(1+ω), −(1+ω), ω²/(1+ω) — exact
+    for quadratics (ω = 1: 3/2, −2, 1/2); zero-stable for ω < 1 + √2."""
     if order == 1:
         return BDF1
     if order == 2:
-        return BDF2
+        if ratio == 1.0:
+            return BDF2
+        if not (0.0 < ratio < 1.0 + np.sqrt(2.0)):
+            raise ValueError(f"ratio: a BDF2 step over the previous one must be in (0, 1 + √2), got {ratio!r}")
+        w = float(ratio)
+        return ((1.0 + 2.0 * w) / (1.0 + w), -(1.0 + w), w * w / (1.0 + w))
     raise ValueError(f"order: BDF order must be 1 or 2, got {order!r}")
 
 

@@ -7,7 +7,14 @@ Coupling: strong (implicit). Each physical step iterates flow ↔ structure to a
 at t^{m+1} is predicted (Newmark with a^{m+1} = a^m), the flow step is converged on the grid placed there, its
 loads give the Newmark update, and the loop repeats from the updated position until the position changes by less
 than ``coupling_tol`` (rad for α, semichords for h/b) — so no lag between the loads and the motion is left beyond
-that tolerance. A step whose sub-iterations do not meet it within ``max_subiterations`` is flagged.
+that tolerance.
+
+A step whose flow solve fails (or whose sub-iterations do not meet the tolerance within ``max_subiterations``) is
+not accepted: it is done again as two steps of Δτ/2 (variable-step BDF2, Newmark at Δτ/2), each of them so again
+down to Δτ/2^``max_halvings``, where a step that still fails is accepted and flagged. Measured on the medium Isogai
+march of an optimized section at V_f 1.12: its hard steps (a shock moving through the fine cells) failed in
+every sub-iteration at Δτ = 0.08 (19 steps, 203–212 s) and converged at once at Δτ = 0.04 (the same τ in 38 steps,
+105 s). The history keeps one record per Δτ.
 """
 from __future__ import annotations
 
@@ -41,7 +48,8 @@ class AeroelasticMarcher:
     """March (h/b, α) and the flow together from a given state; `step()` advances one Δτ."""
 
     def __init__(self, section: TypicalSection, flow: TimeAccurateFlow, mach: float, vf: float, dtau: float,
-                 stepper_kwargs=None, coupling_tol: float = 1e-8, max_subiterations: int = 8):
+                 stepper_kwargs=None, coupling_tol: float = 1e-8, max_subiterations: int = 8,
+                 max_halvings: int = 2):
         checks.positive(dtau, "dt")
         checks.positive(vf, "vf")
         if abs(flow.pivot_x - section.pivot_x) > 1e-12:
@@ -52,7 +60,10 @@ class AeroelasticMarcher:
         self.dt_flow = self.dtau / self.omega_alpha_flow
         self.stepper = DualTimeStepper(flow, self.dt_flow, **(stepper_kwargs or {}))
         self.newmark = Newmark(section.mass, section.stiffness, self.dtau)
+        self._newmarks = {self.dtau: self.newmark}
         self.coupling_tol, self.max_sub = float(coupling_tol), int(max_subiterations)
+        self.max_halvings = checks.integer(max_halvings, "max_halvings", 0)
+        self.halved_steps = 0  # Δτ steps done as substeps
         self.history = CoupledHistory()
 
     @staticmethod
@@ -84,38 +95,74 @@ class AeroelasticMarcher:
         """The marcher's own state beside the flow stepper's (`save_march` keeps that): the structure's Newmark
         state, τ and the history so far, as plain lists (a checkpoint's ``extra``)."""
         s = self.state
-        return dict(u=s.u.tolist(), v=s.v.tolist(), a=s.a.tolist(), tau=self.tau,
-                    history={k: list(v) for k, v in self.history.__dict__.items()})
+        return dict(u=s.u.tolist(), v=s.v.tolist(), a=s.a.tolist(), tau=self.tau, halved_steps=self.halved_steps,
+                    dt_prev=self.stepper.dt_prev, history={k: list(v) for k, v in self.history.__dict__.items()})
 
     def restore(self, snap: dict):
         """Put a `snapshot` back (after `save_march`'s flow history is loaded into the stepper)."""
         self.state = NewmarkState(*(np.asarray(snap[k], float) for k in ("u", "v", "a")))
         self.tau = float(snap["tau"])
+        self.halved_steps = int(snap.get("halved_steps", 0))
+        self.stepper.dt_prev = float(snap.get("dt_prev", self.stepper.dt))
         self.history = CoupledHistory(**{k: list(v) for k, v in snap["history"].items()})
         return self
 
     def step(self):
-        u_pred = self.newmark.predict(self.state)
+        """Advance the section and the flow by Δτ (as substeps where a step fails: see the module's note)."""
+        u, cl, cm, nsub, cconv, fconv, newton = self._advance(self.dtau, self.max_halvings)
+        self.stepper.set_dt(self.dtau / self.omega_alpha_flow)
+        self.tau += self.dtau
+        self._record(u, cl, cm, nsub, cconv, fconv, newton)
+        return self.history
+
+    def _advance(self, dtau, halvings):
+        """One step of `dtau`, or two of dtau/2 (each again so, `halvings` deep) if it fails; returns what the
+        history records of it, the Newton steps of every attempt counted."""
+        prev_dtau = self.stepper.dt_prev * self.omega_alpha_flow
+        if dtau > 2.0 * prev_dtau * (1.0 + 1e-9):
+            # after quarter steps a full one would be a BDF2 step 4× its predecessor (zero-stable only below
+            # 1 + √2): it is taken as two halves
+            out, newton = None, 0
+        else:
+            out, newton = self._attempt(dtau, accept_failure=halvings == 0)
+        if out is not None:
+            return (*out, newton)
+        if dtau == self.dtau and newton:
+            self.halved_steps += 1
+        first = self._advance(0.5 * dtau, halvings - 1)
+        second = self._advance(0.5 * dtau, halvings - 1)
+        return (*second[:4], first[4] and second[4], first[5] and second[5], newton + first[6] + second[6])
+
+    def _attempt(self, dtau, accept_failure: bool):
+        """The coupled sub-iterations of one step of `dtau`; committed (returns its record, Newton steps) where
+        the flow and the coupling converged or ``accept_failure``, else nothing is changed (None, Newton steps)."""
+        if dtau not in self._newmarks:
+            self._newmarks[dtau] = Newmark(self.section.mass, self.section.stiffness, dtau)
+        newmark = self._newmarks[dtau]
+        self.stepper.set_dt(dtau / self.omega_alpha_flow)
+        u_pred = newmark.predict(self.state)
         q_guess, newton, cconv, atol = None, 0, False, None
         for k in range(1, self.max_sub + 1):  # noqa: B007 (k, the sub-iterations taken, is recorded below)
             a, p = self._flow_position(u_pred)
             sol = self.stepper.solve_step(a, p, q_guess=q_guess, atol=atol)
             newton += len(sol.history) - 1
+            if not sol.converged and not accept_failure:
+                return None, newton
             if atol is None:  # later sub-iterations converge to the first one's absolute target
                 atol = max(self.stepper.solver.rtol * sol.history[0]["residual"], self.stepper.solver.atol)
             cl, _, cm = self.stepper.step_loads(sol.value, a, p)
-            new = self.newmark.step(self.state, self.section.force(self.vf, cl, cm))
+            new = newmark.step(self.state, self.section.force(self.vf, cl, cm))
             change = float(np.max(np.abs(new.u - u_pred)))
             q_guess = sol.value
             if change <= self.coupling_tol:
                 cconv = True
                 break
             u_pred = new.u
+        if not cconv and not accept_failure:
+            return None, newton
         self.stepper.commit(sol, a, p)
         self.state = new
-        self.tau += self.dtau
-        self._record(new.u, cl, cm, k, cconv, sol.converged, newton)
-        return self.history
+        return (new.u, cl, cm, k, cconv, sol.converged), newton
 
 
 def response_cycles(tau, y, band: float = 0.25):

@@ -135,7 +135,18 @@ class DualTimeStepper:
         self.stats = dict(factorizations=0, t_factor=0.0, newton=0, steps=0, wall_time=0.0)
         self.q_hist, self.a_hist, self.h_hist = [], [], []
         self.t = 0.0
+        # the step that produced q^m from q^{m−1}: with `dt` of the next step it sets the BDF2 coefficients of a
+        # variable step (an aeroelastic march halves a step its sub-iterations cannot converge)
+        self.dt_prev = self.dt
         self.records: list[StepRecord] = []
+
+    def set_dt(self, dt: float):
+        """The physical step of the next steps (the history stays: `dt_prev` makes the next BDF2 step a
+        variable one); a factorization of the old step's c₀A/Δt is dropped."""
+        dt = checks.positive(dt, "dt")
+        if dt != self.dt:
+            self.dt, self._pc = dt, None
+        return self
 
     # ---- history ----
     def start(self, q0, alpha0: float = 0.0, plunge_c0: float = 0.0, t0: float = 0.0, previous=None):
@@ -156,6 +167,7 @@ class DualTimeStepper:
                 raise ValueError(f"previous: expected a flow of shape {self.flow.shape}, got {qp.shape}")
             self.q_hist, self.a_hist, self.h_hist = [qp, q0], [float(ap), float(alpha0)], [float(hp), float(plunge_c0)]
         self.t = float(t0)
+        self.dt_prev = self.dt
         self.records = []
         return self
 
@@ -169,7 +181,7 @@ class DualTimeStepper:
 
     def _args(self, alpha_new, plunge_c_new):
         order = self.order
-        coef = jnp.asarray(bdf_coefficients(order))
+        coef = jnp.asarray(bdf_coefficients(order, self.dt / self.dt_prev))
         qm = self.q_hist[-1]
         qm1 = self.q_hist[-2] if order == 2 else qm
         am1 = self.a_hist[-2] if order == 2 else self.a_hist[-1]
@@ -180,7 +192,8 @@ class DualTimeStepper:
 
     def guess(self):
         if self.extrapolate and len(self.q_hist) >= 2:
-            return 2.0 * self.q_hist[-1] - self.q_hist[-2]
+            w = self.dt / self.dt_prev
+            return (1.0 + w) * self.q_hist[-1] - w * self.q_hist[-2]
         return self.q_hist[-1]
 
     # ---- one step ----
@@ -232,6 +245,7 @@ class DualTimeStepper:
         self.a_hist = (self.a_hist + [float(alpha_new)])[-2:]
         self.h_hist = (self.h_hist + [float(plunge_c_new)])[-2:]
         self.t += self.dt
+        self.dt_prev = self.dt
         self._pc_age += 1
         self.stats["steps"] += 1
         rec = StepRecord(self.t, float(alpha_new), float(plunge_c_new), loads,
