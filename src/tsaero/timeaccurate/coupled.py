@@ -144,7 +144,9 @@ class AeroelasticMarcher:
         q_guess, newton, cconv, atol = None, 0, False, None
         for k in range(1, self.max_sub + 1):  # noqa: B007 (k, the sub-iterations taken, is recorded below)
             a, p = self._flow_position(u_pred)
-            sol = self.stepper.solve_step(a, p, q_guess=q_guess, atol=atol)
+            # where the step can still be halved, halving it is cheaper than the fresh factorization's retry:
+            # the medium march's step 18 spent 28 s on both before its halves converged
+            sol = self.stepper.solve_step(a, p, q_guess=q_guess, atol=atol, retry=accept_failure)
             newton += len(sol.history) - 1
             if not sol.converged and not accept_failure:
                 return None, newton

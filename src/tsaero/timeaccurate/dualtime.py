@@ -197,11 +197,14 @@ class DualTimeStepper:
         return self.q_hist[-1]
 
     # ---- one step ----
-    def solve_step(self, alpha_new: float, plunge_c_new: float = 0.0, q_guess=None, atol: float | None = None) -> Solution:
+    def solve_step(self, alpha_new: float, plunge_c_new: float = 0.0, q_guess=None, atol: float | None = None,
+                   retry: bool = True) -> Solution:
         """Converge R*(q^{m+1}) = 0 for the section at (α, h) at t + Δt, without advancing the history.
 
         ``atol`` overrides the solver's absolute tolerance: the coupling sub-iterations pass the first
         sub-iteration's target, since a restart from an already converged state cannot fall by ``rtol`` again.
+        ``retry`` False: a step that fails with a reused factorization is not solved again with a fresh one (a
+        caller that will halve the step instead: `AeroelasticMarcher`).
         """
         t0 = time.perf_counter()
         system = _StepSystem(self)
@@ -211,7 +214,7 @@ class DualTimeStepper:
             u0 = np.asarray(self.q_hist[-1]).reshape(-1)
         solver = self.solver if atol is None else replace(self.solver, atol=float(atol))
         sol = solver.solve(system, u0)
-        if not sol.converged and system.reused:
+        if not sol.converged and system.reused and retry:
             # The factorization carried over from earlier steps can be too stale for this one: retry once from
             # the same guess with a fresh one. (It does not help a step that stalls on a non-smooth point of the
             # residual — seen once in 1179 steps of a coarse LCO march — which stays flagged not converged.)
