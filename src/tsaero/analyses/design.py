@@ -625,9 +625,9 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         settings = dict(LCO_FULL_BLOCK) if flow_block == "full" else {}
         # Double-precision flow blocks (either block), not the single of the PARDISO default and of the LCO
         # curves' full block: the coarse supercritical max-vf run with single factors failed the first analysis
-        # of passes 4, 5 and 6 (the move limit cut to 7.8e-3, V_f 0.894 after 44 analyses) where the same run
-        # with double factors, identical up to pass 4, converged it and went on at the full move limit
-        # (benchmarks/README.md, session 41)
+        # of passes 4, 5 and 6 (the move limit cut to 7.8e-3; V_f 0.895 after 44 analyses) where the same run
+        # with double factors, identical up to pass 4, converged it and went on at the full move limit (V_f
+        # 1.157 after 44; benchmarks/README.md, session 41)
         settings["flow_precision"] = "double"
         return coupled_solver(progress=newton_log, flow_block=flow_block, **settings)
 
