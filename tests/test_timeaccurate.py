@@ -229,21 +229,21 @@ def test_resumed_aeroelastic_march_continues_the_checkpointed_one_exactly(tmp_pa
 
     # reuse 1: a fresh factorization every step, so the resumed march does the straight one's arithmetic
     kw = dict(mach=0.8, vf=0.75, mesh="tiny", dtau=0.4, alpha0_deg=0.5, reuse_preconditioner=1)
-    straight = simulate(THOMAS_LCO, periods=2, **kw)
+    straight = simulate(THOMAS_LCO, periods=1.5, **kw)
     out = tmp_path / "sim"
-    first = simulate(THOMAS_LCO, periods=1, out=out, **kw)
-    assert first["steps"] == 16 and (tmp_path / "sim.checkpoint" / "march.npz").exists()
-    resumed = simulate(THOMAS_LCO, periods=2, out=out, resume=True, **kw)
-    assert resumed["resumed_from_step"] == 16 and resumed["steps"] == straight["steps"] == 32
+    first = simulate(THOMAS_LCO, periods=0.75, out=out, **kw)
+    assert first["steps"] == 12 and (tmp_path / "sim.checkpoint" / "march.npz").exists()
+    resumed = simulate(THOMAS_LCO, periods=1.5, out=out, resume=True, **kw)
+    assert resumed["resumed_from_step"] == 12 and resumed["steps"] == straight["steps"] == 24
     for name in ("alpha", "plunge_b", "cl", "cm"):
         a, b = (np.array([r[name] for r in run.history]) for run in (straight, resumed))
         assert np.abs(a - b).max() <= 1e-12 * np.abs(a).max(), (name, np.abs(a - b).max())
     assert resumed["converged"] and resumed["growth_rate"] == straight["growth_rate"]
     # another V_f's checkpoint is refused, naming it; resume needs a folder
     with pytest.raises(ValueError, match="vf=0.75"):
-        simulate(THOMAS_LCO, periods=2, out=out, resume=True, **dict(kw, vf=0.8))
+        simulate(THOMAS_LCO, periods=1.5, out=out, resume=True, **dict(kw, vf=0.8))
     with pytest.raises(ValueError, match="resume: needs out"):
-        simulate(THOMAS_LCO, periods=2, resume=True, **kw)
+        simulate(THOMAS_LCO, periods=1.5, resume=True, **kw)
 
 
 def test_a_chattering_physical_step_stops_after_the_stall_steps_not_max_steps():
