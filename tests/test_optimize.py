@@ -246,6 +246,18 @@ def test_start_design_is_read_in_this_runs_angle_and_lattice(tmp_path):
         tsaero.optimize("max-vf", "isogai", mach=0.6, mesh="tiny", ffd=8, start_design=tmp_path, trim=True)
 
 
+def test_the_stored_coarse_optimum_is_a_start_design_of_the_max_vf_set_up():
+    """benchmarks/aeroelastic/designs/: the coarse supercritical max-vf optimum (the medium run's start) reads as
+    a design of the Table 7.3 lattice inside the box, at its own angle (3.77° + 2.59°)."""
+    from pathlib import Path
+
+    from tsaero.analyses.design import _start_design, ffd_box
+
+    path = Path(__file__).parents[1] / "benchmarks/aeroelastic/designs/isogai_m085_maxvf_supercritical_coarse.json"
+    x = _start_design(path, ffd_box(16, tie_edges=True, lattice="body-fitted"), 16, alpha_mean_deg=3.77)
+    assert x.shape == (15,) and np.abs(x[:-1]).max() <= 0.01 and 3.77 + x[-1] == pytest.approx(6.36055, abs=1e-5)
+
+
 def test_an_optimum_whose_vf_moves_with_one_more_harmonic_says_so():
     """The optimize message names the n + 2 V_f and the instances to use only when the check found it truncated."""
     from tsaero.analyses.design import _harmonic_warning
