@@ -62,18 +62,31 @@ _RECORD_FIELDS = ("t", "alpha", "plunge_c", "loads", "converged", "newton", "res
 _STAT_FIELDS = ("factorizations", "t_factor", "newton", "steps", "wall_time", "retries")
 
 
+def march_checkpoint(out, resume: bool):
+    """(the march's checkpoint file <out>.checkpoint/march.npz or None without ``out``, whether to resume from
+    it); ``resume`` without ``out`` is refused."""
+    if resume and out is None:
+        raise ValueError("resume: needs out (the march is checkpointed in <out>.checkpoint/)")
+    if out is None:
+        return None, False
+    ck = Path(str(out).rstrip("/") + ".checkpoint") / MARCH_CHECKPOINT
+    return ck, resume and ck.exists()
+
+
 def save_march(path, key: dict, stepper: DualTimeStepper, extra: dict):
-    """The march so far — the BDF history (two flows and positions), time, every step's record, the stepper's
-    counters, the run's defining parameters `key` and the start's results `extra` — as one .npz, atomically."""
+    """The march so far — the BDF history (two flows and positions, the last step's size), time, every step's
+    record, the stepper's counters, the run's defining parameters `key` and the start's results `extra` — as one
+    .npz, atomically."""
     recs = stepper.records
     arrays = {f"rec_{f}": np.array([getattr(r, f) for r in recs]) for f in _RECORD_FIELDS}
     if not recs:
         arrays["rec_loads"] = np.zeros((0, 3))
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     with atomic_file(path, "wb") as f:
         np.savez(f, key=json.dumps(key, sort_keys=True), extra=json.dumps(jsonable(extra)),
                  stats=json.dumps({k: stepper.stats.get(k, 0) for k in _STAT_FIELDS}),
                  q_hist=np.stack([np.asarray(q) for q in stepper.q_hist]), a_hist=np.array(stepper.a_hist),
-                 h_hist=np.array(stepper.h_hist), t=np.array(stepper.t), **arrays)
+                 h_hist=np.array(stepper.h_hist), t=np.array(stepper.t), dt_prev=np.array(stepper.dt_prev), **arrays)
 
 
 def load_march(path, key: dict, stepper: DualTimeStepper) -> dict:
@@ -88,6 +101,7 @@ def load_march(path, key: dict, stepper: DualTimeStepper) -> dict:
     stepper.q_hist = [jnp.asarray(q) for q in d["q_hist"]]
     stepper.a_hist, stepper.h_hist = [float(a) for a in d["a_hist"]], [float(h) for h in d["h_hist"]]
     stepper.t = float(d["t"])
+    stepper.dt_prev = float(d["dt_prev"]) if "dt_prev" in d else stepper.dt
     cols = [d[f"rec_{f}"] for f in _RECORD_FIELDS]
     stepper.records = [StepRecord(float(t), float(a), float(h), np.asarray(L), bool(c), int(nw), float(r0), float(r),
                                   int(o)) for t, a, h, L, c, nw, r0, r, o in zip(*cols, strict=True)]
@@ -118,8 +132,7 @@ def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int
     checks.one_of(start, ("steady", "time-spectral"), "start")
     N = checks.integer(steps_per_period, "steps_per_period", 4)
     checks.integer(periods, "periods", 1)
-    if resume and out is None:
-        raise ValueError("resume: needs out (the march is checkpointed in <out>.checkpoint/)")
+    ck, resuming = march_checkpoint(out, resume)
     t_start = time.perf_counter()
     definition = ProblemDefinition.from_case(case, mesh=mesh, gcl=gcl, model=model, reynolds=reynolds)
     flow = definition.time_accurate()
@@ -131,10 +144,6 @@ def forced_time_accurate(case="ct6", mesh: str = "coarse", steps_per_period: int
                step_rtol=step_rtol, reuse_preconditioner=reuse_preconditioner, start=start,
                start_harmonics=start_harmonics if start == "time-spectral" else None, model=model,
                reynolds=definition.reynolds if definition.viscous else None)
-    ck = None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / MARCH_CHECKPOINT
-    if ck is not None:
-        ck.parent.mkdir(parents=True, exist_ok=True)
-    resuming = resume and ck.exists()
     if resuming:
         extra = load_march(ck, key, stepper)
     else:
@@ -265,8 +274,7 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
     steps (a medium march of hard steps runs for hours); ``resume`` continues from there, also to more
     ``periods``. A checkpoint of other parameters (V_f, mesh, Δτ, the design, the start, ...) is refused.
     """
-    if resume and out is None:
-        raise ValueError("resume: needs out (the march is checkpointed in <out>.checkpoint/)")
+    ck, resuming = march_checkpoint(out, resume)
     case = resolve_case(case, "section")
     from .design import design_case
 
@@ -292,10 +300,6 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
                reynolds=definition.reynolds if definition.viscous else None, design=design_record,
                alpha_mean_deg=case.alpha_mean_deg, start=label if state is not None else f"rest {alpha0_deg}")
     key = json.loads(json.dumps(jsonable(key)))  # as a checkpoint reads it back
-    ck = None if out is None else Path(str(out).rstrip("/") + ".checkpoint") / MARCH_CHECKPOINT
-    if ck is not None:
-        ck.parent.mkdir(parents=True, exist_ok=True)
-    resuming = resume and ck.exists()
     if resuming:
         extra = load_march(ck, key, m.stepper)
         m.restore(extra["marcher"])

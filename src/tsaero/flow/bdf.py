@@ -34,8 +34,6 @@ def bdf_coefficients(order: int, ratio: float = 1.0) -> tuple:
     if order == 1:
         return BDF1
     if order == 2:
-        if ratio == 1.0:
-            return BDF2
         if not (0.0 < ratio < 1.0 + np.sqrt(2.0)):
             raise ValueError(f"ratio: a BDF2 step over the previous one must be in (0, 1 + √2), got {ratio!r}")
         w = float(ratio)

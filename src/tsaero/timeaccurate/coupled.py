@@ -96,21 +96,20 @@ class AeroelasticMarcher:
         state, τ and the history so far, as plain lists (a checkpoint's ``extra``)."""
         s = self.state
         return dict(u=s.u.tolist(), v=s.v.tolist(), a=s.a.tolist(), tau=self.tau, halved_steps=self.halved_steps,
-                    dt_prev=self.stepper.dt_prev, history={k: list(v) for k, v in self.history.__dict__.items()})
+                    history={k: list(v) for k, v in self.history.__dict__.items()})
 
     def restore(self, snap: dict):
-        """Put a `snapshot` back (after `save_march`'s flow history is loaded into the stepper)."""
+        """Put a `snapshot` back (after `load_march` put the flow history and the previous step size into the
+        stepper)."""
         self.state = NewmarkState(*(np.asarray(snap[k], float) for k in ("u", "v", "a")))
         self.tau = float(snap["tau"])
         self.halved_steps = int(snap.get("halved_steps", 0))
-        self.stepper.dt_prev = float(snap.get("dt_prev", self.stepper.dt))
         self.history = CoupledHistory(**{k: list(v) for k, v in snap["history"].items()})
         return self
 
     def step(self):
         """Advance the section and the flow by Δτ (as substeps where a step fails: see the module's note)."""
         u, cl, cm, nsub, cconv, fconv, newton = self._advance(self.dtau, self.max_halvings)
-        self.stepper.set_dt(self.dtau / self.omega_alpha_flow)
         self.tau += self.dtau
         self._record(u, cl, cm, nsub, cconv, fconv, newton)
         return self.history
