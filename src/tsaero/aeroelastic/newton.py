@@ -128,11 +128,13 @@ class CoupledProblem:
         return np.array(coupled_residual(self.system, x, self.nodes0))
 
     def linearize(self, x):
-        # One jvp through everything per matvec. Measured on the medium grid (quiet machine): 26 ms; splitting off
-        # the 2n + 2 motion columns (dense, once per Newton step: 200 ms) leaves a 23 ms flow jvp — a net loss at
-        # ~12 matvecs per step; jax.linearize (18 ms per matvec) retraces every Newton step (240 ms). Session 35, the
-        # Isogai M = 0.83 medium state: 38 ms against 17.5 ms for the flow's own jvp at frozen motion — the
-        # tangent through the moving grid's metrics; the columns would still cost 8 jvps per step.
+        # One jvp through everything per matvec. The tangent through the moving grid's metrics costs about as
+        # much as the flow's: at the Isogai M = 0.83 medium state 38–46 ms against 17–18 ms for the jvp in the
+        # flow unknowns alone (the primal 5.5 ms). Splitting J v = J_ζ v_ζ + J_s v_s with the 2n + 2 motion columns
+        # J_s formed per Newton step (one jacfwd, 242–271 ms ≈ 6 jvps; from the second step on where the step
+        # before needed more than 2n + 2 products) was tried in session 42: the flutter point's fine Newton (11
+        # steps, 159 products) 16.7, 17.1 → 15.1, 16.6 s on a quiet machine, for 4 + 8 s of compilation of its two
+        # programs per grid level — not kept. jax.linearize (18 ms per matvec) retraces every Newton step (240 ms).
         xj = jnp.asarray(x)
         return lambda v: np.array(self._residual_jvp(xj, jnp.asarray(v), self.nodes0)[1])
 
