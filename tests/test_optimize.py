@@ -225,6 +225,42 @@ def test_design_analyses_factor_the_flow_block_in_double_precision_with_either_b
     assert asked and all(kw["flow_precision"] == "double" and kw["flow_block"] == "full" for kw in asked), asked
 
 
+def test_design_solves_with_more_harmonics_cap_the_forcing_term(monkeypatch):
+    """The optimizer's harmonic check and `lco --design` with n ≥ 5 cap the Eisenstat–Walker forcing term at
+    DESIGN_HARMONIC_FORCING_MAX (the medium n = 5 solve of the coarse optimum stalled with 0.5 and converged with
+    0.1); an n = 3 curve of the same design keeps the default."""
+    from pathlib import Path
+
+    import tsaero.analyses.aeroelastic as aeroelastic_module
+    import tsaero.analyses.design as design_module
+    from tsaero.aeroelastic.newton import CoupledNewtonKrylov
+    from tsaero.analyses.aeroelastic import DESIGN_HARMONIC_FORCING_MAX
+
+    class Stop(Exception):
+        pass
+
+    def check(*args, **kw):
+        raise Stop(args[8])  # the solver
+
+    monkeypatch.setattr(design_module, "harmonic_check", check)
+    with pytest.raises(Stop) as stop:
+        tsaero.optimize("max-vf", "isogai", mach=0.6, mesh="tiny", ffd=8, max_passes=1)
+    assert stop.value.args[0].forcing_max == DESIGN_HARMONIC_FORCING_MAX < CoupledNewtonKrylov().forcing_max
+    asked, original = [], aeroelastic_module.coupled_solver
+
+    def solver(*args, **kw):
+        asked.append(kw)
+        if len(asked) == 2:
+            raise Stop()
+        return original(*args, **kw)
+
+    monkeypatch.setattr(aeroelastic_module, "coupled_solver", solver)
+    design = Path(__file__).parents[1] / "benchmarks/aeroelastic/designs/isogai_m085_maxvf_supercritical_coarse.json"
+    with pytest.raises(Stop):
+        tsaero.lco("isogai", mach=0.85, amplitudes_deg=(1.0,), harmonics=(1, 2), mesh="tiny", design=design)
+    assert "forcing_max" not in asked[0] and asked[1]["forcing_max"] == DESIGN_HARMONIC_FORCING_MAX
+
+
 def test_start_design_is_read_in_this_runs_angle_and_lattice(tmp_path):
     """A coarse optimum as the medium run's start: Δα re-referred to this run's mean angle; a design of another
     lattice or point count, or outside the box, is refused by name before any analysis."""

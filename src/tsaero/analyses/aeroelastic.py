@@ -44,7 +44,7 @@ def coupled_solver(precond: str = "direct", rtol: float = 1e-10, max_steps: int 
                    diagonal_correction: float = 0.0, progress=None, flow_precision: str | None = None,
                    flow_corrections: int = 0, model: str = "euler", flow_block: str = "spectral",
                    refresh_krylov_iterations: int | None = None,
-                   refresh_krylov_rate: float | None = None) -> CoupledNewtonKrylov:
+                   refresh_krylov_rate: float | None = None, forcing_max: float | None = None) -> CoupledNewtonKrylov:
     """The coupled solver from user settings (`CoupledNewtonKrylov` validates them; the checks here only name the
     fields by their command-line options where those differ); ``model``: a viscous one gets the RANS round-off
     floor `VISCOUS_COUPLED_ATOL` as its absolute tolerance."""
@@ -61,6 +61,8 @@ def coupled_solver(precond: str = "direct", rtol: float = 1e-10, max_steps: int 
         extra["refresh_krylov_iterations"] = checks.integer(refresh_krylov_iterations, "refresh_krylov_iterations", 1)
     if refresh_krylov_rate is not None:
         extra["refresh_krylov_rate"] = checks.positive(refresh_krylov_rate, "refresh_krylov_rate")
+    if forcing_max is not None:
+        extra["forcing_max"] = forcing_max  # CoupledNewtonKrylov checks the range
     extra["flow_time_coupling"] = check_time_coupling(flow_block, "flow_block")
     return CoupledNewtonKrylov(rtol=rtol, precond=precond, diagonal_correction=diagonal_correction,
                                max_steps=max_steps, refresh_every=refresh_every, callback=cb,
@@ -328,6 +330,13 @@ LCO_FLOW_BLOCKS = ("spectral", "full")
 # The block is rebuilt once a linear solve takes more than 15 GMRES iterations per order: measured along the curve a
 # fresh block takes 5–10, one carried over four points 18–46, and Newton stalls on the loose directions it gives.
 LCO_FULL_BLOCK = dict(flow_precision="single", refresh_every=20, refresh_krylov_iterations=60, refresh_krylov_rate=15.0)
+# The loosest Eisenstat–Walker forcing term of an optimized section's solve with n ≥ 5 instances (`lco --design`,
+# the optimizer's harmonic check), against CoupledNewtonKrylov's 0.5: where the residual stalls, choice 2 sets
+# η ≈ γ = 0.9, capped at the maximum, and a loose direction keeps it stalled. The coarse supercritical optimum's
+# n = 5 on medium from its n = 3 state (double factors, pseudo-transient after the line search failed): with 0.5
+# 60 steps, ‖R‖ 1e-5 … 2e-7 at θ = 1, not converged (587 s); with 0.1 converged in 29 steps to 5e-13, V_f 1.06839
+# (coarse n = 5: 1.067793; session 42, benchmarks/README.md).
+DESIGN_HARMONIC_FORCING_MAX = 0.1
 
 
 def lco_flow_block(instances: int, flow_block: str | None = None, unknowns: int | None = None) -> str:
@@ -396,6 +405,8 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
         settings = dict(LCO_FULL_BLOCK) if block == "full" else {}  # else coupled_solver's defaults
         settings.update({k: v for k, v in (("refresh_every", refresh_every), ("flow_precision", flow_precision))
                          if v is not None})
+        if design is not None and H >= 2:
+            settings["forcing_max"] = DESIGN_HARMONIC_FORCING_MAX
         return coupled_solver(precond, rtol, max_steps, diagonal_correction=diagonal_correction, progress=progress,
                               flow_corrections=flow_corrections, model=model, flow_block=block, **settings)
 

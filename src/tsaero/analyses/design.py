@@ -20,7 +20,7 @@ from ..io import ResultsFolder
 from ..io.results import atomic_file, jsonable, log_appender
 from ..mesh import cell_areas
 from . import plots
-from .aeroelastic import LCO_FLOW_BLOCKS, LCO_FULL_BLOCK, _system, coupled_solver, flutter
+from .aeroelastic import DESIGN_HARMONIC_FORCING_MAX, LCO_FLOW_BLOCKS, LCO_FULL_BLOCK, _system, coupled_solver, flutter
 from .result import Result, progress_printer, resolve_case
 
 ADJOINT_REFERENCE = dict(
@@ -724,7 +724,8 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     harmonics = None
     if check_harmonics:
         harmonics = harmonic_check(case, mach, mesh, instances, amplitude_deg, box, x_opt, q_opt,
-                                   design_solver(), progress, baseline_state=q0)
+                                   dataclasses.replace(design_solver(), forcing_max=DESIGN_HARMONIC_FORCING_MAX),
+                                   progress, baseline_state=q0)
     wall = time.perf_counter() - t0
     summary = dict(analysis="optimize", problem=problem, case=case.name, mach=mach, mesh=mesh,
                    grid=[system.flow.grid.ni, system.flow.grid.nj], alpha_mean_deg=case.alpha_mean_deg,
