@@ -84,3 +84,25 @@ def test_readme_python_example_runs(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     exec(compile(block.group(1), "README.md", "exec"), {})
     assert (tmp_path / "results" / "readme-flutter" / "summary.json").exists()
+
+
+def test_package_entry_sets_the_xla_scheduler_flag_unless_the_user_did():
+    """`import tsaero` turns XLA's concurrency-optimized CPU scheduler off (it ran the residuals' jvps at half
+    speed) by XLA_FLAGS, keeping the user's other flags, and leaves a user's own choice of it alone."""
+    import os
+    import subprocess
+    import sys
+
+    def flags(env_flags):
+        env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+        if env_flags is not None:
+            env["XLA_FLAGS"] = env_flags
+        code = "import os, tsaero, jax; jax.numpy.zeros(1).block_until_ready(); print(os.environ['XLA_FLAGS'])"
+        return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                              check=True).stdout.strip()
+
+    off = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+    assert flags(None) == off
+    assert flags("--xla_cpu_enable_fast_math=false") == f"--xla_cpu_enable_fast_math=false {off}"
+    own = "--xla_cpu_enable_concurrency_optimized_scheduler=true"
+    assert flags(own) == own

@@ -17,6 +17,15 @@ if "numpy" in sys.modules:  # too late for the environment variable: limit the l
 
     threadpool_limits(limits=int(os.environ["OPENBLAS_NUM_THREADS"]), user_api="blas")
 
+# XLA's CPU scheduler orders a program's operations for parallelism by default; on the residuals' jvps that keeps
+# many grid-sized buffers alive at once and runs them at half speed (measured, session 42, one core of the 2-core
+# machine: the Isogai M = 0.83 medium coupled jvp 44–46 → 24–26 ms, the flutter point's fine Newton 17.5 → 12.6 s,
+# the same iterates). Set where XLA_FLAGS does not already name it; read when JAX first starts its CPU backend, so
+# a process that ran JAX before importing tsaero keeps its own setting.
+_SCHEDULER_FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler"
+if _SCHEDULER_FLAG not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {_SCHEDULER_FLAG}=false").strip()
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
