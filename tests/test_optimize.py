@@ -292,6 +292,10 @@ def test_the_stored_coarse_optimum_is_a_start_design_of_the_max_vf_set_up():
     path = Path(__file__).parents[1] / "benchmarks/aeroelastic/designs/isogai_m085_maxvf_supercritical_coarse.json"
     x = _start_design(path, ffd_box(16, tie_edges=True, lattice="body-fitted"), 16, alpha_mean_deg=3.77)
     assert x.shape == (15,) and np.abs(x[:-1]).max() <= 0.01 and 3.77 + x[-1] == pytest.approx(6.36055, abs=1e-5)
+    # the medium run's last accepted pass of session 42 (its restart point where the run's folder is gone)
+    x4 = _start_design(path.with_name("isogai_m085_maxvf_supercritical_medium_pass4.json"),
+                       ffd_box(16, tie_edges=True, lattice="body-fitted"), 16, alpha_mean_deg=3.77)
+    assert np.abs(x4[:-1]).max() <= 0.01 and 3.77 + x4[-1] == pytest.approx(6.66055, abs=1e-5)
 
 
 def test_an_optimum_whose_vf_moves_with_one_more_harmonic_says_so():
