@@ -3,7 +3,7 @@ of converged coupled solves through the FFD → warp chain (the `adjoint` analys
 matvec as the transpose of the jvp, and the OpenMDAO component's totals against OpenMDAO's own FD."""
 import json
 
-import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -41,18 +41,19 @@ def test_adjoint_gradients_match_finite_differences(adjoint_run):
         assert (out / f).stat().st_size > 0
 
 
-@pytest.mark.slow  # the FD check above already fails if the vjp is not the jvp's transpose; this isolates it
 def test_adjoint_matvec_is_the_transpose_of_the_jvp(adjoint_run):
+    # the FD check above fails too if the vjp is not the jvp's transpose; this isolates the adjoint's stored
+    # linearization (the Roe flux's per-face Jacobians) against the jvp and against the plain recomputing vjp
     q = adjoint_run[0].solution
     system = build_system(ISOGAI.section, ProblemDefinition.from_case(ISOGAI, 0.6, "tiny"), 3, np.radians(0.5))
     prob = CoupledNewtonKrylov().problem(system)
     x = np.asarray(prob.fl.flatten(q))
     v, w = (np.random.default_rng(k).standard_normal(x.size) for k in (0, 1))
-    Jv = np.asarray(prob._jvp(x, v, prob.nodes0))
-    JTw = np.asarray(prob._vjp(x, w, prob.nodes0))
+    Jv = np.asarray(prob._residual_jvp(jnp.asarray(x), jnp.asarray(v), prob.nodes0)[1])
+    JTw = prob.transpose_linearize(x)(w)
     assert abs(w @ Jv - JTw @ v) < 1e-10 * abs(w @ Jv)
-    F = lambda y: prob.fl.flatten(system.residual(prob.fl.unflatten(y), prob.nodes0))  # noqa: E731
-    assert np.allclose(np.asarray(jax.jit(lambda a, b: jax.vjp(F, a)[1](b)[0])(x, w)), JTw, rtol=1e-12, atol=1e-14)
+    assert np.allclose(JTw, np.asarray(prob._vjp(jnp.asarray(x), jnp.asarray(w), prob.nodes0)), rtol=1e-12,
+                       atol=1e-13 * np.abs(JTw).max())
 
 
 def test_openmdao_component_totals_match_fd(adjoint_run):

@@ -88,6 +88,31 @@ def test_face_fluxes_equal_one_roe_flux_per_face_set():
         np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-13, atol=1e-15)
 
 
+@pytest.mark.parametrize("d", [2, 3])
+def test_stored_jacobian_flux_has_the_roe_flux_vjp(d):
+    """The adjoint's Roe flux (per-face Jacobians stored by its forward pass) has the plain flux's values and vjp,
+    in 2-D and 3-D, with an entropy-fixed eigenvalue among the faces."""
+    from tsaero.flow.euler import _roe_flux_stored_jacobians, _RoeConstants, roe_flux, stored_flux_jacobians
+
+    rng = np.random.default_rng(5)
+    shape = (3, 7)
+    vel = 0.5 + 0.1 * rng.random((d, *shape))
+    vel[0, 0, 0] = 1.0  # |u·n| ≈ c on this face: within Harten's δ of a zero eigenvalue
+    W = np.concatenate([1 + 0.1 * rng.random((1, *shape)), vel, np.full((1, *shape), 1 / 1.4)])
+    args = (jnp.asarray(W), jnp.asarray(W * (1 + 0.05 * rng.random(W.shape))),
+            jnp.asarray(np.eye(d)[0][:, None, None] + 0.1 * rng.standard_normal((d, *shape))),
+            jnp.asarray(0.1 * rng.standard_normal(shape)))
+    c = _RoeConstants(1.4, 0.05)
+    ct = jnp.asarray(rng.standard_normal((d + 2, *shape)))
+    F, f = jax.vjp(lambda *a: roe_flux(*a, c), *args)
+    with stored_flux_jacobians():
+        G, g = jax.vjp(lambda *a: _roe_flux_stored_jacobians(*a, c), *args)
+    np.testing.assert_allclose(np.asarray(G), np.asarray(F), rtol=1e-15, atol=1e-15)
+    for want, got in zip(f(ct), g(ct), strict=True):
+        assert got.shape == want.shape
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-12, atol=1e-13)
+
+
 @pytest.mark.parametrize("vortex", [False, True])
 def test_jvp_matches_central_differences_on_moving_grid(tiny, vortex):
     flow = TimeSpectralFlow(tiny, FlowConditions(0.75, 0.01, vortex_correction=vortex), n=3)

@@ -6,7 +6,7 @@ For a functional I(q, x) of the coupled state q (eq. 3.2) and the design x, with
     dI/dx = ∂I/∂x − ψᵀ ∂R/∂x                        (eq. 4.6)
 
 The adjoint system is solved by restarted FGMRES whose matvecs are `jax.vjp` of the same coupled residual the
-Newton solver uses, right-preconditioned by the transpose of the primal block preconditioner (the transposed
+Newton solver uses (its forward pass stored once per solve: `CoupledProblem.transpose_linearize`), right-preconditioned by the transpose of the primal block preconditioner (the transposed
 motion/CSD LU and the transposed first-order flow factors). ψᵀ ∂R/∂x comes from one more vjp of the residual with
 respect to the undeformed grid nodes, carried through the shape chain (`tsaero.mesh.warp.DesignGrid`) by its vjp
 in `tsaero.aeroelastic.design.LCODesign`.
@@ -97,7 +97,7 @@ def coupled_adjoint(problem: CoupledProblem, x, functions=("vf",), rtol: float =
     tp = time.perf_counter()
     block = problem.last_flow_block if reuse_flow_block else None
     P = transposed_preconditioner(problem, np.asarray(x), block)
-    matvec = lambda w: np.array(problem._vjp(x, jnp.asarray(w), x0))  # noqa: E731
+    matvec = problem.transpose_linearize(x)
     out = dict(preconditioner=dict(wall_time_s=time.perf_counter() - tp, reused_flow_block=block is not None))
     for name in functions:
         t0 = time.perf_counter()

@@ -32,6 +32,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from .. import checks
+from ..flow.euler import stored_flux_jacobians
 from ..flow.solve import check_time_coupling, flow_system, is_physical, mean_flow
 from ..solvers.jacobian import check_precision
 from ..solvers.newton import NewtonKrylov
@@ -127,6 +128,11 @@ class CoupledProblem:
     def residual(self, x):
         return np.array(coupled_residual(self.system, x, self.nodes0))
 
+    def transpose_linearize(self, x):
+        """w ↦ (∂R/∂q)ᵀw at x (numpy in and out), its forward pass stored once: the adjoint's matvec."""
+        vjp_fun = _coupled_vjp_linearization(self.system, jnp.asarray(x), self.nodes0)
+        return lambda w: np.array(_apply_vjp(vjp_fun, jnp.asarray(w)))
+
     def linearize(self, x):
         # One jvp through everything per matvec. The tangent through the moving grid's metrics costs about as
         # much as the flow's: at the Isogai M = 0.83 medium state 38–46 ms against 17–18 ms for the jvp in the
@@ -221,9 +227,19 @@ def coupled_residual(system, x, x0):
     """The flat coupled residual R(x), eq. (3.1): the primal output of the jvp program at v = 0."""
     x = jnp.asarray(x)
     return _coupled_residual_jvp(system, x, jnp.zeros_like(x), x0)[0]
-# the adjoint's products: (∂R/∂q)ᵀw and (∂R/∂x₀)ᵀw. Storing the forward pass once per adjoint solve (jax.vjp
-# outside jit, its transpose applied per product) was measured no faster per product and 90 s longer to compile
-# (benchmarks/adjoint_cost.py, tiny grid)
+# the adjoint's products (∂R/∂q)ᵀw at one state: the forward pass stored once per adjoint solve with the Roe
+# flux's per-face Jacobians (`stored_flux_jacobians`), its transpose applied per product — 46 against 104–120 ms
+# for a vjp that recomputes its forward pass, at the Isogai M = 0.83 medium state (benchmarks/adjoint_cost.py).
+# The stored function is a pytree of arrays and one traced function per system: a new state or design reuses the
+# compiled product.
+def _coupled_vjp_linearization(system, x, x0):
+    with stored_flux_jacobians():
+        return jax.vjp(lambda y: _flat_residual(system, y, x0), x)[1]
+
+
+_coupled_vjp_linearization = jax.jit(_coupled_vjp_linearization)
+_apply_vjp = jax.jit(lambda vjp_fun, w: vjp_fun(w)[0])
+# (∂R/∂q)ᵀw recomputing its forward pass (one product; the reference of the stored one), and (∂R/∂x₀)ᵀw
 _coupled_vjp = jax.jit(lambda system, x, w, x0: jax.vjp(lambda y: _flat_residual(system, y, x0), x)[1](w)[0])
 _coupled_vjp_nodes = jax.jit(lambda system, x, w, x0: jax.vjp(lambda n: _flat_residual(system, x, n), x0)[1](w)[0])
 _coupled_motion = jax.jit(lambda system, x: system.motion(system.flattener().unflatten(x)))

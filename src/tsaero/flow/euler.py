@@ -17,9 +17,12 @@ Layout: a state is (4, ni, nj) (variables first so each operation runs on contig
 """
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import itertools
 import math
 from dataclasses import dataclass
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -170,9 +173,81 @@ def face_fluxes(face_sets, cond: FlowConditions):
         parts = [fs[k].reshape(*fs[k].shape[: fs[k].ndim - len(shape)], -1) for fs, shape in zip(face_sets, lead)]
         return jnp.concatenate(parts, axis=-1)
 
-    F = roe_flux(cat(0), cat(1), cat(2), cat(3), cond)
+    flux = _roe_flux_stored_jacobians if _STORED_FLUX_JACOBIANS.get() else roe_flux
+    F = flux(cat(0), cat(1), cat(2), cat(3), _RoeConstants(cond.gamma, cond.entropy_fix))
     edges = list(itertools.accumulate(sizes, initial=0))
     return tuple(F[:, a:b].reshape(F.shape[0], *shape) for a, b, shape in zip(edges[:-1], edges[1:], lead))
+
+
+class _RoeConstants(NamedTuple):
+    """What `roe_flux` reads of the conditions: static numbers, hashable for `jax.custom_vjp`."""
+
+    gamma: float
+    entropy_fix: float
+
+
+_STORED_FLUX_JACOBIANS = contextvars.ContextVar("tsaero_stored_flux_jacobians", default=False)
+
+
+@contextlib.contextmanager
+def stored_flux_jacobians():
+    """Residuals traced inside this context evaluate `face_fluxes` through a Roe flux whose reverse mode applies
+    per-face Jacobians stored by its forward pass (`_roe_flux_stored_jacobians`); forward mode is not defined
+    for it, so only a linearization meant for transposition (the adjoint's) is traced here.
+
+    Why: XLA on CPU fused the Roe flux's whole backward pass into the consumer of each input component's
+    cotangent and so evaluated it about ten times per product; a stored (jax.vjp once, its transpose per product)
+    linearization of the plain flux kept that cost. Measured at the Isogai M = 0.83 medium coupled state (n = 3,
+    one core): the recomputing vjp 104–120 ms, the stored plain one 100 ms, the stored one with the flux's
+    Jacobians 46 ms, against 26 ms for the jvp (session 43)."""
+    token = _STORED_FLUX_JACOBIANS.set(True)
+    try:
+        yield
+    finally:
+        _STORED_FLUX_JACOBIANS.reset(token)
+
+
+def _roe_flux_jacobians(WL, WR, normal, vgn, constants):
+    """∂F/∂(each component of WL, WR, normal, and vgn) per face: one forward-mode pass with a tangent per input
+    component (2(d + 2) + d + 1 of them), each (d + 2, faces…)."""
+    args = (WL, WR, normal, vgn[None])
+    sizes = [a.shape[0] for a in args]
+    basis = jnp.eye(sum(sizes), dtype=WL.dtype)
+
+    def tangent(e):
+        parts = jnp.split(e, list(itertools.accumulate(sizes))[:-1])
+        ts = tuple(p.reshape((-1,) + (1,) * (a.ndim - 1)) * jnp.ones_like(a) for p, a in zip(parts, args))
+        return jax.jvp(lambda a, b, c, v: roe_flux(a, b, c, v[0], constants), args, ts)[1]
+
+    return jax.vmap(tangent)(basis)  # (inputs, d + 2, faces…)
+
+
+@partial(jax.custom_vjp, nondiff_argnums=(4,))
+def _roe_flux_stored_jacobians(WL, WR, normal, vgn, constants):
+    """`roe_flux` whose vjp applies the per-face Jacobians its forward pass stored (`stored_flux_jacobians`)."""
+    return roe_flux(WL, WR, normal, vgn, constants)
+
+
+def _roe_flux_stored_jacobians_fwd(WL, WR, normal, vgn, constants):
+    return roe_flux(WL, WR, normal, vgn, constants), (_roe_flux_jacobians(WL, WR, normal, vgn, constants),
+                                                      (WL.shape[0], normal.shape[0]))
+
+
+def _roe_flux_stored_jacobians_bwd(constants, res, ct):
+    J, (nw, nd) = res
+    # explicit products and sums over the d + 2 flux components: a reduction over that short axis ran as a slow
+    # library kernel (25 ms of the product's 46 at the medium state)
+    rows = []
+    for j in range(J.shape[0]):
+        acc = J[j, 0] * ct[0]
+        for k in range(1, ct.shape[0]):
+            acc = acc + J[j, k] * ct[k]
+        rows.append(acc)
+    return (jnp.stack(rows[:nw]), jnp.stack(rows[nw : 2 * nw]), jnp.stack(rows[2 * nw : 2 * nw + nd]),
+            rows[2 * nw + nd])
+
+
+_roe_flux_stored_jacobians.defvjp(_roe_flux_stored_jacobians_fwd, _roe_flux_stored_jacobians_bwd)
 
 
 def point_vortex_freestream(xy, cl, cond: FlowConditions, centre=(0.25, 0.0)):
