@@ -6,8 +6,9 @@ For a functional I(q, x) of the coupled state q (eq. 3.2) and the design x, with
     dI/dx = ∂I/∂x − ψᵀ ∂R/∂x                        (eq. 4.6)
 
 The adjoint system is solved by restarted FGMRES whose matvecs are `jax.vjp` of the same coupled residual the
-Newton solver uses (its forward pass stored once per solve: `CoupledProblem.transpose_linearize`), right-preconditioned by the transpose of the primal block preconditioner (the transposed
-motion/CSD LU and the transposed first-order flow factors). ψᵀ ∂R/∂x comes from one more vjp of the residual with
+Newton solver uses (its forward pass stored once per solve: `CoupledProblem.transpose_linearize`),
+right-preconditioned by the transpose of the primal block preconditioner (the transposed motion/CSD LU and the
+transposed first-order flow factors). ψᵀ ∂R/∂x comes from one more vjp of the residual with
 respect to the undeformed grid nodes, carried through the shape chain (`tsaero.mesh.warp.DesignGrid`) by its vjp
 in `tsaero.aeroelastic.design.LCODesign`.
 Functionals: "vf" (the LCO speed index), "cl_mean" and "cd_mean" (the mean of the instances' loads, eq. 7.1).

@@ -228,7 +228,7 @@ def coupled_residual(system, x, x0):
     x = jnp.asarray(x)
     return _coupled_residual_jvp(system, x, jnp.zeros_like(x), x0)[0]
 # the adjoint's products (∂R/∂q)ᵀw at one state: the forward pass stored once per adjoint solve with the Roe
-# flux's per-face Jacobians (`stored_flux_jacobians`), its transpose applied per product — 46 against 104–120 ms
+# flux's per-face Jacobians (`stored_flux_jacobians`), its transpose applied per product — 26–57 against 117–150 ms
 # for a vjp that recomputes its forward pass, at the Isogai M = 0.83 medium state (benchmarks/adjoint_cost.py).
 # The stored function is a pytree of arrays and one traced function per system: a new state or design reuses the
 # compiled product.

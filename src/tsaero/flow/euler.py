@@ -198,8 +198,8 @@ def stored_flux_jacobians():
     Why: XLA on CPU fused the Roe flux's whole backward pass into the consumer of each input component's
     cotangent and so evaluated it about ten times per product; a stored (jax.vjp once, its transpose per product)
     linearization of the plain flux kept that cost. Measured at the Isogai M = 0.83 medium coupled state (n = 3,
-    one core): the recomputing vjp 104–120 ms, the stored plain one 100 ms, the stored one with the flux's
-    Jacobians 46 ms, against 26 ms for the jvp (session 43)."""
+    one core; benchmarks/adjoint_cost.py, benchmarks/README.md "Session 43"): the recomputing vjp 117–150 ms, the
+    stored plain one 100 ms, the stored one with the flux's Jacobians 26–57 ms, the jvp 27–33 ms."""
     token = _STORED_FLUX_JACOBIANS.set(True)
     try:
         yield
@@ -224,17 +224,18 @@ def _roe_flux_jacobians(WL, WR, normal, vgn, constants):
 
 @partial(jax.custom_vjp, nondiff_argnums=(4,))
 def _roe_flux_stored_jacobians(WL, WR, normal, vgn, constants):
-    """`roe_flux` whose vjp applies the per-face Jacobians its forward pass stored (`stored_flux_jacobians`)."""
+    """`roe_flux` (eqs. 2.35–2.37) whose vjp applies the per-face Jacobians its forward pass stored
+    (`stored_flux_jacobians`)."""
     return roe_flux(WL, WR, normal, vgn, constants)
 
 
 def _roe_flux_stored_jacobians_fwd(WL, WR, normal, vgn, constants):
-    return roe_flux(WL, WR, normal, vgn, constants), (_roe_flux_jacobians(WL, WR, normal, vgn, constants),
-                                                      (WL.shape[0], normal.shape[0]))
+    return roe_flux(WL, WR, normal, vgn, constants), _roe_flux_jacobians(WL, WR, normal, vgn, constants)
 
 
-def _roe_flux_stored_jacobians_bwd(constants, res, ct):
-    J, (nw, nd) = res
+def _roe_flux_stored_jacobians_bwd(constants, J, ct):
+    nw = ct.shape[0]  # d + 2 state components each side, d normal components, then v_g·n
+    nd = J.shape[0] - 2 * nw - 1
     # explicit products and sums over the d + 2 flux components: a reduction over that short axis ran as a slow
     # library kernel (25 ms of the product's 46 at the medium state)
     rows = []
