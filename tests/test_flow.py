@@ -97,11 +97,17 @@ def test_stored_jacobian_flux_has_the_roe_flux_vjp(d):
     rng = np.random.default_rng(5)
     shape = (3, 7)
     vel = 0.5 + 0.1 * rng.random((d, *shape))
-    vel[0, 0, 0] = 1.0  # |u·n| ≈ c on this face: within Harten's δ of a zero eigenvalue
     W = np.concatenate([1 + 0.1 * rng.random((1, *shape)), vel, np.full((1, *shape), 1 / 1.4)])
-    args = (jnp.asarray(W), jnp.asarray(W * (1 + 0.05 * rng.random(W.shape))),
-            jnp.asarray(np.eye(d)[0][:, None, None] + 0.1 * rng.standard_normal((d, *shape))),
-            jnp.asarray(0.1 * rng.standard_normal(shape)))
+    WR = W * (1 + 0.05 * rng.random(W.shape))
+    normal = np.eye(d)[0][:, None, None] + 0.1 * rng.standard_normal((d, *shape))
+    vgn = 0.1 * rng.standard_normal(shape)
+    # face (0, 0): the same state both sides moving along a fixed x-normal at 1.01 c, so u_n − c lies within
+    # Harten's δ = 0.05 c of zero (the entropy fix's parabola)
+    W[1:, 0, 0] = 0.0
+    W[1, 0, 0] = 1.01 * np.sqrt(1.4 * W[-1, 0, 0] / W[0, 0, 0])
+    W[-1, 0, 0] = 1 / 1.4
+    WR[:, 0, 0], normal[:, 0, 0], vgn[0, 0] = W[:, 0, 0], np.eye(d)[0], 0.0
+    args = tuple(jnp.asarray(a) for a in (W, WR, normal, vgn))
     c = _RoeConstants(1.4, 0.05)
     ct = jnp.asarray(rng.standard_normal((d + 2, *shape)))
     F, f = jax.vjp(lambda *a: roe_flux(*a, c), *args)

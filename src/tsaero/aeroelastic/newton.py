@@ -232,12 +232,12 @@ def coupled_residual(system, x, x0):
 # for a vjp that recomputes its forward pass, at the Isogai M = 0.83 medium state (benchmarks/adjoint_cost.py).
 # The stored function is a pytree of arrays and one traced function per system: a new state or design reuses the
 # compiled product.
+@jax.jit
 def _coupled_vjp_linearization(system, x, x0):
     with stored_flux_jacobians():
         return jax.vjp(lambda y: _flat_residual(system, y, x0), x)[1]
 
 
-_coupled_vjp_linearization = jax.jit(_coupled_vjp_linearization)
 _apply_vjp = jax.jit(lambda vjp_fun, w: vjp_fun(w)[0])
 # (∂R/∂q)ᵀw recomputing its forward pass (one product; the reference of the stored one), and (∂R/∂x₀)ᵀw
 _coupled_vjp = jax.jit(lambda system, x, w, x0: jax.vjp(lambda y: _flat_residual(system, y, x0), x)[1](w)[0])

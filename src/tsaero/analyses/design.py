@@ -621,7 +621,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         baseline = None
     system = _system(case, mach, mesh, instances, amplitude_deg)
 
-    def design_solver():
+    def design_solver(**extra):
         settings = dict(LCO_FULL_BLOCK) if flow_block == "full" else {}
         # Double-precision flow blocks (either block), not the single of the PARDISO default and of the LCO
         # curves' full block: the coarse supercritical max-vf run with single factors failed the first analysis
@@ -629,7 +629,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
         # with double factors, identical up to pass 4, converged it and went on at the full move limit (V_f
         # 1.157 after 44; benchmarks/README.md, session 41)
         settings["flow_precision"] = "double"
-        return coupled_solver(progress=newton_log, flow_block=flow_block, **settings)
+        return coupled_solver(progress=newton_log, flow_block=flow_block, **settings, **extra)
 
     design = LCODesign(system, box, design_solver())
     x0 = np.zeros(design.n_vars)
@@ -724,7 +724,7 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
     harmonics = None
     if check_harmonics:
         harmonics = harmonic_check(case, mach, mesh, instances, amplitude_deg, box, x_opt, q_opt,
-                                   dataclasses.replace(design_solver(), forcing_max=DESIGN_HARMONIC_FORCING_MAX),
+                                   design_solver(forcing_max=DESIGN_HARMONIC_FORCING_MAX),
                                    progress, baseline_state=q0)
     wall = time.perf_counter() - t0
     summary = dict(analysis="optimize", problem=problem, case=case.name, mach=mach, mesh=mesh,
