@@ -83,7 +83,8 @@ def main(argv=None):
                     help="a converged M = 0.70 state (.npz) one grid level coarser: prolong it instead of sequencing")
     ap.add_argument("--two-level", default="direct,schur",
                     help="preconditioners to run with the two-level warm start as well ('' for none)")
-    ap.add_argument("--flow-precision", default="double", help="of the flow block's LU factors: double | single")
+    ap.add_argument("--flow-precision", default=None,
+                    help="of the flow block's LU factors: double | single (default: the package's, single with PARDISO)")
     ap.add_argument("--out", default="benchmarks/out/flutter_point")
     args = ap.parse_args(argv)
     out = Path(args.out)

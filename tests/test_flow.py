@@ -314,6 +314,49 @@ def test_a_residual_held_at_a_floor_stops_as_stalled_and_a_converging_one_does_n
     assert clean.converged, clean.message
 
 
+def test_a_shifted_block_is_rebuilt_on_cfl_growth_only_below_cfl_matters():
+    """Pseudo time (CFL 100, growing 1.5× a step while the residual falls slowly): a shifted preconditioner is
+    rebuilt when the CFL number has grown 10× since its build, as long as it was built below ``cfl_matters``;
+    one built at or above it is kept to the end (the coupled solver's 1e3: the flutter point's third
+    factorization)."""
+    n = 30
+    lam = np.geomspace(1e-4, 10.0, n)
+    b = np.ones(n)
+
+    def build_cfls(cfl_matters):
+        built = []
+
+        class Problem:
+            def residual(self, u):
+                return lam * u - b
+
+            def linearize(self, u):
+                return lambda v: lam * v
+
+            def admissible(self, u):
+                return True
+
+            def time_scale(self, u):
+                return np.ones(n)
+
+            def preconditioner(self, u, shift, reuse):
+                if reuse is not None:
+                    return reuse
+                built.append(1.0 / float(shift[0]))
+                return lambda v: v / (lam + shift)
+
+        sol = NewtonKrylov(rtol=1e-12, max_steps=80, cfl_initial=100.0, refresh_every=10**6,
+                           cfl_matters=cfl_matters).solve(Problem(), np.zeros(n))
+        assert sol.converged, sol.message
+        return built, [h["cfl"] for h in sol.history]
+
+    low, cfls = build_cfls(1e3)
+    assert low[0] == pytest.approx(100.0) and max(cfls) > 1e6
+    assert len(low) == 2 and 1e3 < low[1] < 1e4  # none after the block built above 1e3
+    high, _ = build_cfls(1e4)
+    assert len(high) == 3 and high[:2] == pytest.approx(low) and high[2] > 10.0 * high[1]
+
+
 def test_a_lagged_preconditioner_is_rebuilt_by_its_krylov_rate():
     """NewtonKrylov(refresh_krylov_rate=r): after a linear solve that took more than r GMRES iterations per order
     of reduction the preconditioner is rebuilt, long before its iteration count reaches refresh_krylov_iterations;

@@ -261,6 +261,11 @@ class CoupledNewtonKrylov(NewtonKrylov):
     # `refresh_every` steps and rebuilt early when a linear solve needed more than `refresh_krylov_iterations`
     # iterations. The Jacobian-vector products stay exact, so a lagged block costs GMRES iterations, not accuracy.
     refresh_every: int = 10
+    # A shifted flow block built at CFL ≥ 1e3 is kept as the CFL number grows (the driver's 10×-growth rebuild
+    # stops there): its A/Δt is ≤ 1e-3 of the CFL-1 diagonal. Isogai M = 0.83 medium, the flutter point's fine
+    # stage from the two-level start (pseudo-transient from CFL 100, one core): 3 → 2 factorizations, 159 → 161
+    # GMRES, the same 11 steps and V_f (benchmarks/README.md "Session 44").
+    cfl_matters: float = 1e3
     # FGMRES(100), at most 300 iterations. With restart 30 a large-amplitude LCO (Thomas, coarse, H = 3, 2.75°) hit
     # the cap on 5 of its first 11 Newton steps and stalled at ‖R‖ ≈ 1e-11; with 100 no step of the 2.75° and 3.0°
     # points reached it (at most 189; benchmarks/lco_large_amplitude.py). Solves under 30 iterations are unchanged.
