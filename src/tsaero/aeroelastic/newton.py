@@ -283,7 +283,8 @@ class CoupledNewtonKrylov(NewtonKrylov):
     diagonal_correction: float = 0.0
     flow_cfl: float | None = None
     # of the flow block's factors: "single" halves the bytes its solves move; None: the flow system's own
-    # (`tsaero.flow.solve.flow_system`: double, WING_FLOW_PRECISION on a wing grid)
+    # (`FlowSystem`'s `default_precision()`: single with PARDISO, double with SuperLU; WING_FLOW_PRECISION on a
+    # wing grid)
     flow_precision: str | None = None
     # > 0: the flow block's instance-mean Jacobian corrected by that many stationary steps with each instance's own
     # Jacobian (large amplitudes, where the mean is a weak approximation; `corrected_circulant_solver`)
