@@ -395,6 +395,36 @@ def test_flutter_of_an_optimized_section_is_the_design_analysis_point(tmp_path):
     q, _ = design.solve(np.r_[disp, 0.5], base.solution)
     assert r["vf"] == pytest.approx(float(q.vf), rel=1e-7) and abs(r["vf"] - base["vf"]) > 1e-4
     assert r["omega_ratio"] == pytest.approx(float(q.omega_ratio), rel=1e-7)
+    assert "design_check" not in r.summary  # the file does not say the optimizer's set-up
+    # a design.json that records the optimizer's point: another V_f at the same set-up is flagged as another root
+    d = json.loads(path.read_text())
+    path.write_text(json.dumps(dict(d, vf=1.5 * r["vf"], amplitude_deg=0.5, instances=3)))
+    again = tsaero.flutter("isogai", mach=0.6, mesh="tiny", amplitude_deg=0.5, design=path)
+    check = again["design_check"]
+    assert again["vf"] == pytest.approx(r["vf"], rel=1e-10)
+    assert not check["same_root"] and check["relative_difference"] == pytest.approx(1.0 / 3.0, rel=1e-9)
+    curve = tsaero.lco("isogai", mach=0.6, amplitudes_deg=(0.5,), harmonics=(1,), mesh="tiny", design=path,
+                       start_from=again.solution)
+    (point,) = curve["design_check"]
+    assert point["harmonics"] == 1 and not point["same_root"]
+    assert point["relative_difference"] == pytest.approx(1.0 / 3.0, rel=1e-7)
+
+
+def test_design_root_check_compares_only_the_optimizers_own_set_up():
+    """`design_root_check`: a point at the design's recorded (Mach, grid, amplitude, n) is the optimizer's root
+    where V_f agrees to DESIGN_ROOT_RTOL; at another n or amplitude, or without a record, there is nothing to say."""
+    from tsaero.analyses.design import DESIGN_ROOT_RTOL, design_root_check
+
+    ref = dict(vf=1.2106469571075, mach=0.85, mesh="medium", amplitude_deg=1.0, instances=3)
+    same = design_root_check(ref, 0.85, "medium", 1.0, 3, 1.2106469571064)
+    assert same["same_root"] and same["relative_difference"] < 1e-11
+    other = design_root_check(ref, 0.85, "medium", 1.0, 3, 0.5580)
+    assert not other["same_root"] and other["relative_difference"] > 0.5
+    assert not design_root_check(ref, 0.85, "medium", 1.0, 3, 1.2106469571075 * (1 + 2 * DESIGN_ROOT_RTOL))["same_root"]
+    assert design_root_check(ref, 0.85, "medium", 1.0, 5, 1.068) is None
+    assert design_root_check(ref, 0.85, "coarse", 1.0, 3, 1.186) is None
+    assert design_root_check(ref, 0.85, "medium", 1.25, 3, 1.2) is None
+    assert design_root_check(None, 0.85, "medium", 1.0, 3, 1.2) is None
 
 
 def test_flutter_of_a_design_whose_cold_start_fails_continues_from_the_baseline(tmp_path, monkeypatch):

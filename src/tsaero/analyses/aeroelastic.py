@@ -142,11 +142,12 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
     section (an `optimize` results folder or its design.json; its shape on every grid level of the start, its
     mean angle in place of the case's), e.g. its small-amplitude flutter speed; no thesis number then.
     """
-    from .design import design_case
+    from .design import design_case, design_reference, design_root_check
 
     progress = progress_printer(progress)
     case = resolve_case(case, "section")
     case, shape, design_record = design_case(case, design)
+    reference = design_reference(design)
     preconds = [precond] if isinstance(precond, str) else list(precond)
     amp = case.amplitude_deg if amplitude_deg is None else amplitude_deg
     target = _system(case, mach, mesh, instances, amp, model, reynolds, shape)
@@ -197,6 +198,10 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
                    preconditioners={k: {kk: v[kk] for kk in ("converged", "vf", "omega_ratio", "newton_steps",
                                                              "gmres_total", "orders", "wall_time_s", "newton_time_s",
                                                              "history")} for k, v in runs.items()})
+    check = design_root_check(reference, target.mach, mesh, amp, instances, main["vf"]) if main["converged"] else None
+    if check is not None:
+        summary["design_check"] = check
+        _warn_other_root(check, main["vf"], progress)
     summary.update(comparison=[] if shape is not None else [dict(r, ours=main["vf"])
                                                            for r in _thesis_vf(case, target.mach, model)],
                    reference=case.reference)
@@ -212,6 +217,14 @@ def flutter(case="isogai", mach: float | None = None, mesh: str = "coarse", ampl
             plots.convergence(rf.path("convergence.png"), {k: v["history"] for k, v in runs.items()}, title)
             write_motion(rf, target, q, f"{title}: V_f = {main['vf']:.4f}, ω/ω_α = {main['omega_ratio']:.4f}")
     return Result(summary, main["history"], q)
+
+
+def _warn_other_root(check: dict, vf: float, progress):
+    """Say so where a point of an optimized section is not the optimizer's own root (`design_root_check`)."""
+    if not check["same_root"] and progress:
+        progress(f"warning: V_f {vf:.6f} is not the optimizer's {check['optimizer_vf']:.6f} at the same set-up "
+                 f"(relative difference {check['relative_difference']:.1e}): the start reached another root of this "
+                 "system; start from the optimize run's optimized_state.npz (`lco --design --start-from`) for its own")
 
 
 def _design_start(target: AeroelasticSystem, shape, vf, omega_ratio, solver, progress):
@@ -391,7 +404,7 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
     Hs = sorted(checks.integer(h, "harmonics", 1) for h in harmonics)
     _start_checks(vf, omega_ratio)
     checks.one_of(predictor, PREDICTORS, "predictor")
-    from .design import design_case
+    from .design import design_case, design_reference, design_root_check
 
     case, shape, design_record = design_case(case, design)
     systems = {H: _system(case, mach, mesh, 2 * H + 1, amps[0], model, reynolds, shape) for H in Hs}
@@ -439,6 +452,14 @@ def lco(case="thomas-lco", mach: float | None = None, amplitudes_deg=(0.5,), har
                    curves={str(H): [{k: v for k, v in r.items() if k not in ("history", "state")} for r in rs]
                            for H, rs in curves.items()},
                    comparison=[], reference=case.reference, wall_time_s=time.perf_counter() - t0)
+    reference = design_reference(design)
+    for H, rs in curves.items():
+        for r in rs:
+            check = (design_root_check(reference, systems[H].mach, mesh, r["amplitude_deg"], 2 * H + 1, r["vf"])
+                     if r["converged"] else None)
+            if check is not None:
+                summary.setdefault("design_check", []).append(dict(check, harmonics=H, amplitude_deg=r["amplitude_deg"]))
+                _warn_other_root(check, r["vf"], progress)
     if out is not None:
         with ResultsFolder(out) as rf:
             rf.json("summary.json", summary)

@@ -223,6 +223,42 @@ def load_design(design):
     return shape, d.get("alpha_mean_deg")
 
 
+# a point of a design at the optimizer's own set-up is the optimizer's root where V_f agrees to this (its analyses
+# converge to rtol 1e-10: `flutter --design` of the medium pass-4 design gave 1.2106469571064 against 1.2106469571075)
+DESIGN_ROOT_RTOL = 1e-6
+
+
+def design_reference(design) -> dict | None:
+    """What an optimize run's design.json says of its own point — V_f at (mach, mesh, amplitude_deg, instances) —
+    or None: a `ShapeDesign`, or a file that does not say all of them (written before they were recorded)."""
+    from ..problem import ShapeDesign
+
+    if design is None or isinstance(design, ShapeDesign):
+        return None
+    path = Path(design)
+    d = json.loads((path / "design.json" if path.is_dir() else path).read_text())
+    keys = ("vf", "mach", "mesh", "amplitude_deg", "instances")
+    return {k: d[k] for k in keys} if all(d.get(k) is not None for k in keys) else None
+
+
+def design_root_check(reference: dict | None, mach: float, mesh: str, amplitude_deg: float, instances: int,
+                      vf: float) -> dict | None:
+    """Whether a converged point of an optimized section is the optimizer's own root: at the optimizer's set-up
+    (the same Mach number, grid, amplitude and instance count) its V_f within DESIGN_ROOT_RTOL of the recorded
+    one. A cold start of an optimized shape can converge to another root of the same system (the medium pass-4
+    design: V_f 0.56 against 1.21 on one VM, benchmarks/README.md "Session 44"). None where there is no reference
+    or the set-up differs (another n or amplitude has its own V_f)."""
+    if reference is None:
+        return None
+    same = (abs(float(reference["mach"]) - float(mach)) < 1e-12 and reference["mesh"] == mesh
+            and abs(float(reference["amplitude_deg"]) - float(amplitude_deg)) < 1e-12
+            and int(reference["instances"]) == int(instances))
+    if not same:
+        return None
+    rel = abs(float(vf) - float(reference["vf"])) / abs(float(reference["vf"]))
+    return dict(optimizer_vf=float(reference["vf"]), relative_difference=rel, same_root=bool(rel <= DESIGN_ROOT_RTOL))
+
+
 def design_case(case, design):
     """(case, ShapeDesign or None, the summary's design record or None) for an analysis of an optimized section:
     the case with the design's mean angle of attack (design.json's) in place of its own."""
@@ -797,5 +833,6 @@ def optimize(problem: str = "max-vf", case="isogai", mach: float = 0.85, alpha_d
             rf.json("design.json", dict(case=case.name, mach=mach, mesh=mesh, alpha_mean_deg=case.alpha_mean_deg,
                                         ffd_points=ffd, tie_edges=True, ffd_lattice=ffd_lattice,
                                         displacements=x_opt[:-1].tolist(),
-                                        dalpha_deg=float(x_opt[-1]), vf=f_opt["vf"]))
+                                        dalpha_deg=float(x_opt[-1]), vf=f_opt["vf"], amplitude_deg=amplitude_deg,
+                                        instances=instances))
     return Result(summary, study.records, q_opt)
