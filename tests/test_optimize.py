@@ -298,6 +298,39 @@ def test_the_stored_coarse_optimum_is_a_start_design_of_the_max_vf_set_up():
     assert np.abs(x4[:-1]).max() <= 0.01 and 3.77 + x4[-1] == pytest.approx(6.66055, abs=1e-5)
 
 
+def test_the_stored_medium_pass4_state_is_the_optimizers_root():
+    """benchmarks/aeroelastic/designs/: the medium pass-4 design's n = 3, 1° state (reached in session 44 from the
+    baseline by the design continuation) is a medium state with the V_f its design.json records."""
+    from pathlib import Path
+
+    from tsaero.aeroelastic.sweeps import load_state
+    from tsaero.analyses.design import design_reference, design_root_check
+
+    folder = Path(__file__).parents[1] / "benchmarks/aeroelastic/designs"
+    q = load_state(folder / "isogai_m085_maxvf_supercritical_medium_pass4_state.npz")
+    ref = design_reference(folder / "isogai_m085_maxvf_supercritical_medium_pass4.json")
+    assert np.shape(q.flow) == (3, 4, 192, 64) and np.shape(q.alpha) == (3,)
+    assert design_root_check(ref, 0.85, "medium", 1.0, 3, float(q.vf))["same_root"]
+
+
+@pytest.mark.slow
+def test_the_stored_medium_pass4_state_solves_its_designs_system():
+    """The stored pass-4 state is a root of the medium system of that design (‖R‖ at the round-off floor)."""
+    from pathlib import Path
+
+    from tsaero.aeroelastic.newton import CoupledProblem
+    from tsaero.aeroelastic.sweeps import load_state
+    from tsaero.analyses.aeroelastic import _system
+    from tsaero.analyses.design import design_case
+    from tsaero.cases import ISOGAI
+
+    folder = Path(__file__).parents[1] / "benchmarks/aeroelastic/designs"
+    case, shape, _ = design_case(ISOGAI, folder / "isogai_m085_maxvf_supercritical_medium_pass4.json")
+    problem = CoupledProblem(_system(case, 0.85, "medium", 3, 1.0, "euler", None, shape))
+    q = load_state(folder / "isogai_m085_maxvf_supercritical_medium_pass4_state.npz")
+    assert np.linalg.norm(problem.residual(problem.fl.flatten(q))) < 1e-12
+
+
 def test_an_optimum_whose_vf_moves_with_one_more_harmonic_says_so():
     """The optimize message names the n + 2 V_f and the instances to use only when the check found it truncated."""
     from tsaero.analyses.design import _harmonic_warning
