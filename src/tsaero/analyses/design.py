@@ -211,16 +211,24 @@ def load_design(design):
 
     if isinstance(design, ShapeDesign):
         return design, None
+    path, d = _read_design_file(design)
+    try:
+        shape = ShapeDesign(int(d["ffd_points"]), bool(d["tie_edges"]), tuple(float(v) for v in d["displacements"]),
+                            float(d["dalpha_deg"]), d.get("ffd_lattice", "box"))
+    except (KeyError, ValueError, TypeError) as exc:
+        raise ValueError(f"design: {str(path)!r} is not a design file written by optimize ({exc})") from None
+    return shape, d.get("alpha_mean_deg")
+
+
+def _read_design_file(design) -> tuple[Path, dict]:
+    """(path, contents) of an optimize results folder's design.json, or of the design.json given."""
     path = Path(design)
     if path.is_dir():
         path = path / "design.json"
     try:
-        d = json.loads(path.read_text())
-        shape = ShapeDesign(int(d["ffd_points"]), bool(d["tie_edges"]), tuple(float(v) for v in d["displacements"]),
-                            float(d["dalpha_deg"]), d.get("ffd_lattice", "box"))
-    except (OSError, KeyError, ValueError, TypeError) as exc:
+        return path, json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
         raise ValueError(f"design: {str(path)!r} is not a design file written by optimize ({exc})") from None
-    return shape, d.get("alpha_mean_deg")
 
 
 # a point of a design at the optimizer's own set-up is the optimizer's root where V_f agrees to this (its analyses
@@ -235,8 +243,7 @@ def design_reference(design) -> dict | None:
 
     if design is None or isinstance(design, ShapeDesign):
         return None
-    path = Path(design)
-    d = json.loads((path / "design.json" if path.is_dir() else path).read_text())
+    _, d = _read_design_file(design)
     keys = ("vf", "mach", "mesh", "amplitude_deg", "instances")
     return {k: d[k] for k in keys} if all(d.get(k) is not None for k in keys) else None
 
