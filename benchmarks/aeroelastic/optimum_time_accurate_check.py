@@ -6,12 +6,14 @@ For each factor f (default 0.95 and 1.05) this runs `tsaero simulate --design <o
 converged time-spectral state), or reads such runs already made (--time-accurate). A march below V_f passes if the
 motion does not grow and ends below the design amplitude; above, if it grows or ends above it (`verdict`). The
 default state is the optimizer's own (<out>/optimized_state.npz); --start-from takes another, e.g. an `lco
---design` point with more harmonics, and --vf the V_f to bracket (default: the optimizer's). The thesis never
+--design` point with more harmonics, and --vf the V_f to bracket (default: the optimizer's). --optimum may also be
+a design.json alone (one kept under benchmarks/aeroelastic/designs/, which records its own V_f, amplitude and
+instances): then --start-from is required and --baseline-vf gives the baseline's V_f for the ratio. The thesis never
 checked its optimum this way, so no thesis number stands beside ours.
 
     .venv/bin/python benchmarks/aeroelastic/optimum_time_accurate_check.py --optimum <optimize out> \\
         [--start-from STATE.npz] [--vf V] [--factors 0.95,1.05] [--periods 10] [--time-accurate <sim>,<sim>] \\
-        [--out <out>]
+        [--baseline-vf V0] [--out <out>]
 
 Writes <out>/summary.json and check.csv; each march keeps its own results folder under <out>/.
 """
@@ -33,6 +35,22 @@ def verdict(side: str, state: str, alpha1_deg, amplitude_deg: float) -> bool:
     return state == "growing" or (alpha1_deg is not None and alpha1_deg > amplitude_deg)
 
 
+def optimum_summary(optimum: Path, baseline_vf: float | None) -> dict:
+    """What the check needs of the optimum (case, mach, mesh, amplitude_deg, instances, optimized V_f, baseline
+    V_f): an optimize results folder's summary.json, or what a design.json records of its own point."""
+    if optimum.is_dir():
+        s = json.loads((optimum / "summary.json").read_text())
+        if baseline_vf is not None:
+            s["baseline"] = dict(s["baseline"], vf=baseline_vf)
+        return s
+    d = json.loads(optimum.read_text())
+    missing = [k for k in ("case", "mach", "mesh", "vf", "amplitude_deg", "instances") if d.get(k) is None]
+    if missing:
+        raise SystemExit(f"--optimum: {optimum} records no {', '.join(missing)} (a design.json written by optimize)")
+    return dict(case=d["case"], mach=d["mach"], mesh=d["mesh"], amplitude_deg=d["amplitude_deg"],
+                instances=d["instances"], optimized=dict(vf=d["vf"]), baseline=dict(vf=baseline_vf))
+
+
 def march(optimum: Path, s: dict, state: Path, vf: float, periods: float, out: Path) -> dict:
     """`tsaero simulate` of the optimized section (results folder `optimum`, its summary `s`) at `vf` from
     `state`; the march's summary."""
@@ -46,7 +64,9 @@ def march(optimum: Path, s: dict, state: Path, vf: float, periods: float, out: P
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--optimum", required=True, help="a `tsaero optimize` results folder")
+    ap.add_argument("--optimum", required=True, help="a `tsaero optimize` results folder, or a design.json")
+    ap.add_argument("--baseline-vf", type=float, default=None, help="the baseline's V_f (default: the optimize "
+                    "run's; required with a design.json for the ratio)")
     ap.add_argument("--start-from", default=None, help="the time-spectral state to start from (default: "
                     "<optimum>/optimized_state.npz)")
     ap.add_argument("--vf", type=float, default=None, help="the V_f to bracket (default: the optimizer's)")
@@ -57,9 +77,11 @@ def main(argv=None):
     ap.add_argument("--out", default="benchmarks/out/optimum_time_accurate_check")
     args = ap.parse_args(argv)
     optimum, out = Path(args.optimum), Path(args.out)
-    opt = json.loads((optimum / "summary.json").read_text())
+    opt = optimum_summary(optimum, args.baseline_vf)
     amplitude = float(opt["amplitude_deg"])
     vf = float(args.vf if args.vf is not None else opt["optimized"]["vf"])
+    if args.start_from is None and not optimum.is_dir():
+        raise SystemExit("--start-from: required with a design.json (it keeps no state)")
     state = Path(args.start_from) if args.start_from else optimum / "optimized_state.npz"
     out.mkdir(parents=True, exist_ok=True)
     if args.time_accurate:
@@ -93,8 +115,10 @@ def main(argv=None):
     (out / "summary.json").write_text(json.dumps(dict(
         optimum=str(optimum), start_from=str(state), vf=vf, amplitude_deg=amplitude, instances=opt["instances"],
         optimizer_vf=opt["optimized"]["vf"], baseline_vf=opt["baseline"]["vf"], rows=rows, passed=passed), indent=1))
+    base = opt["baseline"]["vf"]
+    base_text = f"baseline {base:.6f}, × {vf / base:.3f}" if base else "baseline not given"
     print(f"item 5 {'passes' if passed else 'fails'}: V_f {vf:.6f} (the optimizer's {opt['optimized']['vf']:.6f} "
-          f"with n = {opt['instances']}; baseline {opt['baseline']['vf']:.6f}); the thesis never ran this check")
+          f"with n = {opt['instances']}; {base_text}); the thesis never ran this check")
     print(f"results in {out}/")
     return 0 if passed else 1
 
