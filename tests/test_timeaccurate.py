@@ -201,6 +201,29 @@ def test_forced_march_from_time_spectral_start_has_no_startup_transient(tiny_for
     assert np.isclose(ta["start_vs_ta_pct"]["max_cl"], 100 * (ta["start_max_cl"] / ta["max_cl"] - 1))
 
 
+def test_sigterm_ends_a_march_after_its_step_and_restores_the_handler():
+    """A march in the background (SIGINT ignored by the shell) is ended by SIGTERM: after the step it arrives in,
+    reported as interrupted, and the process's own SIGTERM handling is back once the march returns."""
+    import os
+    import signal
+
+    from tsaero.analyses.timeaccurate import _march
+
+    done = []
+
+    def step(k):
+        if k == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+        done.append(k)
+        return ""
+
+    before = signal.getsignal(signal.SIGTERM)
+    assert _march(10, "test", False, step) is True
+    assert done == [1, 2, 3]
+    assert signal.getsignal(signal.SIGTERM) is before
+    assert _march(4, "test", False, lambda k: "") is False
+
+
 def test_resumed_march_continues_the_checkpointed_one_exactly(tmp_path):
     from tsaero import forced_time_accurate as run_forced_time_accurate
 

@@ -2,7 +2,10 @@
 marching the problem the time-spectral analyses solve (built from the same `ProblemDefinition`)."""
 from __future__ import annotations
 
+import contextlib
 import json
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -28,18 +31,41 @@ from .result import Result, compare, resolve_case
 MARCH_LOG_LINES = 20
 
 
+@contextlib.contextmanager
+def _stop_on_sigterm():
+    """A list whose first item turns True when SIGTERM (`kill`, a batch scheduler's time limit) arrives inside the
+    block; the march ends after the step it is in, so its history and checkpoint stay whole. A march started in
+    the background, where the shell has SIGINT ignored, can so still be ended with its results written. Only the
+    main thread may set a handler (a Dask worker's task runs in another): elsewhere the flag never turns."""
+    stop = [False]
+    if threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+
+    def request_stop(signum, frame):
+        stop[0] = True
+
+    previous = signal.signal(signal.SIGTERM, request_stop)
+    try:
+        yield stop
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _march(n_steps, label, progress, step, done: int = 0):
     """Run `step(k)` (returning a status text) for k = done + 1 … n_steps under a rich progress bar if `progress`
-    (plain lines with the elapsed time and an estimate of the rest where stderr is not a terminal); Ctrl-C ends
-    the march early (the results so far are kept). Returns whether it was interrupted."""
+    (plain lines with the elapsed time and an estimate of the rest where stderr is not a terminal); Ctrl-C, or
+    SIGTERM after the step it arrives in, ends the march early (the results so far are kept). Returns whether it
+    was interrupted."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     console = Console(stderr=True)
     plain = bool(progress) and not console.is_terminal
     every, t0 = max(1, (n_steps - done) // MARCH_LOG_LINES), time.perf_counter()
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                  TextColumn("{task.fields[info]}"), console=console, disable=not progress or plain) as bar:
+    with _stop_on_sigterm() as stop, Progress(
+            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+            TextColumn("{task.fields[info]}"), console=console, disable=not progress or plain) as bar:
         task = bar.add_task(label, total=n_steps, completed=done, info="")
         try:
             for k in range(done + 1, n_steps + 1):
@@ -50,6 +76,10 @@ def _march(n_steps, label, progress, step, done: int = 0):
                     console.print(f"{label}: step {k}/{n_steps}, {spent:.0f} s, ≈ "
                                   f"{spent / (k - done) * (n_steps - k):.0f} s to go, {info}", highlight=False,
                                   markup=False)
+                if stop[0]:
+                    console.print(f"{label}: stopped by SIGTERM after step {k}/{n_steps}", highlight=False,
+                                  markup=False)
+                    return True
         except KeyboardInterrupt:
             return True
     return False
