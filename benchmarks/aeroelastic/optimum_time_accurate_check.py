@@ -103,9 +103,9 @@ def main(argv=None):
         rows.append(dict(folder=r["folder"], factor=factor, vf=float(r["vf"]), side=side, state=r["state"],
                          alpha1_deg=r.get("alpha1_deg"), growth_rate=r.get("growth_rate"),
                          frequency_ratio=r.get("frequency_ratio"), periods=r.get("periods"),
-                         wall_time_s=r.get("wall_time_s"), passes=ok))
+                         wall_time_s=r.get("march_wall_time_s", r.get("wall_time_s")), passes=ok))
         print(f"V_f {float(r['vf']):.6f} ({factor:.3f} × {vf:.6f}, {side}): {r['state']}, |α₁| {r.get('alpha1_deg')}°"
-              f" (design {amplitude}°), growth rate {r.get('growth_rate')}, {r.get('wall_time_s', 0):.0f} s → "
+              f" (design {amplitude}°), growth rate {r.get('growth_rate')}, {rows[-1]['wall_time_s'] or 0:.0f} s → "
               f"{'as a real V_f demands' if ok else 'NOT as a real V_f demands'}")
     passed = bool(rows) and all(r["passes"] for r in rows) and {r["side"] for r in rows} == {"below", "above"}
     with open(out / "check.csv", "w", newline="") as fh:

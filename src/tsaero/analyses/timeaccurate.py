@@ -385,6 +385,8 @@ def simulate(case="thomas-lco", mach: float | None = None, vf: float | None = No
         mean_subiterations=float(np.mean(H["subiterations"][1:])) if len(H["tau"]) > 1 else None,
         halved_steps=m.halved_steps,
         interrupted=interrupted, wall_time_s=time.perf_counter() - t_start,
+        # the steps' own time over every run of a resumed march (checkpointed with the stepper's counters)
+        march_wall_time_s=float(m.stepper.stats["wall_time"]),
         resumed_from_step=resumed_from if resume else None, checkpoint=None if ck is None else str(ck))
     if out is not None:
         with ResultsFolder(out) as rf:
