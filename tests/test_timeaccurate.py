@@ -264,6 +264,8 @@ def test_resumed_aeroelastic_march_continues_the_checkpointed_one_exactly(tmp_pa
     assert resumed["converged"] and resumed["growth_rate"] == straight["growth_rate"]
     # the march's stepping time counts both runs; this run's wall time only the second
     assert resumed["march_wall_time_s"] > first["march_wall_time_s"] > 0
+    # pitch periods marched, 24 steps of Δτ 0.4, whatever --periods the last run was given
+    assert abs(resumed["periods_marched"] - 24 * 0.4 / (2 * np.pi)) < 1e-12
     # another V_f's checkpoint is refused, naming it; resume needs a folder
     with pytest.raises(ValueError, match="vf=0.75"):
         simulate(THOMAS_LCO, periods=1.5, out=out, resume=True, **dict(kw, vf=0.8))
