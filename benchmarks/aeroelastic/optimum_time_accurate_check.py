@@ -23,6 +23,7 @@ import json
 import sys
 from pathlib import Path
 
+from tsaero.analyses.design import design_reference
 from tsaero.cli import main as tsaero_main
 
 
@@ -43,12 +44,15 @@ def optimum_summary(optimum: Path, baseline_vf: float | None) -> dict:
         if baseline_vf is not None:
             s["baseline"] = dict(s["baseline"], vf=baseline_vf)
         return s
-    d = json.loads(optimum.read_text())
-    missing = [k for k in ("case", "mach", "mesh", "vf", "amplitude_deg", "instances") if d.get(k) is None]
-    if missing:
-        raise SystemExit(f"--optimum: {optimum} records no {', '.join(missing)} (a design.json written by optimize)")
-    return dict(case=d["case"], mach=d["mach"], mesh=d["mesh"], amplitude_deg=d["amplitude_deg"],
-                instances=d["instances"], optimized=dict(vf=d["vf"]), baseline=dict(vf=baseline_vf))
+    try:
+        ref = design_reference(optimum)
+    except ValueError as exc:
+        raise SystemExit(f"--optimum: {exc}") from None
+    if ref is None or ref["case"] is None:
+        raise SystemExit(f"--optimum: {optimum} does not record its case, Mach number, grid, V_f, amplitude and "
+                         "instances (a design.json written by optimize)")
+    return dict(case=ref["case"], mach=ref["mach"], mesh=ref["mesh"], amplitude_deg=ref["amplitude_deg"],
+                instances=ref["instances"], optimized=dict(vf=ref["vf"]), baseline=dict(vf=baseline_vf))
 
 
 def march(optimum: Path, s: dict, state: Path, vf: float, periods: float, out: Path) -> dict:

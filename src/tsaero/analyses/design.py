@@ -237,15 +237,16 @@ DESIGN_ROOT_RTOL = 1e-6
 
 
 def design_reference(design) -> dict | None:
-    """What an optimize run's design.json says of its own point — V_f at (mach, mesh, amplitude_deg, instances) —
-    or None: a `ShapeDesign`, or a file that does not say all of them (written before they were recorded)."""
+    """What an optimize run's design.json says of its own point — V_f at (mach, mesh, amplitude_deg, instances),
+    and its case (None where the file does not name it) — or None: a `ShapeDesign`, or a file that does not say
+    all of the first five (written before they were recorded)."""
     from ..problem import ShapeDesign
 
     if design is None or isinstance(design, ShapeDesign):
         return None
     _, d = _read_design_file(design)
     keys = ("vf", "mach", "mesh", "amplitude_deg", "instances")
-    return {k: d[k] for k in keys} if all(d.get(k) is not None for k in keys) else None
+    return {k: d[k] for k in keys} | {"case": d.get("case")} if all(d.get(k) is not None for k in keys) else None
 
 
 def design_root_check(reference: dict | None, mach: float, mesh: str, amplitude_deg: float, instances: int,
